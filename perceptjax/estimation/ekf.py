@@ -1,0 +1,269 @@
+"""Extended Kalman filters as ``(init, update)`` pairs with a ``lax.scan`` driver.
+
+Notation: belief ``N(x̂, P)``; discrete dynamics ``x_t = f(x_{t-1}, u_t) + w``, ``w ~ N(0, Q)``;
+measurement ``z_t = h(x_t) + v``, ``v ~ N(0, R)``; boolean mask ``m_t`` [p] marks the
+measurement rows that are present. Prediction::
+
+    x̂⁻ = f(x̂, u),  P⁻ = F P Fᵀ + Q,  F = ∂f/∂x
+
+Update (iterated Gauss-Newton form, ``num_iter`` linearisations; 1 = standard EKF)::
+
+    H_i = ∂h/∂x(x_i),  S = H_i P⁻ H_iᵀ + R,  K = P⁻ H_iᵀ S⁻¹
+    x_{i+1} = x̂⁻ + K (z − h(x_i) − H_i (x̂⁻ − x_i)),  P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ
+
+Masked rows get zero Jacobian and residual and a unit decoupled noise, which makes their
+gain columns exactly zero: the belief is unchanged by absent measurements.
+
+The error-state (indirect) EKF for IMU-GPS (spec §3.5) propagates the 19-D nominal state
+with strapdown RK4 and an 18-D error covariance, and injects corrections with the
+quaternion retraction.
+"""
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from perceptjax.core.belief import GaussianBelief
+from perceptjax.core.checks import check_nonnegative_int, check_shape
+from perceptjax.core.linalg import joseph_update, psd_solve, symmetrize
+from perceptjax.systems import quadrotor_imu_gps as quad
+
+
+class Filter(NamedTuple):
+    """A filter as a pair of pure functions.
+
+    Attributes:
+      init: ``(mean, cov) -> GaussianBelief``.
+      update: ``(belief, u_t, z_t, mask_t=None) -> GaussianBelief`` (predict then update).
+    """
+
+    init: Callable[..., GaussianBelief]
+    update: Callable[..., GaussianBelief]
+
+
+class FilterHistory(NamedTuple):
+    """Filtered beliefs over time.
+
+    Attributes:
+      means: [T, n] posterior means.
+      covs: [T, N, N] posterior covariances.
+    """
+
+    means: jax.Array
+    covs: jax.Array
+
+
+def _init(mean, cov) -> GaussianBelief:
+    mean = jnp.asarray(mean)
+    cov = jnp.asarray(cov)
+    check_shape("cov", cov, (cov.shape[0], cov.shape[0]))
+    return GaussianBelief(mean, symmetrize(cov))
+
+
+def ekf_predict(belief: GaussianBelief, f, q: jax.Array, u: jax.Array) -> GaussianBelief:
+    """EKF time update with discrete dynamics ``f(x, u) -> x_next`` and noise [n, n] ``q``."""
+    x, p = belief
+    fx, f_jac = f(x, u), jax.jacfwd(f)(x, u)
+    return GaussianBelief(fx, symmetrize(f_jac @ p @ f_jac.T + q))
+
+
+def _masked(hx, h_jac, r, resid, mask):
+    if mask is None:
+        return h_jac, r, resid
+    m = jnp.asarray(mask, dtype=hx.dtype)
+    h_jac = h_jac * m[:, None]
+    resid = resid * m
+    r = r * jnp.outer(m, m) + jnp.diag(1.0 - m)
+    return h_jac, r, resid
+
+
+def ekf_update(
+    belief: GaussianBelief,
+    h,
+    r: jax.Array,
+    z: jax.Array,
+    mask: jax.Array | None = None,
+    num_iter: int = 1,
+) -> GaussianBelief:
+    """(Iterated) EKF measurement update.
+
+    Arguments:
+      belief: prior ``N(x̂⁻, P⁻)`` with mean [n], cov [n, n].
+      h: measurement function ``x -> z`` [p].
+      r: [p, p] measurement noise covariance.
+      z: [p] measurement.
+      mask: optional [p] booleans; False rows are ignored.
+      num_iter: number of linearisations (>= 1).
+    """
+    x_prior, p = belief
+    if num_iter < 1:
+        raise ValueError(f"`num_iter` must be >= 1; got {num_iter}.")
+
+    def gain_at(x_i):
+        hx, h_jac = h(x_i), jax.jacfwd(h)(x_i)
+        resid = z - hx - h_jac @ (x_prior - x_i)
+        h_m, r_m, resid = _masked(hx, h_jac, r, resid, mask)
+        s = h_m @ p @ h_m.T + r_m
+        k = psd_solve(s, h_m @ p).T
+        return x_prior + k @ resid, k, h_m, r_m
+
+    carry = gain_at(x_prior)
+    carry = jax.lax.fori_loop(0, num_iter - 1, lambda _, c: gain_at(c[0]), carry)
+    x_new, k, h_m, r_m = carry
+    return GaussianBelief(x_new, joseph_update(p, k, h_m, r_m))
+
+
+def extended_kalman_filter(f, h, q: jax.Array, r: jax.Array, num_iter: int = 1) -> Filter:
+    """Generic EKF ``(init, update)``: ``update`` predicts with ``u_t`` then corrects with
+    ``z_t`` (rows masked by ``mask_t``).
+
+    Arguments:
+      f: discrete dynamics ``(x [n], u [m]) -> x_next [n]``.
+      h: measurement ``x [n] -> z [p]``.
+      q: [n, n] process noise; r: [p, p] measurement noise.
+      num_iter: iterated-EKF linearisations per update.
+    """
+    q, r = jnp.asarray(q), jnp.asarray(r)
+    check_shape("q", q, (q.shape[0], q.shape[0]))
+    check_shape("r", r, (r.shape[0], r.shape[0]))
+
+    def update(belief, u_t, z_t, mask_t=None):
+        check_shape("belief.mean", belief.mean, (q.shape[0],))
+        check_shape("z_t", z_t, (r.shape[0],))
+        pred = ekf_predict(belief, f, q, u_t)
+        return ekf_update(pred, h, r, z_t, mask_t, num_iter)
+
+    return Filter(_init, update)
+
+
+def kalman_filter(a, b, c, q, r) -> Filter:
+    """Linear-Gaussian Kalman filter ``x_t = A x + B u + w``, ``z = C x + v`` (closed form).
+
+    Written without autodiff so it serves as an independent reference for the EKF.
+    """
+    a, b, c, q, r = map(jnp.asarray, (a, b, c, q, r))
+
+    def update(belief, u_t, z_t, mask_t=None):
+        x, p = belief
+        x = a @ x + b @ u_t
+        p = a @ p @ a.T + q
+        cm, rm, resid = _masked(c @ x, c, r, z_t - c @ x, mask_t)
+        s = cm @ p @ cm.T + rm
+        k = p @ cm.T @ jnp.linalg.inv(s)
+        eye = jnp.eye(p.shape[0], dtype=p.dtype)
+        return GaussianBelief(x + k @ resid, symmetrize((eye - k @ cm) @ p))
+
+    return Filter(_init, update)
+
+
+def run_filter(
+    filt: Filter, belief0: GaussianBelief, us: jax.Array, zs: jax.Array, masks=None
+) -> FilterHistory:
+    """Runs ``filt.update`` over time with ``lax.scan``.
+
+    Arguments:
+      belief0: initial belief.
+      us: [T, ...] inputs; zs: [T, p] measurements; masks: optional [T, p] or [T] masks.
+
+    Returns:
+      :class:`FilterHistory` with [T, ...] posteriors after each step.
+    """
+    if zs.shape[0] != us.shape[0]:
+        raise ValueError(
+            f"`us` and `zs` must have the same length; got {us.shape[0]} and {zs.shape[0]}."
+        )
+
+    def step(belief, inp):
+        u, z, m = inp
+        belief = filt.update(belief, u, z, m)
+        return belief, belief
+
+    xs = (us, zs, masks)
+    _, hist = jax.lax.scan(step, belief0, xs)
+    return FilterHistory(hist.mean, hist.cov)
+
+
+class ImuGpsFilterConfig(NamedTuple):
+    """Settings of the IMU-GPS error-state EKF (spec §3.5, §4.1).
+
+    Attributes:
+      dt: IMU period (s).
+      noise: :class:`quad.ImuGpsNoise`.
+      num_iter: iterated-update linearisations (3 as in the spec).
+    """
+
+    dt: float = 0.01
+    noise: quad.ImuGpsNoise = quad.ImuGpsNoise()
+    num_iter: int = 3
+
+
+def _continuous_noise(cfg: ImuGpsFilterConfig, dtype):
+    n = cfg.noise
+    # per-sample std -> density: σ_density = σ_sample · sqrt(dt)
+    dens = jnp.asarray(
+        [n.accel_std * cfg.dt**0.5] * 3
+        + [n.gyro_std * cfg.dt**0.5] * 3
+        + [n.gyro_bias_walk] * 3
+        + [n.accel_bias_walk] * 3,
+        dtype,
+    )
+    return jnp.diag(dens**2)
+
+
+def imu_gps_error_state_ekf(cfg: ImuGpsFilterConfig = ImuGpsFilterConfig()) -> Filter:
+    """Indirect (error-state) iterated EKF for the IMU-GPS quadrotor (spec §3.5).
+
+    ``update(belief, u_t, z_t, mask_t)``:
+      belief: mean [19] nominal state, cov [18, 18] error covariance.
+      u_t: [2, 6] IMU readings at the start and end of the step (linearly interpolated
+        inside the RK4 strapdown step).
+      z_t: [3] GPS reading; mask_t: [] bool, True when a GPS reading is present.
+
+    Prediction: ``x̂ ← strapdown(x̂)``, ``P ← F_d P F_dᵀ + Q_d`` with
+    ``F_d = I + F Δτ + ½(F Δτ)²`` and ``Q_d = G Q_c Gᵀ Δτ``. Update: iterated
+    Gauss-Newton in the error state, then ``x̂ ← x̂ ⊞ δx̂``.
+    """
+    num_iter = check_nonnegative_int("cfg.num_iter", cfg.num_iter)
+    if num_iter < 1:
+        raise ValueError(f"`cfg.num_iter` must be >= 1; got {num_iter}.")
+    dt = cfg.dt
+
+    def predict(belief, u_t):
+        x, p = belief
+        x_next = quad.strapdown_step(x, u_t[0], u_t[1], dt)
+        f, g = quad.error_state_jacobians(x, 0.5 * (u_t[0] + u_t[1]))
+        fd = f * dt
+        phi = jnp.eye(quad.ERROR_DIM, dtype=p.dtype) + fd + 0.5 * fd @ fd
+        qd = g @ _continuous_noise(cfg, p.dtype) @ g.T * dt
+        return GaussianBelief(x_next, symmetrize(phi @ p @ phi.T + qd))
+
+    def correct(belief, z, mask):
+        x, p = belief
+        r = jnp.eye(3, dtype=p.dtype) * cfg.noise.gps_std**2
+        m = jnp.broadcast_to(jnp.asarray(True if mask is None else mask, p.dtype), (3,))
+
+        def gain_at(dx_i):
+            x_i = quad.retract(x, dx_i)
+            hx = quad.gps_measurement(x_i)
+            h = quad.gps_jacobian(x_i)
+            resid = z - hx + h @ dx_i
+            h_m, r_m, resid = _masked(hx, h, r, resid, m)
+            s = h_m @ p @ h_m.T + r_m
+            k = psd_solve(s, h_m @ p).T
+            return k @ resid, k, h_m, r_m
+
+        carry = gain_at(jnp.zeros((quad.ERROR_DIM,), p.dtype))
+        carry = jax.lax.fori_loop(0, num_iter - 1, lambda _, c: gain_at(c[0]), carry)
+        dx, k, h_m, r_m = carry
+        return GaussianBelief(quad.retract(x, dx), joseph_update(p, k, h_m, r_m))
+
+    def update(belief, u_t, z_t, mask_t=True):
+        check_shape("belief.mean", belief.mean, (quad.STATE_DIM,))
+        check_shape("belief.cov", belief.cov, (quad.ERROR_DIM, quad.ERROR_DIM))
+        check_shape("u_t", u_t, (2, quad.INPUT_DIM))
+        check_shape("z_t", z_t, (quad.MEAS_DIM,))
+        return correct(predict(belief, u_t), z_t, mask_t)
+
+    return Filter(_init, update)

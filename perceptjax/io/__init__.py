@@ -1,0 +1,20 @@
+"""Results, plots, progress and checkpoints for experiments."""
+
+from perceptjax.io.checkpoint import CheckpointManager, restore_latest, save_checkpoint
+from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
+from perceptjax.io.progress import Progress
+from perceptjax.io.results import format_table, to_jsonable, write_json
+
+__all__ = [
+    "CheckpointManager",
+    "Progress",
+    "bar_comparison",
+    "format_table",
+    "restore_latest",
+    "save_checkpoint",
+    "save_figure",
+    "scatter_xy",
+    "time_series_band",
+    "to_jsonable",
+    "write_json",
+]

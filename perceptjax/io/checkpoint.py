@@ -1,0 +1,71 @@
+"""Orbax checkpointing: save a pytree every N iterations and resume from the latest.
+
+Pytrees are saved with ``StandardCheckpointer`` under ``<directory>/<step>``; restoring
+needs an example pytree of the same structure (``abstract``) so leaves come back with
+the right shapes and dtypes.
+"""
+
+import os
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+
+class CheckpointManager:
+    """Thin wrapper over ``orbax.checkpoint.CheckpointManager``.
+
+    Arguments:
+      directory: checkpoint folder (created if needed).
+      max_to_keep: how many recent steps to keep.
+    """
+
+    def __init__(self, directory: str, max_to_keep: int = 3):
+        self.directory = os.path.abspath(os.fspath(directory))
+        os.makedirs(self.directory, exist_ok=True)
+        self._mgr = ocp.CheckpointManager(
+            self.directory,
+            options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True),
+        )
+
+    def save(self, step: int, state) -> None:
+        """Saves ``state`` (a pytree of arrays) at ``step`` and waits for completion."""
+        state = jax.tree_util.tree_map(np.asarray, state)
+        self._mgr.save(int(step), args=ocp.args.StandardSave(state))
+        self._mgr.wait_until_finished()
+
+    def latest_step(self) -> int | None:
+        return self._mgr.latest_step()
+
+    def restore(self, step: int, abstract=None):
+        """Restores ``step`` into the structure of ``abstract`` (or as saved if None)."""
+        target = None if abstract is None else jax.tree_util.tree_map(np.asarray, abstract)
+        return self._mgr.restore(int(step), args=ocp.args.StandardRestore(target))
+
+    def restore_latest(self, abstract=None):
+        """``(step, state)`` of the latest checkpoint, or ``(None, abstract)`` if none."""
+        step = self.latest_step()
+        if step is None:
+            return None, abstract
+        return step, self.restore(step, abstract)
+
+    def close(self) -> None:
+        self._mgr.close()
+
+
+def save_checkpoint(directory: str, step: int, state) -> None:
+    """One-shot save of ``state`` at ``step`` under ``directory``."""
+    mgr = CheckpointManager(directory)
+    mgr.save(step, state)
+    mgr.close()
+
+
+def restore_latest(directory: str, abstract):
+    """One-shot ``(step, state)`` restore of the latest checkpoint (``(None, abstract)``
+    if the folder holds none)."""
+    if not os.path.isdir(directory):
+        return None, abstract
+    mgr = CheckpointManager(directory)
+    out = mgr.restore_latest(abstract)
+    mgr.close()
+    return out

@@ -1,0 +1,5 @@
+"""Active-perception decisions: observability-aware trajectory optimisation."""
+
+from perceptjax.planning import selfcal
+
+__all__ = ["selfcal"]
