@@ -21,6 +21,7 @@ completed optimisations.
 """
 
 import dataclasses
+import logging
 import os
 import sys
 import time
@@ -44,6 +45,7 @@ from perceptjax.io import (  # noqa: E402
 )
 from perceptjax.planning import selfcal as sc  # noqa: E402
 from perceptjax.systems import quadrotor_imu_gps as quad  # noqa: E402
+from perceptjax.trajectory import minimum_snap  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -191,6 +193,7 @@ def summarize(ev: sc.EkfEvaluation) -> dict:
 def run(cfg: SelfCalConfig, outdir: str) -> dict:
     """Runs the whole protocol; returns the results dict (also written to results.json)."""
     jax.config.update("jax_enable_x64", True)
+    logging.getLogger("absl").setLevel(logging.WARNING)
     if cfg.compilation_cache:
         jax.config.update(
             "jax_compilation_cache_dir", os.path.expanduser("~/.cache/perceptjax/jax")
@@ -236,7 +239,11 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
     all_ours = [("pl", i, r) for i, r in enumerate(pl_opt)] + [
         ("rand", i, r) for i, r in enumerate(fig22["S1"])
     ]
-    all_ours.sort(key=lambda e: float(e[2]["cost"]))
+    # representatives and trace initialisations come from feasible solutions only
+    feasible = [e for e in all_ours if sc.is_feasible(p1, e[2]["lam"])]
+    if not feasible:
+        raise RuntimeError("no optimised trajectory satisfies the physical limits")
+    all_ours = sorted(feasible, key=lambda e: float(e[2]["cost"]))
     trace_runs = []
     if cfg.num_trace_inits > 0:
         comp_tr = sc.compile_problem(p1, "covariance_trace")
@@ -335,9 +342,8 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
         "nees_mean_after_5s": nees_after5,
         "error_state_dim": quad.ERROR_DIM,
         "waypoint": waypoint,
-        "all_optimised_feasible": all(
-            sc.is_feasible(p1, r["lam"]) for _, _, r in all_ours
-        ),
+        "num_feasible_optimised": len(all_ours),
+        "num_optimised_S1": len(pl_opt) + len(fig22["S1"]),
         "wall_clock_s": time.perf_counter() - t_start,
     }
     write_json(os.path.join(outdir, "results.json"), results)
@@ -355,7 +361,7 @@ def run_waypoint(cfg: SelfCalConfig, key, eval_key):
     space = sc.waypoint_space(np.asarray(wc.points, float), np.asarray(wc.times, float),
                               wc.pieces_per_segment, cfg.degree, cfg.continuity)  # fmt: skip
     prob = make_problem(cfg, space, ("p", "p_ip"))
-    lam_ms = sc.minimum_snap(space)
+    lam_ms = minimum_snap(space)
     comp = sc.compile_problem(prob, "observability")
     prog = Progress("waypoint", wc.restarts, enabled=cfg.progress)
     best = None

@@ -68,11 +68,12 @@ def simulate(
     check_rank("us", us, 2)
     h = dt / substeps
 
+    def substep(_, x, u):
+        x = _rk4(f, x, u, h)
+        return x if normalize is None else normalize(x)
+
     def step(x, u):
-        for _ in range(substeps):
-            x = _rk4(f, x, u, h)
-            if normalize is not None:
-                x = normalize(x)
+        x = jax.lax.fori_loop(0, substeps, lambda i, x_: substep(i, x_, u), x)
         return x, x
 
     _, xs = jax.lax.scan(step, x0, us[:-1])

@@ -177,20 +177,45 @@ def observability_objective(problem: SelfCalProblem, lam: jax.Array) -> jax.Arra
 
 
 def constraint_values(problem: SelfCalProblem, lam: jax.Array) -> jax.Array:
-    """Normalised inequality constraints ``g(λ) ≤ 0`` on the constraint grid, [4·T]:
-    ``(c/g)/max − 1``, ``‖ω‖²/ω_max² − 1``, ``‖ω̇‖²/ω̇_max² − 1``, ``1 − (c/g)/min``."""
+    """Normalised inequality constraints ``g(λ) ≤ 0`` on the constraint grid, [4, T]:
+    ``(c/g)/max − 1``, ``‖ω‖/ω_max − 1``, ``‖ω̇‖/ω̇_max − 1``, ``1 − (c/g)/min``."""
     t = problem.grid(1.0 / problem.constraint_rate)
     fs = flat_states(problem.space, lam, t)
     lim = problem.limits
     tw = fs.thrust / quad.GRAVITY
-    return jnp.concatenate(
+
+    def norm(v):  # smooth at 0
+        return jnp.sqrt(jnp.sum(v**2, -1) + 1e-12)
+
+    return jnp.stack(
         [
             tw / lim.max_thrust_to_weight - 1.0,
-            jnp.sum(fs.omega**2, -1) / lim.max_body_rate**2 - 1.0,
-            jnp.sum(fs.omega_dot**2, -1) / lim.max_angular_acceleration**2 - 1.0,
+            norm(fs.omega) / lim.max_body_rate - 1.0,
+            norm(fs.omega_dot) / lim.max_angular_acceleration - 1.0,
             1.0 - tw / lim.min_thrust_to_weight,
         ]
     )
+
+
+def _piece_groups(problem: SelfCalProblem) -> np.ndarray:
+    """[G, K] indices of the constraint-grid samples of each piece (padded by repetition)."""
+    t = problem.grid(1.0 / problem.constraint_rate)
+    piece = np.clip(np.searchsorted(problem.space.knots, t, side="right") - 1, 0,
+                    problem.space.num_pieces - 1)  # fmt: skip
+    groups = [np.flatnonzero(piece == i) for i in range(problem.space.num_pieces)]
+    k = max(len(g) for g in groups)
+    return np.stack([np.resize(g, k) for g in groups])
+
+
+def aggregated_constraints(problem: SelfCalProblem, lam: jax.Array, sharpness: float = 100.0):
+    """Per-piece log-sum-exp aggregates of :func:`constraint_values`, [4·q].
+
+    ``LSE_β(g) = β⁻¹ log Σ exp(β g) ≥ max g``, so ``LSE ≤ 0`` implies every grid sample is
+    feasible (conservative by at most ``log(K)/β``, ~3 % of each limit for β = 100).
+    This replaces 4·T grid constraints by 4·q smooth ones, which keeps SLSQP's QP small.
+    """
+    g = constraint_values(problem, lam)[:, _piece_groups(problem)]  # [4, q, K]
+    return (jax.nn.logsumexp(sharpness * g, axis=-1) / sharpness).reshape(-1)
 
 
 def constraint_utilisation(problem: SelfCalProblem, lam, rate: float | None = None) -> dict:
@@ -252,7 +277,9 @@ class OptimizationResult(NamedTuple):
       lam: [M] optimised weights; cost: final objective; initial_cost: at ``lam0``;
       iterations, evaluations: SLSQP counts; wall_time: seconds (after compilation);
       compile_time: seconds to compile objective and constraint Jacobians;
-      success, message: solver status; max_violation: max normalised constraint value.
+      success, message: solver status; max_violation: max normalised (aggregated)
+      constraint value of the returned weights (<= 0 is feasible). If SLSQP ends
+      infeasible, the best feasible iterate it visited is returned instead.
     """
 
     lam: np.ndarray
@@ -285,8 +312,8 @@ def compile_problem(problem: SelfCalProblem, objective: str = "observability") -
         raise ValueError(f"`objective` must be one of {sorted(objectives)}; got {objective!r}.")
     fn = objectives[objective]
     vg = jax.jit(jax.value_and_grad(lambda lam: fn(problem, lam)))
-    cons = jax.jit(lambda lam: constraint_values(problem, lam))
-    cjac = jax.jit(jax.jacfwd(lambda lam: constraint_values(problem, lam)))
+    cons = jax.jit(lambda lam: aggregated_constraints(problem, lam))
+    cjac = jax.jit(jax.jacfwd(lambda lam: aggregated_constraints(problem, lam)))
     return CompiledProblem(vg, cons, cjac)
 
 
@@ -321,12 +348,22 @@ def optimize_trajectory(
     jax.block_until_ready(cjac(x0))
     compile_time = time.perf_counter() - t0
 
+    # The objective is scaled by 1/|o(λ0)| (the minimiser is unchanged): σ_min of the
+    # S2 block is ~1e-5 of the S1 block, and SLSQP's ftol is absolute.
+    scale = 1.0 / max(abs(initial_cost), 1e-12)
+
+    best = {"cost": np.inf, "lam": None}
+
     def fun(lam):
         v, g = vg(jnp.asarray(lam))
         v = float(v)
         if not np.isfinite(v):
             raise FloatingPointError("objective is not finite during optimisation")
-        return v, np.asarray(g, dtype=np.float64)
+        # track the best feasible iterate: SLSQP may stop at its iteration limit outside
+        # the feasible set, and an infeasible trajectory is of no use to the vehicle
+        if v < best["cost"] and float(np.max(cons(jnp.asarray(lam)))) <= 0.0:
+            best.update(cost=v, lam=np.array(lam))
+        return scale * v, scale * np.asarray(g, dtype=np.float64)
 
     constraints = [
         {
@@ -342,6 +379,9 @@ def optimize_trajectory(
     )  # fmt: skip
     wall = time.perf_counter() - t1
     lam = np.asarray(res.x)
+    final_violation = float(np.max(cons(jnp.asarray(lam))))
+    if final_violation > 0.0 and best["lam"] is not None:
+        lam = best["lam"]
     return OptimizationResult(
         lam=lam,
         cost=float(vg(jnp.asarray(lam))[0]),
@@ -415,17 +455,11 @@ def random_weights(key: jax.Array, space: PolynomialSpace, scale: float, num: in
 
 
 def feasibility(problem: SelfCalProblem, lams: jax.Array) -> tuple[np.ndarray, np.ndarray]:
-    """Feasibility flags [B] and peak utilisation [B] of a batch of weights (20 Hz grid)."""
-    g = jax.jit(jax.vmap(lambda lam: constraint_values(problem, lam)))(lams)
-    peak = np.asarray(jnp.max(g, axis=1))
-    # utilisation of the three upper limits (normalised to 1 at the limit)
-    n = g.shape[1] // 4
-    util = np.asarray(
-        jnp.max(
-            jnp.stack([g[:, :n] + 1, jnp.sqrt(jnp.maximum(g[:, n : 2 * n] + 1, 0)),
-                       jnp.sqrt(jnp.maximum(g[:, 2 * n : 3 * n] + 1, 0))], 0), axis=(0, 2)
-        )
-    )  # fmt: skip
+    """Feasibility flags [B] and peak utilisation of the upper limits [B] of a batch of
+    weights on the constraint grid."""
+    g = jax.jit(jax.vmap(lambda lam: constraint_values(problem, lam)))(lams)  # [B, 4, T]
+    peak = np.asarray(jnp.max(g, axis=(1, 2)))
+    util = np.asarray(jnp.max(g[:, :3] + 1.0, axis=(1, 2)))
     return peak <= 0.0, util
 
 

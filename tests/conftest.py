@@ -1,0 +1,28 @@
+"""Test configuration: float64 (the spec asks for it) and strict promotion rules."""
+
+import os
+import sys
+
+import jax
+import pytest
+
+sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_rank_promotion", "raise")
+jax.config.update("jax_numpy_dtype_promotion", "standard")
+
+
+@pytest.fixture(scope="session")
+def rng():
+    import numpy as np
+
+    return np.random.default_rng(0)
+
+
+@pytest.fixture(params=["jit", "no_jit"])
+def variant(request):
+    """Runs a test both under ``jax.jit`` and eagerly (like ``chex.variants``)."""
+    if request.param == "jit":
+        return jax.jit
+    return lambda fn, **kw: fn
