@@ -43,14 +43,17 @@ def so3_exp(phi: jax.Array) -> jax.Array:
 def so3_log(r: jax.Array) -> jax.Array:
     """[3, 3] rotation matrix -> [3] rotation vector (angles below π)."""
     cos = jnp.clip((jnp.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    theta = jnp.arccos(cos)
     vee = jnp.stack(
         [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
         -1,
     )
-    small = theta < 1e-4
+    # below θ ≈ 1e-4 (float64; 1.5e-3 in float32) use θ/(2 sin θ) ≈ 1/2 + θ²/12 with θ² ≈ 2(1 − cos θ); the arccos
+    # branch is fed a safe value there so that its (infinite) derivative at cos = 1
+    # never reaches the gradient as 0·∞ = NaN
+    small = cos > 1.0 - max(5e-9, 10.0 * float(jnp.finfo(cos.dtype).eps))
+    theta = jnp.arccos(jnp.where(small, 0.0, cos))
     s = jnp.where(small, 1.0, jnp.sin(theta))
-    scale = jnp.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * s))
+    scale = jnp.where(small, 0.5 + (1.0 - cos) / 6.0, theta / (2.0 * s))
     return scale[..., None] * vee
 
 

@@ -348,9 +348,10 @@ def optimize_trajectory(
     jax.block_until_ready(cjac(x0))
     compile_time = time.perf_counter() - t0
 
-    # The objective is scaled by 1/|o(λ0)| (the minimiser is unchanged): σ_min of the
-    # S2 block is ~1e-5 of the S1 block, and SLSQP's ftol is absolute.
-    scale = 1.0 / max(abs(initial_cost), 1e-12)
+    # SLSQP's ftol is absolute and σ_min of the S2 block is ~1e-5 of the S1 block, so the
+    # tolerance is made relative to the initial cost when that is below one.
+    ftol = tol * min(1.0, max(abs(initial_cost), 1e-300))
+    scale = 1.0
 
     best = {"cost": np.inf, "lam": None}
 
@@ -375,7 +376,7 @@ def optimize_trajectory(
     t1 = time.perf_counter()
     res = scipy.optimize.minimize(
         fun, lam0, jac=True, method="SLSQP", constraints=constraints,
-        options={"maxiter": maxiter, "ftol": tol},
+        options={"maxiter": maxiter, "ftol": ftol},
     )  # fmt: skip
     wall = time.perf_counter() - t1
     lam = np.asarray(res.x)

@@ -243,7 +243,7 @@ def synthesize_measurements(
     k_imu, k_gps = jax.random.split(key)
     n = xs_true.shape[0]
     std = jnp.asarray([noise.accel_std] * 3 + [noise.gyro_std] * 3, xs_true.dtype)
-    imu = us_true + std * jax.random.normal(k_imu, us_true.shape, xs_true.dtype)
+    imu = us_true + std[None, :] * jax.random.normal(k_imu, us_true.shape, xs_true.dtype)
     gps = jax.vmap(gps_measurement)(xs_true) + noise.gps_std * jax.random.normal(
         k_gps, (n, 3), xs_true.dtype
     )
