@@ -13,7 +13,7 @@ max_body_rate: 3.141592653589793   # rad/s                         [C] spec 6.1
 max_angular_acceleration: 5.0
 max_thrust_to_weight: 1.5
 min_thrust_to_weight: 0.1
-maxiter: 150            # SLSQP iterations per optimisation (spec: 200)
+maxiter: 80             # SLSQP iterations per optimisation (paper config: 200)
 tol: 1.0e-6
 random_feasible_fraction: 0.9   # random: scale with ~90 % feasible     [C] spec 4.2
 pl_feasible_fraction: 0.2       # PL-random: scale with 10-30 % feasible

@@ -1,6 +1,6 @@
 """Observability-aware trajectory optimisation for self-calibration (dissertation ch. 2).
 
-Reproduces Figs. 2.2-2.4 and Table 2.1 of the spec (``../shared/spec/ch2-observability.md``):
+Reproduces Figs. 2.2-2.4 and Table 2.1 of the dissertation:
 
 1. Fig. 2.2: random initial trajectories optimised for S1 = {p, p_ip} and S2 = {p, b_a};
    final RMSE of p_ip and b_a against cost.
@@ -74,7 +74,7 @@ class SelfCalConfig:
     max_angular_acceleration: float = 5.0
     max_thrust_to_weight: float = 1.5
     min_thrust_to_weight: float = 0.1
-    maxiter: int = 150
+    maxiter: int = 80
     tol: float = 1e-6
     random_feasible_fraction: float = 0.9
     pl_feasible_fraction: float = 0.2
@@ -106,8 +106,9 @@ def parse_config(raw: dict, schema=SelfCalConfig, prefix: str = ""):
     kwargs = {}
     for name, value in raw.items():
         f = fields[name]
-        if dataclasses.is_dataclass(f.default_factory if f.default_factory is not
-                                    dataclasses.MISSING else None):  # fmt: skip
+        if dataclasses.is_dataclass(
+            f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        ):
             if not isinstance(value, dict):
                 raise ValueError(f"config key `{prefix}{name}` must be a mapping; got {value!r}")
             kwargs[name] = parse_config(value, f.default_factory, prefix + name + ".")
@@ -121,7 +122,9 @@ def parse_config(raw: dict, schema=SelfCalConfig, prefix: str = ""):
             if int(getattr(cfg, key)) < 1:
                 raise ValueError(f"config key `{key}` must be >= 1; got {getattr(cfg, key)}")
         if cfg.num_trace_inits < 0:
-            raise ValueError(f"config key `num_trace_inits` must be >= 0; got {cfg.num_trace_inits}")
+            raise ValueError(
+                f"config key `num_trace_inits` must be >= 0; got {cfg.num_trace_inits}"
+            )
         if cfg.order < 0:
             raise ValueError(f"config key `order` must be >= 0; got {cfg.order}")
         if cfg.horizon <= 0:
@@ -131,13 +134,21 @@ def parse_config(raw: dict, schema=SelfCalConfig, prefix: str = ""):
 
 def make_problem(cfg: SelfCalConfig, space, states) -> sc.SelfCalProblem:
     limits = sc.PhysicalLimits(
-        cfg.max_thrust_to_weight, cfg.max_body_rate, cfg.max_angular_acceleration,
+        cfg.max_thrust_to_weight,
+        cfg.max_body_rate,
+        cfg.max_angular_acceleration,
         cfg.min_thrust_to_weight,
-    )  # fmt: skip
+    )
     return sc.SelfCalProblem(
-        space, quad.error_indices(states), cfg.horizon, cfg.order, cfg.grid_dt,
-        cfg.constraint_rate, limits, imu_dt=cfg.trace_imu_dt,
-    )  # fmt: skip
+        space,
+        quad.error_indices(states),
+        cfg.horizon,
+        cfg.order,
+        cfg.grid_dt,
+        cfg.constraint_rate,
+        limits,
+        imu_dt=cfg.trace_imu_dt,
+    )
 
 
 class Store:
@@ -173,8 +184,10 @@ def optimise(store, key, problem, lam0, objective, cfg, compiled, prog):
     if hit is None:
         res = sc.optimize_trajectory(problem, lam0, objective, cfg.maxiter, cfg.tol, compiled)
         hit = store.put(key, res)
-    prog.update(message=f"{key}: cost {float(hit['initial_cost']):.4g} -> "
-                        f"{float(hit['cost']):.4g} ({float(hit['wall_time']):.1f}s)")  # fmt: skip
+    prog.update(
+        message=f"{key}: cost {float(hit['initial_cost']):.4g} -> "
+        f"{float(hit['cost']):.4g} ({float(hit['wall_time']):.1f}s)"
+    )
     return hit
 
 
@@ -208,8 +221,10 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
     space = sc.selfcal_space(cfg.duration, cfg.pieces, cfg.degree, cfg.continuity)
     p1 = make_problem(cfg, space, ("p", "p_ip"))
     p2 = make_problem(cfg, space, ("p", "b_a"))
-    print(f"[selfcal] space: {space.num_pieces} pieces, {space.num_params} null-space weights, "
-          f"alpha={space.alpha}")  # fmt: skip
+    print(
+        f"[selfcal] space: {space.num_pieces} pieces, {space.num_params} null-space weights, "
+        f"alpha={space.alpha}"
+    )
 
     # -- initialisations --------------------------------------------------------------
     s_rand = sc.calibrate_scale(p1, k_scale, cfg.random_feasible_fraction)
@@ -230,11 +245,14 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
     fig22 = {"S1": [], "S2": []}
     for i, lam0 in enumerate(rand_inits):
         for tag, prob, comp in (("S1", p1, comp1), ("S2", p2, comp2)):
-            fig22[tag].append(optimise(store, f"rand{i}_{tag}", prob, lam0, "observability",
-                                       cfg, comp, prog))  # fmt: skip
+            fig22[tag].append(
+                optimise(store, f"rand{i}_{tag}", prob, lam0, "observability", cfg, comp, prog)
+            )
     # -- Fig. 2.3 ---------------------------------------------------------------------
-    pl_opt = [optimise(store, f"pl{i}_S1", p1, lam0, "observability", cfg, comp1, prog)
-              for i, lam0 in enumerate(pl_inits)]  # fmt: skip
+    pl_opt = [
+        optimise(store, f"pl{i}_S1", p1, lam0, "observability", cfg, comp1, prog)
+        for i, lam0 in enumerate(pl_inits)
+    ]
     # -- covariance-trace baseline (same solver; initialisations of the best of ours) --
     all_ours = [("pl", i, r) for i, r in enumerate(pl_opt)] + [
         ("rand", i, r) for i, r in enumerate(fig22["S1"])
@@ -249,8 +267,9 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
         comp_tr = sc.compile_problem(p1, "covariance_trace")
         for kind, i, _ in all_ours[: cfg.num_trace_inits]:
             lam0 = (pl_inits if kind == "pl" else rand_inits)[i]
-            tr = optimise(store, f"{kind}{i}_trace", p1, lam0, "covariance_trace", cfg,
-                          comp_tr, prog)  # fmt: skip
+            tr = optimise(
+                store, f"{kind}{i}_trace", p1, lam0, "covariance_trace", cfg, comp_tr, prog
+            )
             trace_runs.append((kind, i, tr))
 
     # -- evaluation helpers -----------------------------------------------------------
@@ -261,8 +280,9 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
         return sc.evaluate_trajectory(p1, lam, next(eval_key), runs, evaluator)
 
     heur = {"figure-eight": sc.figure_eight(space), "star": sc.star(space)}
-    ev_prog = Progress("evaluate", 2 * cfg.num_random_inits * 2 + 2 * cfg.num_pl_inits + 8,
-                       enabled=cfg.progress)  # fmt: skip
+    ev_prog = Progress(
+        "evaluate", 2 * cfg.num_random_inits * 2 + 2 * cfg.num_pl_inits + 8, enabled=cfg.progress
+    )
 
     def point(lam, runs):
         ev = ekf(lam, runs)
@@ -316,14 +336,16 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
     ours_by_key = {f"{k}{i}": r for k, i, r in all_ours}
     for kind, i, tr in trace_runs:
         o = ours_by_key[f"{kind}{i}"]
-        timing.append({
-            "init": f"{kind}{i}",
-            "ours_wall_s": float(o["wall_time"]),
-            "trace_wall_s": float(tr["wall_time"]),
-            "ratio": float(tr["wall_time"]) / float(o["wall_time"]),
-            "ours_iterations": int(o["iterations"]),
-            "trace_iterations": int(tr["iterations"]),
-        })  # fmt: skip
+        timing.append(
+            {
+                "init": f"{kind}{i}",
+                "ours_wall_s": float(o["wall_time"]),
+                "trace_wall_s": float(tr["wall_time"]),
+                "ratio": float(tr["wall_time"]) / float(o["wall_time"]),
+                "ours_iterations": int(o["iterations"]),
+                "trace_iterations": int(tr["iterations"]),
+            }
+        )
 
     # -- waypoint task ----------------------------------------------------------------
     waypoint, waypoint_plot = None, None
@@ -332,6 +354,7 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
         waypoint_plot = waypoint.pop("_plot", None)
 
     results = {
+        "checks": acceptance_checks(fig24, waypoint, p1.calibration),
         "config": dataclasses.asdict(cfg),
         "choices": CHOICES,
         "sampling_scale": {"random": s_rand, "pl_random": s_pl},
@@ -356,10 +379,35 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
     return results
 
 
+def acceptance_checks(fig24: dict, waypoint: dict | None, calibration) -> dict:
+    """The chapter's headline claims, evaluated on this run's numbers."""
+    ours = fig24["ours"]
+    heur = [k for k in ("figure-eight", "star", "random", "PL-random") if k in fig24]
+    b_a0 = float(np.sqrt(np.mean(np.square(calibration.b_a))))  # initial estimate is 0
+    checks = {
+        "ours_lowest_final_p_ip_vs_heuristics": all(
+            ours["p_ip"]["final_mean"] < fig24[k]["p_ip"]["final_mean"] for k in heur
+        ),
+        "ours_final_b_a_over_initial": ours["b_a"]["final_mean"] / b_a0,
+        "ours_final_b_a_below_10pct": ours["b_a"]["final_mean"] < 0.1 * b_a0,
+    }
+    if waypoint and "ours" in waypoint:
+        checks["waypoint_p_ip_ratio_at_least_2"] = waypoint["ratio_integrated_p_ip"] >= 2.0
+        checks["waypoint_p_improved"] = (
+            waypoint["ratio_integrated_p"] > 1.0 and waypoint["welch_p_p"] < 0.01
+        )
+    return checks
+
+
 def run_waypoint(cfg: SelfCalConfig, key, eval_key):
     wc = cfg.waypoint
-    space = sc.waypoint_space(np.asarray(wc.points, float), np.asarray(wc.times, float),
-                              wc.pieces_per_segment, cfg.degree, cfg.continuity)  # fmt: skip
+    space = sc.waypoint_space(
+        np.asarray(wc.points, float),
+        np.asarray(wc.times, float),
+        wc.pieces_per_segment,
+        cfg.degree,
+        cfg.continuity,
+    )
     prob = make_problem(cfg, space, ("p", "p_ip"))
     lam_ms = minimum_snap(space)
     comp = sc.compile_problem(prob, "observability")
@@ -374,8 +422,11 @@ def run_waypoint(cfg: SelfCalConfig, key, eval_key):
             best = res
     evaluator = sc.make_ekf_evaluator(prob)
     ev_ms = sc.evaluate_trajectory(prob, lam_ms, eval_key, wc.runs, evaluator)
-    out = {"min-snap": summarize(ev_ms), "min_snap_cost": float(comp.value_and_grad(lam_ms)[0]),
-           "min_snap_feasible": bool(sc.is_feasible(prob, lam_ms))}  # fmt: skip
+    out = {
+        "min-snap": summarize(ev_ms),
+        "min_snap_cost": float(comp.value_and_grad(lam_ms)[0]),
+        "min_snap_feasible": bool(sc.is_feasible(prob, lam_ms)),
+    }
     if best is None:
         out["error"] = "no feasible optimised waypoint trajectory"
         return out
@@ -387,9 +438,17 @@ def run_waypoint(cfg: SelfCalConfig, key, eval_key):
     for name in ("p", "p_ip"):
         a, b = ev_ms.integrated[name], ev_ours.integrated[name]
         out[f"ratio_integrated_{name}"] = float(a.mean() / b.mean())
-        out[f"welch_p_{name}"] = float(ttest_ind(a, b, equal_var=False, alternative="greater").pvalue)
-    out["_plot"] = {"lam_ms": lam_ms, "lam_ours": best.lam, "space": space, "prob": prob,
-                    "ev_ms": ev_ms, "ev_ours": ev_ours}  # fmt: skip
+        out[f"welch_p_{name}"] = float(
+            ttest_ind(a, b, equal_var=False, alternative="greater").pvalue
+        )
+    out["_plot"] = {
+        "lam_ms": lam_ms,
+        "lam_ours": best.lam,
+        "space": space,
+        "prob": prob,
+        "ev_ms": ev_ms,
+        "ev_ours": ev_ours,
+    }
     return out
 
 
@@ -419,40 +478,67 @@ CHOICES = {
 
 
 def report(r: dict) -> str:
+    def pm(d, stat, fmt):
+        return f"{d[stat + '_mean']:{fmt}}±{d[stat + '_std']:{fmt}}"
+
     rows = []
     for name, s in r["fig24"].items():
-        rows.append({
-            "trajectory": name,
-            "cost_S1": s["cost_S1"],
-            "final p_ip [m]": f"{s['p_ip']['final_mean']:.4f}±{s['p_ip']['final_std']:.4f}",
-            "int p_ip [m s]": f"{s['p_ip']['integrated_mean']:.3f}±{s['p_ip']['integrated_std']:.3f}",
-            "final b_a [m/s2]": f"{s['b_a']['final_mean']:.4f}±{s['b_a']['final_std']:.4f}",
-            "int b_a": f"{s['b_a']['integrated_mean']:.3f}±{s['b_a']['integrated_std']:.3f}",
-        })  # fmt: skip
-    cols = ["trajectory", "cost_S1", "final p_ip [m]", "int p_ip [m s]", "final b_a [m/s2]",
-            "int b_a"]  # fmt: skip
-    out = ["Fig. 2.4: representative trajectories (%d EKF runs each)" % r["config"]["mc_runs"],
-           format_table(rows, cols)]  # fmt: skip
+        rows.append(
+            {
+                "trajectory": name,
+                "cost_S1": s["cost_S1"],
+                "final p_ip [m]": pm(s["p_ip"], "final", ".4f"),
+                "int p_ip [m s]": pm(s["p_ip"], "integrated", ".3f"),
+                "final b_a [m/s2]": pm(s["b_a"], "final", ".4f"),
+                "int b_a": pm(s["b_a"], "integrated", ".3f"),
+            }
+        )
+    cols = [
+        "trajectory",
+        "cost_S1",
+        "final p_ip [m]",
+        "int p_ip [m s]",
+        "final b_a [m/s2]",
+        "int b_a",
+    ]
+    out = [
+        f"Fig. 2.4: representative trajectories ({r['config']['mc_runs']} EKF runs each)",
+        format_table(rows, cols),
+    ]
     ours = r["fig24"]["ours"]["p_ip"]["final_mean"]
     base = min(v["p_ip"]["final_mean"] for k, v in r["fig24"].items() if k != "ours")
     out.append(f"best baseline / ours, final p_ip RMSE: {base / ours:.2f}x")
-    out.append(f"mean NEES of ours after 5 s: {r['nees_mean_after_5s']:.2f} "
-               f"(error-state dim {r['error_state_dim']})")  # fmt: skip
+    out.append(
+        f"mean NEES of ours after 5 s: {r['nees_mean_after_5s']:.2f} "
+        f"(error-state dim {r['error_state_dim']})"
+    )
     for t in r["optimisation_timing"]:
-        out.append(f"optimisation wall-clock, init {t['init']}: ours {t['ours_wall_s']:.1f}s "
-                   f"({t['ours_iterations']} it), covariance trace {t['trace_wall_s']:.1f}s "
-                   f"({t['trace_iterations']} it), ratio {t['ratio']:.1f}x")  # fmt: skip
+        out.append(
+            f"optimisation wall-clock, init {t['init']}: ours {t['ours_wall_s']:.1f}s "
+            f"({t['ours_iterations']} it), covariance trace {t['trace_wall_s']:.1f}s "
+            f"({t['trace_iterations']} it), ratio {t['ratio']:.1f}x"
+        )
     w = r.get("waypoint")
     if w and "ours" in w:
-        rows = [{"quantity": f"{n} integrated RMSE",
-                 "min-snap": f"{w['min-snap'][n]['integrated_mean']:.3f}±{w['min-snap'][n]['integrated_std']:.3f}",
-                 "ours": f"{w['ours'][n]['integrated_mean']:.3f}±{w['ours'][n]['integrated_std']:.3f}",
-                 "ratio": w[f"ratio_integrated_{n}"], "Welch p": w[f"welch_p_{n}"]}
-                for n in ("p", "p_ip")]  # fmt: skip
-        out += ["", "Table 2.1: waypoint task",
-                format_table(rows, ["quantity", "min-snap", "ours", "ratio", "Welch p"])]
+        rows = [
+            {
+                "quantity": f"{n} integrated RMSE",
+                "min-snap": pm(w["min-snap"][n], "integrated", ".3f"),
+                "ours": pm(w["ours"][n], "integrated", ".3f"),
+                "ratio": w[f"ratio_integrated_{n}"],
+                "Welch p": w[f"welch_p_{n}"],
+            }
+            for n in ("p", "p_ip")
+        ]
+        out += [
+            "",
+            "Table 2.1: waypoint task",
+            format_table(rows, ["quantity", "min-snap", "ours", "ratio", "Welch p"]),
+        ]
     elif w:
         out.append(f"waypoint task: {w.get('error')}")
+    if "checks" in r:
+        out += ["", "checks:"] + [f"  {k}: {v}" for k, v in r["checks"].items()]
     return "\n".join(out)
 
 
@@ -461,7 +547,9 @@ def plot_all(outdir, prob, reps, evals, fig22, fig23, fig24, waypoint):
 
     # RMSE over time (Fig. 2.1 style)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for ax, (name, unit) in zip(axes, [("b_omega", "rad/s"), ("b_a", "m/s²"), ("p_ip", "m")]):
+    for ax, (name, unit) in zip(
+        axes, [("b_omega", "rad/s"), ("b_a", "m/s²"), ("p_ip", "m")], strict=True
+    ):
         for traj in ("figure-eight", "star", "ours"):
             time_series_band(ax, evals[traj].times, evals[traj].rmse[name], label=traj)
         ax.set_title(f"RMSE {name}")
@@ -485,17 +573,27 @@ def plot_all(outdir, prob, reps, evals, fig22, fig23, fig24, waypoint):
     # Fig. 2.4 bars
     names = list(fig24)
     fig, axes = plt.subplots(1, 4, figsize=(16, 4))
-    for ax, (state, stat) in zip(axes, [("p_ip", "integrated"), ("p_ip", "final"),
-                                        ("b_a", "integrated"), ("b_a", "final")]):  # fmt: skip
-        bar_comparison(ax, names, [fig24[n][state][f"{stat}_mean"] for n in names],
-                       [fig24[n][state][f"{stat}_std"] for n in names],
-                       title=f"{stat} RMSE {state}")  # fmt: skip
+    for ax, (state, stat) in zip(
+        axes,
+        [("p_ip", "integrated"), ("p_ip", "final"), ("b_a", "integrated"), ("b_a", "final")],
+        strict=True,
+    ):
+        bar_comparison(
+            ax,
+            names,
+            [fig24[n][state][f"{stat}_mean"] for n in names],
+            [fig24[n][state][f"{stat}_std"] for n in names],
+            title=f"{stat} RMSE {state}",
+        )
     save_figure(fig, os.path.join(outdir, "comparison_bars.png"))
 
     # Fig. 2.2 / 2.3 scatter
-    for fname, pts, cost in (("fig22_scatter.png", fig22, None), ("fig23_scatter.png", fig23, "S1")):
+    for fname, pts, cost in (
+        ("fig22_scatter.png", fig22, None),
+        ("fig23_scatter.png", fig23, "S1"),
+    ):
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-        for ax, state in zip(axes, ("b_a", "p_ip")):
+        for ax, state in zip(axes, ("b_a", "p_ip"), strict=True):
             for label, ps in pts.items():
                 c = "cost_S2" if (cost is None and label.endswith("S2")) else "cost_S1"
                 ax.scatter([p[c] for p in ps], [p[f"final_{state}"] for p in ps], label=label)

@@ -24,9 +24,7 @@ def check_shape(name: str, x, expected: Sequence[int | None]) -> None:
 def check_rank(name: str, x, rank: int) -> None:
     """Raises ``ValueError`` unless ``x`` has ``rank`` dimensions."""
     if np.ndim(x) != rank:
-        raise ValueError(
-            f"`{name}` must be a rank-{rank} array; got shape {tuple(np.shape(x))}."
-        )
+        raise ValueError(f"`{name}` must be a rank-{rank} array; got shape {tuple(np.shape(x))}.")
 
 
 def check_index_set(name: str, indices, size: int) -> np.ndarray:

@@ -47,9 +47,9 @@ def so3_log(r: jax.Array) -> jax.Array:
         [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
         -1,
     )
-    # below θ ≈ 1e-4 (float64; 1.5e-3 in float32) use θ/(2 sin θ) ≈ 1/2 + θ²/12 with θ² ≈ 2(1 − cos θ); the arccos
-    # branch is fed a safe value there so that its (infinite) derivative at cos = 1
-    # never reaches the gradient as 0·∞ = NaN
+    # below θ ≈ 1e-4 (float64; 1.5e-3 in float32) use θ/(2 sin θ) ≈ 1/2 + θ²/12 with
+    # θ² ≈ 2(1 − cos θ); the arccos branch is fed a safe value there so that its
+    # (infinite) derivative at cos = 1 never reaches the gradient as 0·∞ = NaN
     small = cos > 1.0 - max(5e-9, 10.0 * float(jnp.finfo(cos.dtype).eps))
     theta = jnp.arccos(jnp.where(small, 0.0, cos))
     s = jnp.where(small, 1.0, jnp.sin(theta))
@@ -110,20 +110,44 @@ def quat_from_rotation_matrix(r: jax.Array) -> jax.Array:
 
     s0 = guarded(1.0 + tr) * 2.0
     q0 = jnp.stack(
-        [0.25 * s0, (r[..., 2, 1] - r[..., 1, 2]) / s0, (r[..., 0, 2] - r[..., 2, 0]) / s0,
-         (r[..., 1, 0] - r[..., 0, 1]) / s0], -1)  # fmt: skip
+        [
+            0.25 * s0,
+            (r[..., 2, 1] - r[..., 1, 2]) / s0,
+            (r[..., 0, 2] - r[..., 2, 0]) / s0,
+            (r[..., 1, 0] - r[..., 0, 1]) / s0,
+        ],
+        -1,
+    )
     s1 = guarded(1.0 + m00 - m11 - m22) * 2.0
     q1 = jnp.stack(
-        [(r[..., 2, 1] - r[..., 1, 2]) / s1, 0.25 * s1, (r[..., 0, 1] + r[..., 1, 0]) / s1,
-         (r[..., 0, 2] + r[..., 2, 0]) / s1], -1)  # fmt: skip
+        [
+            (r[..., 2, 1] - r[..., 1, 2]) / s1,
+            0.25 * s1,
+            (r[..., 0, 1] + r[..., 1, 0]) / s1,
+            (r[..., 0, 2] + r[..., 2, 0]) / s1,
+        ],
+        -1,
+    )
     s2 = guarded(1.0 + m11 - m00 - m22) * 2.0
     q2 = jnp.stack(
-        [(r[..., 0, 2] - r[..., 2, 0]) / s2, (r[..., 0, 1] + r[..., 1, 0]) / s2, 0.25 * s2,
-         (r[..., 1, 2] + r[..., 2, 1]) / s2], -1)  # fmt: skip
+        [
+            (r[..., 0, 2] - r[..., 2, 0]) / s2,
+            (r[..., 0, 1] + r[..., 1, 0]) / s2,
+            0.25 * s2,
+            (r[..., 1, 2] + r[..., 2, 1]) / s2,
+        ],
+        -1,
+    )
     s3 = guarded(1.0 + m22 - m00 - m11) * 2.0
     q3 = jnp.stack(
-        [(r[..., 1, 0] - r[..., 0, 1]) / s3, (r[..., 0, 2] + r[..., 2, 0]) / s3,
-         (r[..., 1, 2] + r[..., 2, 1]) / s3, 0.25 * s3], -1)  # fmt: skip
+        [
+            (r[..., 1, 0] - r[..., 0, 1]) / s3,
+            (r[..., 0, 2] + r[..., 2, 0]) / s3,
+            (r[..., 1, 2] + r[..., 2, 1]) / s3,
+            0.25 * s3,
+        ],
+        -1,
+    )
     q = jnp.stack([q0, q1, q2, q3], -2)
     q = jnp.take_along_axis(q, k[..., None, None], axis=-2)[..., 0, :]
     q = jnp.where(q[..., :1] < 0, -q, q)

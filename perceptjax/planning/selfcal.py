@@ -120,9 +120,12 @@ def waypoint_space(
             f"{waypoints.shape}."
         )
     knots = np.concatenate(
-        [np.linspace(times[i], times[i + 1], pieces_per_segment + 1)[:-1]
-         for i in range(times.size - 1)] + [times[-1:]]
-    )  # fmt: skip
+        [
+            np.linspace(times[i], times[i + 1], pieces_per_segment + 1)[:-1]
+            for i in range(times.size - 1)
+        ]
+        + [times[-1:]]
+    )
     start = np.zeros((4, 3))
     start[:3, 0] = waypoints[0]
     end = np.zeros((4, 3))
@@ -152,9 +155,16 @@ def nominal_states_inputs(flat, calibration: Calibration):
     q = jax.vmap(quat_from_rotation_matrix)(flat.rotation)
     t = flat.position.shape[0]
     xs = jnp.concatenate(
-        [flat.position, flat.velocity, q, jnp.broadcast_to(b_w, (t, 3)),
-         jnp.broadcast_to(b_a, (t, 3)), jnp.broadcast_to(p_ip, (t, 3))], axis=1
-    )  # fmt: skip
+        [
+            flat.position,
+            flat.velocity,
+            q,
+            jnp.broadcast_to(b_w, (t, 3)),
+            jnp.broadcast_to(b_a, (t, 3)),
+            jnp.broadcast_to(p_ip, (t, 3)),
+        ],
+        axis=1,
+    )
     us = jax.vmap(lambda s: imu_readings(s, b_a, b_w))(flat)
     return xs, us
 
@@ -165,9 +175,17 @@ def observability_gramian(problem: SelfCalProblem, lam: jax.Array, indices=None)
     t = problem.grid(problem.grid_dt)
     xs, us = nominal_states_inputs(flat_states(problem.space, lam, t), problem.calibration)
     return taylor_observability_gramian(
-        quad.dynamics, quad.gps_measurement, xs, us, problem.grid_dt, problem.horizon,
-        problem.order, retract=quad.retract, error_dim=quad.ERROR_DIM, indices=indices,
-    )  # fmt: skip
+        quad.dynamics,
+        quad.gps_measurement,
+        xs,
+        us,
+        problem.grid_dt,
+        problem.horizon,
+        problem.order,
+        retract=quad.retract,
+        error_dim=quad.ERROR_DIM,
+        indices=indices,
+    )
 
 
 def observability_objective(problem: SelfCalProblem, lam: jax.Array) -> jax.Array:
@@ -200,8 +218,9 @@ def constraint_values(problem: SelfCalProblem, lam: jax.Array) -> jax.Array:
 def _piece_groups(problem: SelfCalProblem) -> np.ndarray:
     """[G, K] indices of the constraint-grid samples of each piece (padded by repetition)."""
     t = problem.grid(1.0 / problem.constraint_rate)
-    piece = np.clip(np.searchsorted(problem.space.knots, t, side="right") - 1, 0,
-                    problem.space.num_pieces - 1)  # fmt: skip
+    piece = np.clip(
+        np.searchsorted(problem.space.knots, t, side="right") - 1, 0, problem.space.num_pieces - 1
+    )
     groups = [np.flatnonzero(piece == i) for i in range(problem.space.num_pieces)]
     k = max(len(g) for g in groups)
     return np.stack([np.resize(g, k) for g in groups])
@@ -324,6 +343,8 @@ def optimize_trajectory(
     maxiter: int = 200,
     tol: float = 1e-6,
     compiled: CompiledProblem | None = None,
+    margin: float = 0.01,
+    feasibility_tol: float = 0.0,
 ) -> OptimizationResult:
     """Constrained optimisation with SLSQP and exact JAX gradients (spec §2.9, §6 item 13).
 
@@ -331,14 +352,16 @@ def optimize_trajectory(
       problem: the :class:`SelfCalProblem`.
       lam0: [M] initial weights.
       objective: ``"observability"`` (ours) or ``"covariance_trace"`` (baseline).
-      maxiter, tol: SLSQP limits.
+      maxiter, tol: SLSQP limits (``tol`` applies to the objective divided by |o(λ0)|).
       compiled: reuse a :func:`compile_problem` result across restarts.
+      margin: the solver's constraints are ``g(λ) ≤ −margin`` (normalised units, i.e. a
+        fraction of each limit).
+      feasibility_tol: an iterate with ``max g(λ) ≤ feasibility_tol`` counts as feasible;
+        if the last iterate is not, the best feasible one visited is returned.
     """
     lam0 = np.asarray(lam0, dtype=np.float64)
     if lam0.shape != (problem.space.num_params,):
-        raise ValueError(
-            f"`lam0` must have shape ({problem.space.num_params},); got {lam0.shape}."
-        )
+        raise ValueError(f"`lam0` must have shape ({problem.space.num_params},); got {lam0.shape}.")
     t0 = time.perf_counter()
     if compiled is None:
         compiled = compile_problem(problem, objective)
@@ -348,11 +371,9 @@ def optimize_trajectory(
     jax.block_until_ready(cjac(x0))
     compile_time = time.perf_counter() - t0
 
-    # SLSQP's ftol is absolute and σ_min of the S2 block is ~1e-5 of the S1 block, so the
-    # tolerance is made relative to the initial cost when that is below one.
-    ftol = tol * min(1.0, max(abs(initial_cost), 1e-300))
-    scale = 1.0
-
+    # The objective is divided by |o(λ0)| (the minimiser is unchanged): SLSQP's ftol is
+    # absolute and σ_min of the S2 block is ~1e-5 of the S1 block.
+    scale = 1.0 / max(abs(initial_cost), 1e-300)
     best = {"cost": np.inf, "lam": None}
 
     def fun(lam):
@@ -362,26 +383,32 @@ def optimize_trajectory(
             raise FloatingPointError("objective is not finite during optimisation")
         # track the best feasible iterate: SLSQP may stop at its iteration limit outside
         # the feasible set, and an infeasible trajectory is of no use to the vehicle
-        if v < best["cost"] and float(np.max(cons(jnp.asarray(lam)))) <= 0.0:
+        if v < best["cost"] and float(np.max(cons(jnp.asarray(lam)))) <= feasibility_tol:
             best.update(cost=v, lam=np.array(lam))
         return scale * v, scale * np.asarray(g, dtype=np.float64)
 
+    # the solver sees limits tightened by `margin` so that an iterate slightly outside its
+    # feasible set at the iteration limit still satisfies the true limits
     constraints = [
         {
             "type": "ineq",
-            "fun": lambda lam: -np.asarray(cons(jnp.asarray(lam)), dtype=np.float64),
+            "fun": lambda lam: -margin - np.asarray(cons(jnp.asarray(lam)), dtype=np.float64),
             "jac": lambda lam: -np.asarray(cjac(jnp.asarray(lam)), dtype=np.float64),
         }
     ]
     t1 = time.perf_counter()
     res = scipy.optimize.minimize(
-        fun, lam0, jac=True, method="SLSQP", constraints=constraints,
-        options={"maxiter": maxiter, "ftol": ftol},
-    )  # fmt: skip
+        fun,
+        lam0,
+        jac=True,
+        method="SLSQP",
+        constraints=constraints,
+        options={"maxiter": maxiter, "ftol": tol},
+    )
     wall = time.perf_counter() - t1
     lam = np.asarray(res.x)
     final_violation = float(np.max(cons(jnp.asarray(lam))))
-    if final_violation > 0.0 and best["lam"] is not None:
+    if final_violation > feasibility_tol and best["lam"] is not None:
         lam = best["lam"]
     return OptimizationResult(
         lam=lam,
@@ -424,9 +451,14 @@ def figure_eight(space: PolynomialSpace, altitude: float = 0.0) -> np.ndarray:
     t = _sample_times(space)
     s = _rest_to_rest_phase(t, space.knots[0], space.knots[-1])
     tgt = np.stack(
-        [20 * np.sin(2 * np.pi * s), 10 * np.sin(4 * np.pi * s), np.full_like(t, altitude),
-         _yaw_law(s * space.duration)], axis=1
-    )  # fmt: skip
+        [
+            20 * np.sin(2 * np.pi * s),
+            10 * np.sin(4 * np.pi * s),
+            np.full_like(t, altitude),
+            _yaw_law(s * space.duration),
+        ],
+        axis=1,
+    )
     return fit_to_samples(space, t, tgt)
 
 
@@ -441,12 +473,12 @@ def star(space: PolynomialSpace, radius: float = 20.0) -> np.ndarray:
     t = _sample_times(space)
     edge_t = np.linspace(space.knots[0], space.knots[-1], 6)
     seg = np.clip(np.searchsorted(edge_t, t, side="right") - 1, 0, 4)
-    frac = np.array([_rest_to_rest_phase(ti, edge_t[k], edge_t[k + 1]) for ti, k in zip(t, seg)])
+    frac = np.array(
+        [_rest_to_rest_phase(ti, edge_t[k], edge_t[k + 1]) for ti, k in zip(t, seg, strict=True)]
+    )
     xy = pts[seg] * (1 - frac[:, None]) + pts[seg + 1] * frac[:, None]
     s = _rest_to_rest_phase(t, space.knots[0], space.knots[-1])
-    tgt = np.concatenate(
-        [xy, np.zeros((t.size, 1)), _yaw_law(s * space.duration)[:, None]], axis=1
-    )
+    tgt = np.concatenate([xy, np.zeros((t.size, 1)), _yaw_law(s * space.duration)[:, None]], axis=1)
     return fit_to_samples(space, t, tgt)
 
 

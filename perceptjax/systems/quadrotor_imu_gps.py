@@ -127,9 +127,13 @@ def retract(x: jax.Array, dx: jax.Array) -> jax.Array:
     s = unpack(x)
     q = quat_normalize(quat_multiply(s.q, quat_exp(dx[THETA])))
     return pack(
-        s.p + dx[P], s.v + dx[V], q, s.b_omega + dx[B_OMEGA], s.b_a + dx[B_ACC],
+        s.p + dx[P],
+        s.v + dx[V],
+        q,
+        s.b_omega + dx[B_OMEGA],
+        s.b_a + dx[B_ACC],
         s.p_ip + dx[P_IP],
-    )  # fmt: skip
+    )
 
 
 def error_between(x: jax.Array, x_hat: jax.Array) -> jax.Array:
@@ -137,9 +141,15 @@ def error_between(x: jax.Array, x_hat: jax.Array) -> jax.Array:
     s, e = unpack(x), unpack(x_hat)
     r, r_hat = quat_to_rotation_matrix(s.q), quat_to_rotation_matrix(e.q)
     return jnp.concatenate(
-        [s.p - e.p, s.v - e.v, so3_log(r_hat.T @ r), s.b_omega - e.b_omega, s.b_a - e.b_a,
-         s.p_ip - e.p_ip]
-    )  # fmt: skip
+        [
+            s.p - e.p,
+            s.v - e.v,
+            so3_log(r_hat.T @ r),
+            s.b_omega - e.b_omega,
+            s.b_a - e.b_a,
+            s.p_ip - e.p_ip,
+        ]
+    )
 
 
 def normalize_state(x: jax.Array) -> jax.Array:

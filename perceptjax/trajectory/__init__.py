@@ -9,8 +9,8 @@ from perceptjax.trajectory.flatness import (
 from perceptjax.trajectory.polynomial import (
     PolynomialSpace,
     coefficients,
-    constraint_residual,
     constrained_space,
+    constraint_residual,
     evaluate,
     fit_to_samples,
     minimum_snap,

@@ -150,8 +150,9 @@ def constrained_space(
     q = knots.size - 1
     for idx, val in waypoints.items():
         if not (isinstance(idx, int | np.integer) and 0 < idx < q):
-            raise ValueError(f"`waypoints` keys must be interior knot indices in [1, {q - 1}]; "
-                             f"got {idx!r}.")  # fmt: skip
+            raise ValueError(
+                f"`waypoints` keys must be interior knot indices in [1, {q - 1}]; got {idx!r}."
+            )
         if np.shape(val) != (k,):
             raise ValueError(f"`waypoints[{idx}]` must have shape ({k},); got {np.shape(val)}.")
 
@@ -220,9 +221,10 @@ def coefficients(space: PolynomialSpace, lam: jax.Array) -> jax.Array:
     out, c = [], 0
     for ell, b in enumerate(space.bases):
         m = b.shape[1]
-        p = jnp.asarray(space.particular[ell], lam.dtype) + jnp.asarray(b, lam.dtype) @ lam[
-            c : c + m
-        ]
+        p = (
+            jnp.asarray(space.particular[ell], lam.dtype)
+            + jnp.asarray(b, lam.dtype) @ lam[c : c + m]
+        )
         out.append(p)
         c += m
     return jnp.stack(out).reshape(space.num_outputs, space.num_pieces, space.degree + 1)

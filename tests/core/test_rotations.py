@@ -31,5 +31,6 @@ def test_quaternion_matches_rotation_matrix(rng):
     a, b = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3))
     np.testing.assert_allclose(
         quat_to_rotation_matrix(quat_multiply(quat_exp(a), quat_exp(b))),
-        so3_exp(a) @ so3_exp(b), atol=1e-12,
-    )  # fmt: skip
+        so3_exp(a) @ so3_exp(b),
+        atol=1e-12,
+    )

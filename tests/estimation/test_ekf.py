@@ -68,8 +68,11 @@ def test_iterated_update_is_exact_on_linear_measurements(linear_data):
 def test_all_false_mask_leaves_the_belief_unchanged(linear_data):
     _, zs, _ = linear_data
     b = GaussianBelief(jnp.asarray([0.3, -0.1, 2.0]), jnp.diag(jnp.asarray([1.0, 2.0, 3.0])))
-    out = jax.jit(lambda b, z: ekf_update(b, lambda x: jnp.asarray(C) @ x, jnp.asarray(R), z,
-                                          jnp.zeros(2, bool)))(b, zs[0])  # fmt: skip
+    out = jax.jit(
+        lambda b, z: ekf_update(
+            b, lambda x: jnp.asarray(C) @ x, jnp.asarray(R), z, jnp.zeros(2, bool)
+        )
+    )(b, zs[0])
     np.testing.assert_allclose(out.mean, b.mean, atol=1e-14)
     np.testing.assert_allclose(out.cov, b.cov, atol=1e-14)
 

@@ -41,8 +41,9 @@ def test_checkpoint_round_trip_and_latest(tmp_path):
 
 
 def test_table_plot_and_progress(tmp_path, capsys):
-    table = format_table([{"name": "ours", "x": 0.123456}, {"name": "fig8", "x": 1.0}],
-                         ["name", "x"])  # fmt: skip
+    table = format_table(
+        [{"name": "ours", "x": 0.123456}, {"name": "fig8", "x": 1.0}], ["name", "x"]
+    )
     assert "ours" in table and "0.1235" in table
     fig, ax = plt.subplots()
     time_series_band(ax, np.arange(5), np.random.default_rng(0).normal(size=(3, 5)), label="r")

@@ -98,8 +98,9 @@ def quad_trajectory(rot_fn, n=201, dt=0.05):
 
 @jax.jit
 def _quad_gramian(xs, us):
-    return taylor_observability_gramian(quad.dynamics, quad.gps_measurement, xs, us, 0.05, 0.1,
-                                        3, quad.retract, quad.ERROR_DIM)  # fmt: skip
+    return taylor_observability_gramian(
+        quad.dynamics, quad.gps_measurement, xs, us, 0.05, 0.1, 3, quad.retract, quad.ERROR_DIM
+    )
 
 
 def measures(xs, us, dt):
@@ -115,13 +116,16 @@ def test_hover_and_yaw_unobservable_tilt_observable():
     hover = quad_trajectory(lambda t: (np.eye(3), jnp.zeros(3)))
     s1, s2 = measures(*hover)
     assert s1 < 1e-9 and s2 < 1e-9
-    yaw = quad_trajectory(lambda t: (np.asarray(so3_exp(jnp.asarray([0, 0, 0.5 * t]))),
-                                     jnp.asarray([0.0, 0.0, 0.5])))  # fmt: skip
+    yaw = quad_trajectory(
+        lambda t: (np.asarray(so3_exp(jnp.asarray([0, 0, 0.5 * t]))), jnp.asarray([0.0, 0.0, 0.5]))
+    )
     assert measures(*yaw)[0] < 1e-9
 
     def tilt_yaw(t):
         w = jnp.asarray([0.4 * np.cos(t), 0.4 * np.sin(0.7 * t), 0.5])
-        return np.asarray(so3_exp(jnp.asarray([0.3 * np.sin(t), 0.3 * np.cos(0.7 * t), 0.5 * t]))), w
+        return np.asarray(
+            so3_exp(jnp.asarray([0.3 * np.sin(t), 0.3 * np.cos(0.7 * t), 0.5 * t]))
+        ), w
 
     s1, s2 = measures(*quad_trajectory(tilt_yaw))
     assert s1 > 1e-6 and s2 > 1e-9

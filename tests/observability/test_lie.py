@@ -20,9 +20,7 @@ C = np.array([[1.0, 0.0, 0.0]])
 
 
 def lti(a, b, c):
-    return (lambda x, u: jnp.asarray(a) @ x + jnp.asarray(b) @ u), (
-        lambda x, u: jnp.asarray(c) @ x
-    )
+    return (lambda x, u: jnp.asarray(a) @ x + jnp.asarray(b) @ u), (lambda x, u: jnp.asarray(c) @ x)
 
 
 class TestLTI:
@@ -62,10 +60,13 @@ class TestLTI:
 def random_quad_state(rng):
     q = quat_normalize(jnp.asarray(rng.normal(size=4)))
     return quad.pack(
-        jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=3)), q,
-        jnp.asarray(0.1 * rng.normal(size=3)), jnp.asarray(0.1 * rng.normal(size=3)),
+        jnp.asarray(rng.normal(size=3)),
+        jnp.asarray(rng.normal(size=3)),
+        q,
+        jnp.asarray(0.1 * rng.normal(size=3)),
+        jnp.asarray(0.1 * rng.normal(size=3)),
         jnp.asarray(0.3 * rng.normal(size=3)),
-    )  # fmt: skip
+    )
 
 
 def closed_form_lie(x, u):
@@ -74,12 +75,14 @@ def closed_form_lie(x, u):
     a = u[:3] - s.b_a
     w = skew(u[3:] - s.b_omega)
     g = jnp.asarray([0.0, 0.0, 9.81])
-    return jnp.stack([
-        s.p + r @ s.p_ip,
-        s.v + r @ w @ s.p_ip,
-        r @ a - g + r @ w @ w @ s.p_ip,
-        r @ w @ a + r @ w @ w @ w @ s.p_ip,
-    ])  # fmt: skip
+    return jnp.stack(
+        [
+            s.p + r @ s.p_ip,
+            s.v + r @ w @ s.p_ip,
+            r @ a - g + r @ w @ w @ s.p_ip,
+            r @ w @ a + r @ w @ w @ w @ s.p_ip,
+        ]
+    )
 
 
 def test_quadrotor_lie_derivatives_match_closed_form(rng):
@@ -118,13 +121,20 @@ def test_taylor_sensitivity_error_slope(rng):
     @jax.jit
     def error(dt):
         def out(dx):
-            xs = simulate(quad.dynamics, quad.retract(x, dx), jnp.tile(u, (2, 1)), dt, 200,
-                          quad.normalize_state)  # fmt: skip
+            xs = simulate(
+                quad.dynamics,
+                quad.retract(x, dx),
+                jnp.tile(u, (2, 1)),
+                dt,
+                200,
+                quad.normalize_state,
+            )
             return quad.gps_measurement(xs[-1])
 
         exact = jax.jacfwd(out)(jnp.zeros(18))
-        k = taylor_sensitivity(quad.dynamics, quad.gps_measurement, x, u, dt, order,
-                               quad.retract, quad.ERROR_DIM)  # fmt: skip
+        k = taylor_sensitivity(
+            quad.dynamics, quad.gps_measurement, x, u, dt, order, quad.retract, quad.ERROR_DIM
+        )
         return jnp.max(jnp.abs(k - exact))
 
     dts = np.array([0.05, 0.1, 0.2, 0.3])
@@ -145,5 +155,6 @@ def test_taylor_sensitivity_indices_are_columns(rng):
     full, sub = both(x, u)
     np.testing.assert_allclose(sub, full[:, list(idx)], atol=1e-12)
     with pytest.raises(ValueError, match="indices"):
-        taylor_sensitivity(quad.dynamics, quad.gps_measurement, x, u, 0.1, 3, quad.retract, 18,
-                           indices=(0, 18))  # fmt: skip
+        taylor_sensitivity(
+            quad.dynamics, quad.gps_measurement, x, u, 0.1, 3, quad.retract, 18, indices=(0, 18)
+        )

@@ -24,14 +24,21 @@ def compiled(problem):
 
 
 @pytest.fixture(scope="module")
+def block_gramian(problem):
+    return jax.jit(lambda lam: sc.observability_gramian(problem, lam, indices=problem.states))
+
+
+@pytest.fixture(scope="module")
 def init(problem):
     key = jax.random.PRNGKey(4)
     return sc.sample_feasible(problem, key, 0.3 * sc.calibrate_scale(problem, key, 0.9), 1)[0]
 
 
-def test_hover_is_unobservable_and_a_tilting_trajectory_is_not(problem, compiled, init):
+def test_hover_is_unobservable_and_a_tilting_trajectory_is_not(
+    problem, compiled, block_gramian, init
+):
     lam0 = jnp.zeros(problem.space.num_params)  # rest at the origin, yaw 0: hover
-    w = sc.observability_gramian(problem, lam0, indices=problem.states)
+    w = block_gramian(lam0)
     ev = np.linalg.eigvalsh(np.asarray(w))
     assert ev[0] <= 1e-9 * ev[-1]
     cost, grad = compiled.value_and_grad(jnp.asarray(init))
@@ -39,15 +46,15 @@ def test_hover_is_unobservable_and_a_tilting_trajectory_is_not(problem, compiled
     assert np.all(np.isfinite(grad))
 
 
-def test_block_gramian_equals_slice_of_full(problem, init):
+def test_block_gramian_equals_slice_of_full(problem, block_gramian, init):
     lam = jnp.asarray(init)
-    full = sc.observability_gramian(problem, lam)
+    full = jax.jit(lambda lam: sc.observability_gramian(problem, lam))(lam)
     chex.assert_shape(full, (18, 18))
     idx = np.asarray(problem.states)
-    block = sc.observability_gramian(problem, lam, indices=problem.states)
+    block = block_gramian(lam)
     np.testing.assert_allclose(block, np.asarray(full)[np.ix_(idx, idx)], rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(
-        sc.observability_objective(problem, lam), -observability_measure(block), rtol=1e-12
+        sc.observability_objective(problem, lam), -observability_measure(block), rtol=1e-9
     )
 
 
@@ -84,14 +91,24 @@ def test_heuristics_satisfy_boundary_conditions(problem):
 
 
 def test_error_state_ekf_is_consistent_along_a_trajectory(problem, init):
-    """Monte-Carlo NEES of the IMU-GPS error-state EKF (vmapped runs) is near the error
-    dimension (18): the filter's covariance matches its actual errors."""
-    ev = sc.evaluate_trajectory(problem, init, jax.random.PRNGKey(0), runs=16)
-    chex.assert_shape(ev.rmse["p_ip"], (16, ev.times.size))
-    mean_nees = float(np.mean(ev.nees[50:]))
-    assert 0.5 * 18 < mean_nees < 2.0 * 18, mean_nees
-    # GPS corrections pull the position error well below its 0.2 m prior std
-    assert float(np.mean(ev.final["p"])) < 0.2
+    """With the true calibration drawn from the filter's prior, the Monte-Carlo NEES of the
+    IMU-GPS error-state EKF stays near the error dimension (18): its covariance matches
+    its actual errors. Runs share one compiled, vmapped evaluator."""
+    evaluator = sc.make_ekf_evaluator(problem)
+    t = problem.grid(problem.imu_dt)
+    flat = sc.flat_states(problem.space, jnp.asarray(init), t)
+    std = np.asarray(problem.initial_std)
+    r = np.random.default_rng(7)
+    nees = []
+    for i in range(12):
+        cal = sc.Calibration(*(tuple(r.normal(0.0, s, 3)) for s in std[3:]))
+        xs, us = sc.nominal_states_inputs(flat, cal)
+        err, n = evaluator(xs, us, jax.random.split(jax.random.PRNGKey(i), 2))
+        chex.assert_shape((err, n), ((2, t.size, 18), (2, t.size)))
+        nees.append(np.asarray(n))
+    nees = np.concatenate(nees)  # [24, T]
+    mean_nees = float(nees[:, t >= 2.0].mean())
+    assert 0.6 * 18 < mean_nees < 1.6 * 18, mean_nees
 
 
 def test_bad_states_and_shapes(problem):

@@ -13,10 +13,13 @@ def state():
     r = np.random.default_rng(3)
     q = quat_normalize(jnp.asarray(r.normal(size=4)))
     return quad.pack(
-        jnp.asarray(r.normal(size=3)), jnp.asarray(r.normal(size=3)), q,
-        jnp.asarray(0.01 * r.normal(size=3)), jnp.asarray(0.1 * r.normal(size=3)),
+        jnp.asarray(r.normal(size=3)),
+        jnp.asarray(r.normal(size=3)),
+        q,
+        jnp.asarray(0.01 * r.normal(size=3)),
+        jnp.asarray(0.1 * r.normal(size=3)),
         jnp.asarray([0.1, -0.05, 0.2]),
-    )  # fmt: skip
+    )
 
 
 U = jnp.asarray([0.3, -0.2, 9.9, 0.4, -0.3, 0.2])
@@ -58,8 +61,17 @@ def test_dynamics_keep_unit_quaternion_and_constant_calibration(state):
 
 
 def test_synthesize_measurements_shapes_and_mask():
-    xs = jnp.tile(quad.pack(jnp.zeros(3), jnp.zeros(3), jnp.array([1.0, 0, 0, 0]),
-                            jnp.zeros(3), jnp.zeros(3), jnp.zeros(3)), (25, 1))  # fmt: skip
+    xs = jnp.tile(
+        quad.pack(
+            jnp.zeros(3),
+            jnp.zeros(3),
+            jnp.array([1.0, 0, 0, 0]),
+            jnp.zeros(3),
+            jnp.zeros(3),
+            jnp.zeros(3),
+        ),
+        (25, 1),
+    )
     us = jnp.zeros((25, 6))
     data = jax.jit(quad.synthesize_measurements)(jax.random.PRNGKey(0), xs, us)
     chex.assert_shape((data.imu, data.gps, data.gps_mask), ((25, 6), (25, 3), (25,)))
