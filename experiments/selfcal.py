@@ -206,7 +206,8 @@ def summarize(ev: sc.EkfEvaluation) -> dict:
 def run(cfg: SelfCalConfig, outdir: str) -> dict:
     """Runs the whole protocol; returns the results dict (also written to results.json)."""
     jax.config.update("jax_enable_x64", True)
-    logging.getLogger("absl").setLevel(logging.WARNING)
+    for name in ("absl", "jax"):
+        logging.getLogger(name).setLevel(logging.WARNING)
     if cfg.compilation_cache:
         jax.config.update(
             "jax_compilation_cache_dir", os.path.expanduser("~/.cache/perceptjax/jax")
@@ -461,7 +462,12 @@ CHOICES = {
     "trajectory": "T = 30 s, 15 pieces, degree 6, C^4; rest at both ends; start yaw 0, end free",
     "time_scaling": "alpha = max(1, longest piece); local scaled time per piece",
     "null_space": "orthonormal SVD basis, pseudo-inverse particular solution",
-    "optimiser": "SciPy SLSQP with exact JAX gradients and constraint Jacobians",
+    "optimiser": (
+        "SciPy SLSQP with exact JAX gradients and constraint Jacobians; objective divided "
+        "by |o(lambda0)|; constraints aggregated per piece by log-sum-exp (beta = 100) and "
+        "tightened by 1 % of each limit; the best feasible iterate is kept if the last "
+        "one is infeasible"
+    ),
     "random": "N(0, s^2) null-space weights, s bisected for ~90 % feasible; redraw infeasible",
     "pl_random": "s bisected for ~20 % feasible; keep feasible with peak utilisation >= 0.8",
     "heuristics": "figure-eight and pentagram (20 m) on a rest-to-rest minimum-jerk phase, "

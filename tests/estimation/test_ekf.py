@@ -112,3 +112,16 @@ def test_bad_inputs_name_the_argument():
         filt.update(GaussianBelief(jnp.zeros(19), jnp.eye(18)), jnp.zeros(6), jnp.zeros(3))
     with pytest.raises(ValueError, match="num_iter"):
         imu_gps_error_state_ekf(ImuGpsFilterConfig(num_iter=0))
+
+
+def test_vmap_over_monte_carlo_runs_matches_a_loop(linear_data):
+    us, zs, _ = linear_data
+    ekf, _ = ekf_and_kf()
+    b0 = ekf.init(jnp.zeros(3), jnp.eye(3))
+    zs_batch = jnp.stack([zs, zs + 0.1, zs - 0.3])
+    batched = jax.jit(jax.vmap(lambda z: run_filter(ekf, b0, us, z).means))(zs_batch)
+    chex.assert_shape(batched, (3, 40, 3))
+    for i in range(3):
+        np.testing.assert_allclose(
+            batched[i], run_filter(ekf, b0, us, zs_batch[i]).means, atol=1e-12
+        )

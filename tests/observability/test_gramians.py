@@ -129,3 +129,15 @@ def test_hover_and_yaw_unobservable_tilt_observable():
 
     s1, s2 = measures(*quad_trajectory(tilt_yaw))
     assert s1 > 1e-6 and s2 > 1e-9
+
+
+def test_gramians_jit_and_vmap_over_initial_states():
+    x0s = jnp.asarray(np.random.default_rng(2).normal(size=(4, 3)))
+    us = jnp.zeros((T, 3))
+    batched = jax.jit(jax.vmap(lambda x0: local_observability_gramian(f, h, x0, us, DT)))
+    w = batched(x0s)
+    chex.assert_shape(w, (4, 3, 3))
+    np.testing.assert_allclose(w, np.broadcast_to(closed_form_gramian(), (4, 3, 3)), rtol=1e-6)
+    meas = jax.vmap(lambda m: observability_measure(m, kind="min_eigenvalue"))(w)
+    chex.assert_shape(meas, (4,))
+    np.testing.assert_allclose(meas, np.linalg.eigvalsh(closed_form_gramian())[0], rtol=1e-6)
