@@ -1,4 +1,5 @@
-"""Estimators: extended Kalman filters (generic, masked, iterated, error-state)."""
+"""Estimators: extended Kalman filters (generic, masked, iterated, error-state), particle
+filters with in-jit resampling, and information measures."""
 
 from perceptjax.estimation.ekf import (
     Filter,
@@ -11,6 +12,23 @@ from perceptjax.estimation.ekf import (
     kalman_filter,
     run_filter,
 )
+from perceptjax.estimation.information import (
+    discrete_entropy,
+    gaussian_entropy,
+    gaussian_kl,
+    kde_entropy,
+    kl_divergence,
+    scott_bandwidth,
+)
+from perceptjax.estimation.particle import (
+    ParticleBelief,
+    ParticleFilter,
+    effective_sample_size,
+    particle_filter,
+    resample,
+    run_particle_filter,
+    weighted_mean,
+)
 
 __all__ = [
     "Filter",
@@ -22,4 +40,17 @@ __all__ = [
     "imu_gps_error_state_ekf",
     "kalman_filter",
     "run_filter",
+    "ParticleBelief",
+    "ParticleFilter",
+    "effective_sample_size",
+    "particle_filter",
+    "resample",
+    "run_particle_filter",
+    "weighted_mean",
+    "discrete_entropy",
+    "gaussian_entropy",
+    "gaussian_kl",
+    "kde_entropy",
+    "kl_divergence",
+    "scott_bandwidth",
 ]

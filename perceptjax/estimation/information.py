@@ -1,0 +1,140 @@
+"""Information measures: discrete and Gaussian entropy, KL divergences, KDE entropy.
+
+All entropies are in nats. Weight vectors need not be normalised; zero weights follow
+the convention ``0 log 0 = 0``.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def _check_weights(name: str, w, n: int | None = None) -> jax.Array:
+    w = jnp.asarray(w)
+    if w.ndim != 1 or (n is not None and w.shape[0] != n):
+        want = f"({n},)" if n is not None else "1-D [N]"
+        raise ValueError(f"`{name}` must have shape {want}; got {w.shape}.")
+    if _is_concrete(w) and bool(jnp.any(w < 0)):
+        raise ValueError(f"`{name}` must be non-negative.")
+    return w
+
+
+def _xlogy(x, y):
+    return jnp.where(x > 0, x * jnp.log(jnp.where(x > 0, y, 1.0)), 0.0)
+
+
+def discrete_entropy(weights: jax.Array) -> jax.Array:
+    """``H(p) = −Σ p_i log p_i`` of the normalised weights [N] -> []."""
+    w = _check_weights("weights", weights)
+    p = w / jnp.sum(w)
+    return -jnp.sum(_xlogy(p, p))
+
+
+def kl_divergence(p: jax.Array, q: jax.Array) -> jax.Array:
+    """``KL(p ‖ q) = Σ p_i log(p_i / q_i)`` of two normalised weight vectors [N] -> [] (≥ 0;
+    infinite where q_i = 0 < p_i)."""
+    p = _check_weights("p", p)
+    q = _check_weights("q", q, p.shape[0])
+    p = p / jnp.sum(p)
+    q = q / jnp.sum(q)
+    ratio = jnp.where(p > 0, p / jnp.where(q > 0, q, 0.0), 1.0)
+    return jnp.sum(_xlogy(p, ratio))
+
+
+def _check_covariance(name: str, cov) -> jax.Array:
+    cov = jnp.asarray(cov)
+    if cov.ndim != 2 or cov.shape[0] != cov.shape[1]:
+        raise ValueError(f"`{name}` must be a square [d, d] matrix; got shape {cov.shape}.")
+    if _is_concrete(cov):
+        c = np.asarray(cov, dtype=np.float64)
+        if (
+            not np.allclose(c, c.T, rtol=1e-6, atol=1e-12)
+            or np.linalg.eigvalsh(0.5 * (c + c.T))[0] <= 0
+        ):
+            raise ValueError(f"`{name}` must be symmetric positive definite.")
+    return cov
+
+
+def gaussian_entropy(cov: jax.Array) -> jax.Array:
+    """``½ log det(2πe Σ)`` of a Gaussian with covariance [d, d] -> []."""
+    cov = _check_covariance("cov", cov)
+    d = cov.shape[0]
+    _, logdet = jnp.linalg.slogdet(cov)
+    return 0.5 * (d * jnp.log(2.0 * jnp.pi * jnp.e) + logdet)
+
+
+def gaussian_kl(mean0, cov0, mean1, cov1) -> jax.Array:
+    """``KL(N(m0, S0) ‖ N(m1, S1))`` for means [d] and covariances [d, d] -> []."""
+    cov0 = _check_covariance("cov0", cov0)
+    cov1 = _check_covariance("cov1", cov1)
+    d = cov0.shape[0]
+    mean0, mean1 = jnp.asarray(mean0), jnp.asarray(mean1)
+    for name, m in (("mean0", mean0), ("mean1", mean1)):
+        if m.shape != (d,):
+            raise ValueError(f"`{name}` must have shape ({d},); got {m.shape}.")
+    chol = jnp.linalg.cholesky(cov1)
+    solve = lambda b: jax.scipy.linalg.cho_solve((chol, True), b)  # noqa: E731
+    diff = mean1 - mean0
+    _, logdet0 = jnp.linalg.slogdet(cov0)
+    logdet1 = 2.0 * jnp.sum(jnp.log(jnp.diag(chol)))
+    return 0.5 * (jnp.trace(solve(cov0)) + diff @ solve(diff) - d + logdet1 - logdet0)
+
+
+def scott_bandwidth(samples: jax.Array, weights: jax.Array | None = None) -> jax.Array:
+    """Scott's-rule kernel covariance [d, d]: ``n_eff^(−2/(d+4)) · Cov_w(samples)``,
+    with ``n_eff = (Σw)²/Σw²`` (as ``scipy.stats.gaussian_kde``)."""
+    x = jnp.asarray(samples)
+    n, d = x.shape
+    w = jnp.full((n,), 1.0 / n, x.dtype) if weights is None else weights / jnp.sum(weights)
+    n_eff = 1.0 / jnp.sum(w**2)
+    mean = w @ x
+    xc = x - mean[None, :]
+    cov = (w[:, None] * xc).T @ xc / (1.0 - jnp.sum(w**2))
+    return cov * n_eff ** (-2.0 / (d + 4))
+
+
+def kde_entropy(samples: jax.Array, weights: jax.Array | None = None, bandwidth=None) -> jax.Array:
+    """Resubstitution differential entropy of a Gaussian kernel density estimate.
+
+    ``Ĥ = −Σ_i w_i log p̂(x_i)`` with ``p̂(x) = Σ_j w_j N(x; x_j, H)``.
+
+    Arguments:
+      samples: [N, d] (or [N] for d = 1) sample points.
+      weights: optional [N] non-negative weights (normalised here).
+      bandwidth: kernel covariance: None (Scott's rule), a positive scalar (the kernel
+        standard deviation, isotropic) or a [d, d] covariance.
+
+    Returns:
+      [] entropy in nats.
+    """
+    x = jnp.asarray(samples)
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2:
+        raise ValueError(f"`samples` must have shape [N, d] or [N]; got {jnp.shape(samples)}.")
+    n, d = x.shape
+    if weights is not None:
+        weights = _check_weights("weights", weights, n)
+    if bandwidth is None:
+        h = scott_bandwidth(x, weights)
+    elif jnp.ndim(bandwidth) == 0:
+        if _is_concrete(bandwidth) and not float(bandwidth) > 0:
+            raise ValueError(f"`bandwidth` must be > 0; got {bandwidth}.")
+        h = jnp.eye(d, dtype=x.dtype) * jnp.asarray(bandwidth, x.dtype) ** 2
+    else:
+        h = _check_covariance("bandwidth", bandwidth)
+        if h.shape != (d, d):
+            raise ValueError(f"`bandwidth` must have shape ({d}, {d}); got {h.shape}.")
+    w = jnp.full((n,), 1.0 / n, x.dtype) if weights is None else weights / jnp.sum(weights)
+    chol = jnp.linalg.cholesky(h)
+    # Mahalanobis distances between all pairs via the whitened samples
+    z = jax.scipy.linalg.solve_triangular(chol, x.T, lower=True).T  # [N, d]
+    sq = jnp.sum((z[:, None, :] - z[None, :, :]) ** 2, axis=-1)  # [N, N]
+    log_norm = -0.5 * d * jnp.log(2.0 * jnp.pi) - jnp.sum(jnp.log(jnp.diag(chol)))
+    log_p = jax.nn.logsumexp(-0.5 * sq + jnp.log(jnp.maximum(w, 1e-300))[None, :], axis=1)
+    log_p = log_p + log_norm
+    return -jnp.sum(jnp.where(w > 0, w * log_p, 0.0))

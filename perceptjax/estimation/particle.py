@@ -1,0 +1,201 @@
+"""Particle filter over arbitrary pytrees, with log-weights and in-jit resampling.
+
+A belief is a :class:`ParticleBelief`: ``particles`` is any pytree whose leaves share a
+leading particle axis of length N, ``log_weights`` is [N] and normalised
+(``logsumexp = 0``). The particle axis is the only batch axis the filter owns; vmap the
+filter for several independent systems.
+
+Resampling schemes (Douc & Cappé 2005): ``multinomial``, ``stratified``, ``systematic``
+and ``residual``; all return N ancestor indices whose expected counts are ``N·w``.
+"""
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+SCHEMES = ("multinomial", "stratified", "systematic", "residual")
+
+
+class ParticleBelief(NamedTuple):
+    """Weighted particles.
+
+    Attributes:
+      particles: pytree, every leaf [N, ...].
+      log_weights: [N] normalised log-weights.
+    """
+
+    particles: object
+    log_weights: jax.Array
+
+
+class ParticleFilter(NamedTuple):
+    """A particle filter as a pair of pure functions.
+
+    Attributes:
+      init: ``(particles, log_weights=None) -> ParticleBelief``.
+      update: ``(belief, u_t, z_t, key) -> ParticleBelief`` (propagate, reweight, and
+        resample when the effective sample size falls below the threshold).
+    """
+
+    init: Callable[..., ParticleBelief]
+    update: Callable[..., ParticleBelief]
+
+
+def num_particles(particles) -> int:
+    """N, checking that every leaf of the pytree has the same leading axis."""
+    leaves = jax.tree_util.tree_leaves(particles)
+    if not leaves:
+        raise ValueError("`particles` must be a pytree with at least one array leaf.")
+    sizes = {jnp.shape(x)[0] if jnp.ndim(x) > 0 else None for x in leaves}
+    if len(sizes) != 1 or None in sizes:
+        raise ValueError(
+            "`particles` leaves must share a leading particle axis; got leading sizes "
+            f"{sorted(str(s) for s in sizes)}."
+        )
+    return int(sizes.pop())
+
+
+def _check_log_weights(log_weights, n: int) -> jax.Array:
+    log_weights = jnp.asarray(log_weights)
+    if log_weights.shape != (n,):
+        raise ValueError(
+            f"`log_weights` must have shape ({n},) to match the {n} particles; got "
+            f"{log_weights.shape}."
+        )
+    return log_weights
+
+
+def normalize_log_weights(log_weights: jax.Array) -> jax.Array:
+    """``log w − logsumexp(log w)`` [N]."""
+    return log_weights - jax.nn.logsumexp(log_weights)
+
+
+def effective_sample_size(log_weights: jax.Array) -> jax.Array:
+    """``1 / Σ w_i²`` of the normalised weights, in [1, N]."""
+    lw = normalize_log_weights(log_weights)
+    return jnp.exp(-jax.nn.logsumexp(2.0 * lw))
+
+
+def _inverse_cdf(sorted_uniforms: jax.Array, weights: jax.Array) -> jax.Array:
+    cdf = jnp.cumsum(weights)
+    cdf = cdf.at[-1].set(jnp.inf)  # guard round-off: every uniform < 1 finds an index
+    return jnp.searchsorted(cdf, sorted_uniforms, side="right").astype(jnp.int32)
+
+
+def resample(key: jax.Array, log_weights: jax.Array, scheme: str = "systematic") -> jax.Array:
+    """Ancestor indices [N] (int32) drawn from the normalised weights.
+
+    Arguments:
+      key: PRNG key.
+      log_weights: [N] (need not be normalised).
+      scheme: one of :data:`SCHEMES`.
+    """
+    if scheme not in SCHEMES:
+        raise ValueError(f"`scheme` must be one of {list(SCHEMES)}; got {scheme!r}.")
+    if jnp.ndim(log_weights) != 1:
+        raise ValueError(f"`log_weights` must be 1-D [N]; got shape {jnp.shape(log_weights)}.")
+    n = log_weights.shape[0]
+    w = jnp.exp(normalize_log_weights(log_weights))
+    dtype = w.dtype
+    if scheme == "multinomial":
+        u = jnp.sort(jax.random.uniform(key, (n,), dtype))
+        return _inverse_cdf(u, w)
+    if scheme == "stratified":
+        u = (jnp.arange(n, dtype=dtype) + jax.random.uniform(key, (n,), dtype)) / n
+        return _inverse_cdf(u, w)
+    if scheme == "systematic":
+        u = (jnp.arange(n, dtype=dtype) + jax.random.uniform(key, (), dtype)) / n
+        return _inverse_cdf(u, w)
+    # residual: floor(N w_i) deterministic copies, the rest multinomial on the residuals
+    counts = jnp.floor(n * w).astype(jnp.int32)
+    fixed = jnp.repeat(jnp.arange(n, dtype=jnp.int32), counts, total_repeat_length=n)
+    num_fixed = jnp.sum(counts)
+    resid = n * w - counts
+    resid = resid / jnp.maximum(jnp.sum(resid), jnp.finfo(dtype).tiny)
+    # unsorted draws: the slots after the deterministic copies must be i.i.d.
+    drawn = _inverse_cdf(jax.random.uniform(key, (n,), dtype), resid)
+    return jnp.where(jnp.arange(n) < num_fixed, fixed, drawn)
+
+
+def particle_filter(
+    propagate: Callable,
+    log_likelihood: Callable,
+    resample_threshold: float = 0.5,
+    scheme: str = "systematic",
+) -> ParticleFilter:
+    """Bootstrap particle filter ``(init, update)``.
+
+    Arguments:
+      propagate: ``(key, particle, u) -> particle`` for one particle (vmapped here).
+      log_likelihood: ``(particle, z) -> []`` log p(z | particle) for one particle.
+      resample_threshold: resample when ``ESS < resample_threshold · N`` (0 never,
+        1 always), decided inside jit with ``lax.cond``.
+      scheme: resampling scheme, one of :data:`SCHEMES`.
+    """
+    if scheme not in SCHEMES:
+        raise ValueError(f"`scheme` must be one of {list(SCHEMES)}; got {scheme!r}.")
+    if not 0.0 <= resample_threshold <= 1.0:
+        raise ValueError(f"`resample_threshold` must be in [0, 1]; got {resample_threshold}.")
+
+    def init(particles, log_weights=None) -> ParticleBelief:
+        n = num_particles(particles)
+        if log_weights is None:
+            log_weights = jnp.full((n,), -jnp.log(n))
+        log_weights = _check_log_weights(log_weights, n)
+        return ParticleBelief(particles, normalize_log_weights(log_weights))
+
+    def update(belief: ParticleBelief, u_t, z_t, key: jax.Array) -> ParticleBelief:
+        n = num_particles(belief.particles)
+        _check_log_weights(belief.log_weights, n)
+        k_prop, k_res = jax.random.split(key)
+        keys = jax.random.split(k_prop, n)
+        particles = jax.vmap(propagate, in_axes=(0, 0, None))(keys, belief.particles, u_t)
+        ll = jax.vmap(log_likelihood, in_axes=(0, None))(particles, z_t)
+        lw = normalize_log_weights(belief.log_weights + ll)
+
+        def do_resample(operand):
+            parts, lw_ = operand
+            idx = resample(k_res, lw_, scheme)
+            parts = jax.tree_util.tree_map(lambda x: x[idx], parts)
+            return parts, jnp.full_like(lw_, -jnp.log(n))
+
+        particles, lw = jax.lax.cond(
+            effective_sample_size(lw) < resample_threshold * n,
+            do_resample,
+            lambda operand: operand,
+            (particles, lw),
+        )
+        return ParticleBelief(particles, lw)
+
+    return ParticleFilter(init, update)
+
+
+def weighted_mean(belief: ParticleBelief):
+    """Weighted mean of every leaf over the particle axis (a pytree of [...] arrays)."""
+    w = jnp.exp(belief.log_weights)
+    return jax.tree_util.tree_map(lambda x: jnp.tensordot(w, x, axes=1), belief.particles)
+
+
+def run_particle_filter(
+    filt: ParticleFilter, belief0: ParticleBelief, us, zs, key: jax.Array
+) -> tuple[ParticleBelief, object]:
+    """Runs ``filt.update`` over time with ``lax.scan``.
+
+    Arguments:
+      us: [T, ...] inputs; zs: [T, ...] measurements; key: PRNG key.
+
+    Returns:
+      ``(final belief, weighted means [T, ...] per leaf)``.
+    """
+    t = jax.tree_util.tree_leaves(zs)[0].shape[0]
+    if jax.tree_util.tree_leaves(us)[0].shape[0] != t:
+        raise ValueError("`us` and `zs` must have the same number of time steps.")
+
+    def step(belief, inp):
+        u, z, k = inp
+        belief = filt.update(belief, u, z, k)
+        return belief, weighted_mean(belief)
+
+    return jax.lax.scan(step, belief0, (us, zs, jax.random.split(key, t)))
