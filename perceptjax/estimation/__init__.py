@@ -5,12 +5,14 @@ from perceptjax.estimation.ekf import (
     Filter,
     FilterHistory,
     ImuGpsFilterConfig,
+    availability_update,
     ekf_predict,
     ekf_update,
     extended_kalman_filter,
     imu_gps_error_state_ekf,
     kalman_filter,
     run_filter,
+    sequential_update,
 )
 from perceptjax.estimation.information import (
     discrete_entropy,
@@ -40,6 +42,8 @@ __all__ = [
     "imu_gps_error_state_ekf",
     "kalman_filter",
     "run_filter",
+    "availability_update",
+    "sequential_update",
     "ParticleBelief",
     "ParticleFilter",
     "effective_sample_size",

@@ -115,6 +115,57 @@ def ekf_update(
     return GaussianBelief(x_new, joseph_update(p, k, h_m, r_m))
 
 
+def availability_update(
+    belief: GaussianBelief,
+    h,
+    r,
+    z: jax.Array,
+    delta: jax.Array,
+) -> GaussianBelief:
+    """EKF update with per-row measurement availability δ ∈ [0, 1] (Eq. 3.5c).
+
+    ``K = P⁻ Hᵀ Δ [Δ H P⁻ Hᵀ Δ + R]⁻¹ Δ`` with ``Δ = diag(δ)``: the standard update with
+    measurement matrix ``Δ H``, innovation ``Δ (z − h(x̄))`` and noise ``R`` (Joseph
+    form). ``δ = 1`` is the ordinary EKF, ``δ_k = 0`` ignores row k, and a fractional δ
+    (the planner's sigmoid) equals the noise inflation ``Δ⁻¹ R Δ⁻¹``.
+
+    Arguments:
+      belief: prior with mean [n] and covariance [n, n].
+      h: measurement function ``x -> z`` [p] (linearised at the prior mean).
+      r: [p, p] noise covariance, or a callable ``x -> [p, p]`` evaluated at the prior
+        mean (state-dependent noise, e.g. quartic in distance).
+      z: [p] measurement; delta: [p] availabilities.
+    """
+    x, p = belief
+    n = x.shape[0]
+    check_shape("belief.cov", p, (n, n))
+    hx, h_jac = h(x), jax.jacfwd(h)(x)
+    m = hx.shape[0]
+    r = r(x) if callable(r) else jnp.asarray(r)
+    check_shape("r", r, (m, m))
+    check_shape("z", z, (m,))
+    delta = jnp.asarray(delta, dtype=p.dtype)
+    check_shape("delta", delta, (m,))
+    h_d = delta[:, None] * h_jac
+    s = h_d @ p @ h_d.T + r
+    k = psd_solve(s, h_d @ p).T
+    return GaussianBelief(x + k @ (delta * (z - hx)), joseph_update(p, k, h_d, r))
+
+
+def sequential_update(belief: GaussianBelief, updates) -> GaussianBelief:
+    """Fuses independent measurements one after another.
+
+    Arguments:
+      belief: prior.
+      updates: sequence of ``(h, r, z, delta)`` tuples, each passed to
+        :func:`availability_update`. With mutually independent noises this equals one
+        joint update with the stacked measurement and block-diagonal noise.
+    """
+    for h, r, z, delta in updates:
+        belief = availability_update(belief, h, r, z, delta)
+    return belief
+
+
 def extended_kalman_filter(f, h, q: jax.Array, r: jax.Array, num_iter: int = 1) -> Filter:
     """Generic EKF ``(init, update)``: ``update`` predicts with ``u_t`` then corrects with
     ``z_t`` (rows masked by ``mask_t``).
