@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import hydra
 import jax
+import jax.numpy as jnp
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
@@ -239,8 +240,12 @@ def run(cfg: SelfCalConfig, outdir: str) -> dict:
     n_opt = 2 * cfg.num_random_inits + cfg.num_pl_inits + cfg.num_trace_inits
     prog = Progress("optimise", n_opt, enabled=cfg.progress)
 
-    cost1 = jax.jit(lambda lam: sc.observability_objective(p1, lam))
-    cost2 = jax.jit(lambda lam: sc.observability_objective(p2, lam))
+    # costs reuse the compiled objectives (a separate jit would compile them again)
+    def cost1(lam):
+        return comp1.value_and_grad(jnp.asarray(lam))[0]
+
+    def cost2(lam):
+        return comp2.value_and_grad(jnp.asarray(lam))[0]
 
     # -- Fig. 2.2 ---------------------------------------------------------------------
     fig22 = {"S1": [], "S2": []}
