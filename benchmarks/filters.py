@@ -1,0 +1,294 @@
+"""Filter throughput, side by side in one process: ours vs dynamax and filterpy (EKF), and
+ours vs the ``particles`` library (particle filter).
+
+1. EKF on the chapter-3 joint model (3 quadrotors + target: 13 states, 39 measurement
+   rows, constant noise, every measurement delivered): ``perceptjax``'s generic EKF
+   (``extended_kalman_filter`` + ``run_filter``), ``dynamax``'s
+   ``extended_kalman_filter``, both jitted and vmapped over 1 / 100 / 10 000 independent
+   filters, and ``filterpy``'s ``ExtendedKalmanFilter`` in a Python loop (run on at most
+   ``--filterpy-max`` filters; its per-filter cost does not depend on the batch). The
+   three estimates are checked to agree.
+2. Bootstrap particle filter on the classic nonlinear growth model
+   (``x' = x/2 + 25x/(1+x²) + 8cos(1.2t) + v``, ``y = x²/20 + w``), systematic
+   resampling when ESS < N/2: ``perceptjax.estimation.particle_filter`` (one jitted
+   ``lax.scan``) vs ``particles.SMC`` with the same model and resampling rule, for
+   1e3 ... 1e6 particles. Both filters' mean estimates are compared with the truth.
+
+Usage::
+
+    python benchmarks/filters.py
+    python benchmarks/filters.py --ekf-sizes 1 100 --pf-sizes 1000 100000
+
+``particles`` pins ``numpy<2`` in its metadata but runs on numpy 2; install it next to jax
+with ``pip install --no-deps particles==0.4 && pip install numba joblib scikit-learn``.
+Prints throughputs (filter-steps/s, particle-steps/s) and the ratios.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
+
+from perceptjax.core.belief import GaussianBelief  # noqa: E402
+from perceptjax.estimation import (  # noqa: E402
+    extended_kalman_filter,
+    particle_filter,
+    run_filter,
+    run_particle_filter,
+)
+from perceptjax.io import format_table  # noqa: E402
+from perceptjax.systems import multirobot as mr  # noqa: E402
+
+
+def best_of(fn, repeats=3):
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+# --------------------------------------------------------------------------------- EKF
+
+
+def tracking_problem(num_filters: int, steps: int, seed: int = 0):
+    """Simulated measurement sequences [N, T, 39] and controls [T, 9] of the joint model."""
+    scene = mr.TrackingScene()
+    n = scene.num_robots
+    rng = np.random.default_rng(seed)
+    x0 = np.concatenate([mr.initial_robot_positions(n).ravel(), [0.0, 0.0, 0.2, 0.1]])
+    r = np.asarray(mr.measurement_noise(jnp.asarray(x0), scene))
+    q = np.asarray(mr.process_noise(scene))
+    us = rng.uniform(-0.5, 0.5, (steps, 3 * n))
+    a, h = mr.transition_matrix(scene), mr.measurement_matrix(scene)
+    b = np.concatenate([scene.dt * np.eye(3 * n), np.zeros((4, 3 * n))])
+    cq, cr = np.linalg.cholesky(q + 1e-15 * np.eye(len(q))), np.sqrt(np.diag(r))
+    zs = np.empty((num_filters, steps, h.shape[0]))
+    x = np.tile(x0, (num_filters, 1))
+    for t in range(steps):
+        x = x @ a.T + us[t] @ b.T + rng.normal(size=x.shape) @ cq.T
+        zs[:, t] = x @ h.T + rng.normal(size=(num_filters, h.shape[0])) * cr
+    p0 = np.diag(np.r_[np.full(3 * n, 0.05**2), [0.05**2] * 2, [0.1**2] * 2])
+    return scene, x0, p0, q, r, us, zs
+
+
+def ours_ekf(scene, q, r):
+    filt = extended_kalman_filter(
+        lambda x, u: mr.motion(x, u, scene), lambda x: mr.measure(x, scene), q, r
+    )
+
+    @jax.jit
+    def run(x0, p0, us, zs):
+        return jax.vmap(lambda z: run_filter(filt, GaussianBelief(x0, p0), us, z).means)(zs)
+
+    return run
+
+
+def dynamax_ekf(scene, q, r):
+    from dynamax.nonlinear_gaussian_ssm import ParamsNLGSSM, extended_kalman_filter
+
+    @jax.jit
+    def run(x0, p0, us, zs):
+        params = ParamsNLGSSM(
+            initial_mean=x0,
+            initial_covariance=p0,
+            dynamics_function=lambda x, u: mr.motion(x, u, scene),
+            dynamics_covariance=q,
+            emission_function=lambda x, u: mr.measure(x, scene),
+            emission_covariance=r,
+        )
+        def one(z):
+            post = extended_kalman_filter(params, z, inputs=us)
+            return post.filtered_means
+
+        return jax.vmap(one)(zs)
+
+    return run
+
+
+def filterpy_ekf(scene, x0, p0, q, r, us, zs):
+    """filterpy's EKF, one filter: predict ``x' = A x + B u`` (its ``predict``), then
+    ``update`` with the linear H."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    n = scene.num_robots
+    a, h = mr.transition_matrix(scene), mr.measurement_matrix(scene)
+    b = np.concatenate([scene.dt * np.eye(3 * n), np.zeros((4, 3 * n))])
+    ekf = ExtendedKalmanFilter(dim_x=len(x0), dim_z=h.shape[0], dim_u=3 * n)
+    ekf.x, ekf.P, ekf.F, ekf.Q, ekf.R, ekf.B = x0.copy(), p0.copy(), a, q, r, b
+    out = np.empty((len(us), len(x0)))
+    for t in range(len(us)):
+        ekf.predict(u=us[t])
+        ekf.update(zs[t], HJacobian=lambda _x: h, Hx=lambda x: h @ x)
+        out[t] = ekf.x
+    return out
+
+
+def bench_ekf(sizes, steps, filterpy_max):
+    rows = []
+    scene, x0, p0, q, r, us, zs_all = tracking_problem(max(sizes), steps)
+    args = [jnp.asarray(v) for v in (x0, p0, us)]
+    ours, dyn = ours_ekf(scene, q, r), dynamax_ekf(scene, q, r)
+    # dynamax conditions on y_0 first and predicts t -> t+1 with inputs[t+1]; ours predicts
+    # with u_t then updates with z_t. So dynamax's prior is our one-step prediction from
+    # x0 and its inputs are ours unchanged (inputs[0] unused).
+    x1 = mr.transition_matrix(scene) @ x0 + np.r_[scene.dt * us[0], np.zeros(4)]
+    a = mr.transition_matrix(scene)
+    p1 = a @ p0 @ a.T + q
+    us_dyn = jnp.asarray(us)
+    for n in sizes:
+        zs = jnp.asarray(zs_all[:n])
+        t_ours = best_of(lambda zs=zs: ours(*args, zs))
+        t_dyn = best_of(lambda zs=zs: dyn(jnp.asarray(x1), jnp.asarray(p1), us_dyn, zs))
+        m_ours = np.asarray(ours(*args, zs))
+        m_dyn = np.asarray(dyn(jnp.asarray(x1), jnp.asarray(p1), us_dyn, zs))
+        k = min(n, filterpy_max)
+        t0 = time.perf_counter()
+        m_fp = np.stack([filterpy_ekf(scene, x0, p0, q, r, us, zs_all[i]) for i in range(k)])
+        t_fp = (time.perf_counter() - t0) / k * n
+        d_dyn = float(np.max(np.abs(m_ours - m_dyn)))
+        d_fp = float(np.max(np.abs(m_ours[:k] - m_fp)))
+        fs = n * steps
+        rows.append(
+            {
+                "filters": n,
+                "ours filter-steps/s": fs / t_ours,
+                "dynamax filter-steps/s": fs / t_dyn,
+                "filterpy filter-steps/s": fs / t_fp,
+                "ours/dynamax": t_dyn / t_ours,
+                "ours/filterpy": t_fp / t_ours,
+                "max |Δ| dynamax": d_dyn,
+                "max |Δ| filterpy": d_fp,
+            }
+        )
+        print(f"[bench] EKF {n} filters done", flush=True)
+    return rows
+
+
+# ---------------------------------------------------------------------------------- PF
+
+SIG_V, SIG_W = np.sqrt(10.0), 1.0
+
+
+def growth_data(steps, seed=0):
+    """x_0 ~ N(0, 5), x_t = f(x_{t-1}, t) + v for t >= 1; y_t observes x_t, t = 0..T-1."""
+    rng = np.random.default_rng(seed)
+    x, xs, ys = rng.normal(0, np.sqrt(5.0)), [], []
+    for t in range(steps):
+        if t > 0:
+            x = 0.5 * x + 25 * x / (1 + x * x) + 8 * np.cos(1.2 * t) + SIG_V * rng.normal()
+        xs.append(x)
+        ys.append(x * x / 20 + SIG_W * rng.normal())
+    return np.asarray(xs), np.asarray(ys)
+
+
+def ours_pf(num_particles, steps):
+    def propagate(key, x, t):
+        # step 0 only weights the prior draw of x_0 (as particles' PX0 followed by PY)
+        mean = 0.5 * x + 25 * x / (1 + x * x) + 8 * jnp.cos(1.2 * t)
+        moved = mean + SIG_V * jax.random.normal(key, x.shape, x.dtype)
+        return jnp.where(t > 0, moved, x)
+
+    def log_lik(x, y):
+        return -0.5 * ((y - x * x / 20) / SIG_W) ** 2
+
+    filt = particle_filter(propagate, log_lik, resample_threshold=0.5, scheme="systematic")
+
+    @jax.jit
+    def run(key, ys):
+        k0, k1 = jax.random.split(key)
+        b0 = filt.init(jnp.sqrt(5.0) * jax.random.normal(k0, (num_particles,)))
+        ts = jnp.arange(steps, dtype=jnp.float64)
+        _, means = run_particle_filter(filt, b0, ts, ys, k1)
+        return means
+
+    return run
+
+
+def particles_pf(num_particles, ys):
+    import particles
+    from particles import distributions as dists
+    from particles import state_space_models as ssm
+
+    class Growth(ssm.StateSpaceModel):
+        def PX0(self):
+            return dists.Normal(loc=0.0, scale=np.sqrt(5.0))
+
+        def PX(self, t, xp):
+            mean = 0.5 * xp + 25 * xp / (1 + xp**2) + 8 * np.cos(1.2 * t)
+            return dists.Normal(loc=mean, scale=SIG_V)
+
+        def PY(self, t, xp, x):
+            return dists.Normal(loc=x**2 / 20, scale=SIG_W)
+
+    fk = ssm.Bootstrap(ssm=Growth(), data=list(ys))
+    pf = particles.SMC(
+        fk=fk, N=num_particles, resampling="systematic", ESSrmin=0.5, store_history=False,
+        collect=None, verbose=False,
+    )
+    means = []
+    for _ in range(len(ys)):
+        next(pf)
+        w = pf.W
+        means.append(np.sum(w * pf.X))
+    return np.asarray(means)
+
+
+def bench_pf(sizes, steps, particles_max_time):
+    rows = []
+    xs, ys = growth_data(steps)
+    particles_pf(100, ys[:5])  # numba compiles the resampler on first use
+    for n in sizes:
+        run = ours_pf(n, steps)
+        key = jax.random.PRNGKey(0)
+        jax.block_until_ready(run(key, jnp.asarray(ys)))
+        t_ours = best_of(lambda run=run: run(key, jnp.asarray(ys)))
+        m_ours = np.asarray(run(key, jnp.asarray(ys)))
+        t0 = time.perf_counter()
+        m_pt = particles_pf(n, ys)
+        t_pt = time.perf_counter() - t0
+        rows.append(
+            {
+                "particles": n,
+                "ours particle-steps/s": n * steps / t_ours,
+                "particles particle-steps/s": n * steps / t_pt,
+                "ours/particles": t_pt / t_ours,
+                "ours |x̂−x| mean": float(np.mean(np.abs(m_ours - xs))),
+                "particles |x̂−x| mean": float(np.mean(np.abs(m_pt - xs))),
+            }
+        )
+        print(f"[bench] PF {n} particles done ({t_pt:.1f} s for particles)", flush=True)
+        if t_pt > particles_max_time:
+            print("[bench] stopping the PF sweep: the particles run exceeded --pf-max-time")
+            break
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ekf-sizes", type=int, nargs="+", default=[1, 100, 10000])
+    ap.add_argument("--ekf-steps", type=int, default=50)
+    ap.add_argument("--filterpy-max", type=int, default=20)
+    ap.add_argument("--pf-sizes", type=int, nargs="+", default=[1000, 10000, 100000, 1000000])
+    ap.add_argument("--pf-steps", type=int, default=50)
+    ap.add_argument("--pf-max-time", type=float, default=300.0)
+    ap.add_argument("--skip-pf", action="store_true")
+    args = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+    print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()})")
+    ekf = bench_ekf(args.ekf_sizes, args.ekf_steps, args.filterpy_max)
+    print(format_table(ekf, list(ekf[0]), floatfmt=".3g"))
+    if not args.skip_pf:
+        pf = bench_pf(args.pf_sizes, args.pf_steps, args.pf_max_time)
+        print(format_table(pf, list(pf[0]), floatfmt=".3g"))
+
+
+if __name__ == "__main__":
+    main()
