@@ -104,6 +104,7 @@ def dynamax_ekf(scene, q, r):
             emission_function=lambda x, u: mr.measure(x, scene),
             emission_covariance=r,
         )
+
         def one(z):
             post = extended_kalman_filter(params, z, inputs=us)
             return post.filtered_means
@@ -230,8 +231,13 @@ def particles_pf(num_particles, ys):
 
     fk = ssm.Bootstrap(ssm=Growth(), data=list(ys))
     pf = particles.SMC(
-        fk=fk, N=num_particles, resampling="systematic", ESSrmin=0.5, store_history=False,
-        collect=None, verbose=False,
+        fk=fk,
+        N=num_particles,
+        resampling="systematic",
+        ESSrmin=0.5,
+        store_history=False,
+        collect=None,
+        verbose=False,
     )
     means = []
     for _ in range(len(ys)):
@@ -249,7 +255,7 @@ def bench_pf(sizes, steps, particles_max_time):
         run = ours_pf(n, steps)
         key = jax.random.PRNGKey(0)
         jax.block_until_ready(run(key, jnp.asarray(ys)))
-        t_ours = best_of(lambda run=run: run(key, jnp.asarray(ys)))
+        t_ours = best_of(lambda run=run, key=key: run(key, jnp.asarray(ys)))
         m_ours = np.asarray(run(key, jnp.asarray(ys)))
         t0 = time.perf_counter()
         m_pt = particles_pf(n, ys)

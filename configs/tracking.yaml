@@ -1,0 +1,23 @@
+# Occlusion-aware multi-robot target tracking (dissertation ch. 3): small default scale.
+# Paper scale: python experiments/tracking.py --config-name tracking_paper
+seed: 0
+runs: 2                 # episodes per configuration (paper: 10)
+targets: [figure_eight, spiral, random_walk]
+steps: [150, 150, 150]  # per target (paper: 200, 400, 400)
+methods: [level, lattice, random, no_occ, ours]
+num_robots: 3
+horizon: 2
+horizons: [2, 5]        # Fig. 3.4 (paper: 2, 5, 10)
+team_sizes: [1, 3, 5]   # Fig. 3.6
+kappa: 20.0             # sigmoid slope (1/m); spec [C] 10, 20 chosen on tuning seeds (7.6)
+alpha: 1000.0           # weight on trace(target position cov.)    [C] spec 7.8
+beta: 10.0              # collision weight
+gamma: 0.01             # control-effort weight
+d_max: 0.5              # collision distance (m)                   [C] spec 7.7
+max_iter: 20            # projected-Newton iterations per MPC step [C] spec 3.8
+ftol: 1.0e-5            # stop when an iteration gains < ftol (1 + |cost|)
+samples: 0              # N_s for sampling baselines; 0 = match ours' optimisation time
+timing_steps: 30
+low_altitude: 0.3       # log steps with a quadrotor below this (m) [C] spec 7.23
+compilation_cache: true
+progress: true

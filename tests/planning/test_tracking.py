@@ -1,0 +1,199 @@
+"""Belief-space tracking MPC: availability update, ML rollout, solver, planners, closed loop."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from perceptjax.core.optimize import projected_newton
+from perceptjax.estimation import availability_update
+from perceptjax.planning import tracking as tr
+from perceptjax.systems import multirobot as mr
+
+SCENE = mr.TrackingScene()
+SCENE1 = mr.TrackingScene(num_robots=1)
+
+
+def _belief(scene=SCENE, target=(0.1, 0.0, 0.2, 0.0)):
+    r0 = jnp.asarray(mr.initial_robot_positions(scene.num_robots))
+    return tr.initial_belief(r0, jnp.asarray(target))
+
+
+def test_information_form_equals_availability_update(rng):
+    b = _belief()
+    h = jnp.asarray(mr.measurement_matrix(SCENE))
+    for _ in range(5):
+        delta = jnp.asarray(rng.uniform(0, 1, 39))
+        std = jnp.asarray(rng.uniform(0.01, 0.2, 39))
+        ref = availability_update(
+            b, lambda x: mr.measure(x, SCENE), jnp.diag(std**2), mr.measure(b.mean, SCENE), delta
+        )
+        np.testing.assert_allclose(tr.covariance_update(b.cov, h, delta, std), ref.cov, atol=1e-14)
+        np.testing.assert_allclose(ref.mean, b.mean, atol=1e-15)  # zero innovation
+
+
+def test_sharp_sigmoid_matches_binary_update():
+    """κ = 1e4: the sigmoid belief update equals the binary one where |sd| > 0.01 m."""
+    b = _belief()
+    x = b.mean
+    sd = np.asarray(mr.visibility_signed_distance(x, SCENE))
+    assert np.all(np.abs(sd) > 0.01)
+    h = jnp.asarray(mr.measurement_matrix(SCENE))
+    std = jnp.repeat(mr.block_noise_std(x, SCENE), 3)
+    soft = tr.covariance_update(b.cov, h, jnp.repeat(mr.availability(x, SCENE, 1e4), 3), std)
+    hard = tr.covariance_update(b.cov, h, jnp.repeat(jnp.asarray(sd < 0, jnp.float64), 3), std)
+    assert float(jnp.max(jnp.abs(soft - hard))) < 1e-6
+
+
+def test_rollout_means_follow_dynamics_and_cost_is_deterministic(rng):
+    b = _belief()
+    us = jnp.asarray(rng.uniform(-1, 1, (4, 9)))
+    xs, ps = tr.belief_rollout(b, us, SCENE)
+    chex.assert_shape(xs, (5, 13))
+    chex.assert_shape(ps, (5, 13, 13))
+    x = b.mean
+    for t in range(4):
+        x = mr.motion(x, us[t], SCENE)
+        np.testing.assert_allclose(xs[t + 1], x, atol=1e-15)
+        assert np.min(np.linalg.eigvalsh(np.asarray(ps[t + 1]))) > 0
+    c = jax.jit(lambda u: tr.planning_cost(u, b, SCENE))
+    assert float(c(us)) == float(c(us))
+
+
+def test_cost_gradient_finite_and_informative(rng):
+    """Finite everywhere on random configurations; non-zero when the target is near the
+    boundary of the lowest robot's view."""
+    f = jax.jit(jax.grad(lambda u, b: tr.planning_cost(u, b, SCENE)))
+    for _ in range(20):
+        r = mr.initial_robot_positions(3) + rng.normal(0, 0.4, (3, 3))
+        b = tr.initial_belief(jnp.asarray(r), jnp.asarray([*rng.uniform(-1, 1, 2), 0.0, 0.0]))
+        g = f(jnp.asarray(rng.uniform(-1, 1, (2, 9))), b)
+        assert np.all(np.isfinite(g))
+    # robot 2 at 1.1 m: target at its lateral boundary (tan 28.5° · 1.1 ≈ 0.597 m)
+    r = mr.initial_robot_positions(3)
+    b = tr.initial_belief(jnp.asarray(r), jnp.asarray([r[2, 0] + 0.55, r[2, 1], 0.0, 0.0]))
+    g = np.asarray(f(jnp.zeros((2, 9)), b))
+    assert np.linalg.norm(g.reshape(2, 3, 3)[:, 2, :2]) > 1e-3
+
+
+def test_projected_newton_matches_scipy_on_box_qp(rng):
+    a = rng.normal(size=(6, 6))
+    q = a @ a.T + 0.1 * np.eye(6)
+    c = rng.normal(size=6) * 3
+
+    def f(x):
+        return 0.5 * x @ jnp.asarray(q) @ x + jnp.asarray(c) @ x
+
+    res = jax.jit(lambda x0: projected_newton(f, x0, -1.0, 1.0, max_iter=50, tol=1e-10))(
+        jnp.zeros(6)
+    )
+    ref = minimize(
+        lambda x: 0.5 * x @ q @ x + c @ x,
+        np.zeros(6),
+        jac=lambda x: q @ x + c,
+        bounds=[(-1, 1)] * 6,
+        method="L-BFGS-B",
+        options={"gtol": 1e-12, "ftol": 1e-15},
+    )
+    np.testing.assert_allclose(res.x, ref.x, atol=1e-6)
+    assert np.any(np.abs(np.asarray(res.x)) == 1.0)  # some bound is active
+
+
+def test_projected_newton_nonconvex_descends_within_bounds():
+    def f(x):  # Rosenbrock-like with a negative-curvature start
+        return jnp.sum(jnp.cos(3 * x)) + 0.1 * jnp.sum(x**2)
+
+    x0 = jnp.zeros(4)  # a local maximum: the modified Hessian must still descend
+    res = projected_newton(f, x0 + 1e-3, -0.8, 0.8, max_iter=30)
+    assert float(res.value) < float(f(x0)) - 1.0
+    assert np.all(np.abs(np.asarray(res.x)) <= 0.8)
+
+
+def test_mpc_planner_improves_on_warm_start_and_respects_bounds():
+    b = _belief()
+    planner = tr.mpc_planner(SCENE, horizon=2)
+    u, state, info = jax.jit(planner.plan)(planner.init(), b, None)
+    chex.assert_shape(u, (9,))
+    chex.assert_shape(state, (2, 9))
+    assert np.all(np.abs(np.asarray(state)) <= 1.0)
+    c0 = tr.planning_cost(jnp.zeros((2, 9)), b, SCENE)
+    assert float(info["cost"]) < float(c0)
+    np.testing.assert_allclose(info["cost"], tr.planning_cost(state, b, SCENE), rtol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["random", "lattice"])
+def test_sampling_planner_picks_cheapest(kind):
+    b = _belief()
+    planner = tr.sampling_planner(SCENE, 64, horizon=2, kind=kind)
+    key = jax.random.PRNGKey(3)
+    u, _, info = jax.jit(planner.plan)(planner.init(), b, key)
+    chex.assert_shape(u, (9,))
+    if kind == "lattice":
+        np.testing.assert_allclose(np.linalg.norm(np.asarray(u).reshape(3, 3), axis=1), 1.0)
+    else:
+        assert np.all(np.abs(np.asarray(u)) <= 1.0)
+    assert float(info["cost"]) <= float(tr.planning_cost(jnp.zeros((2, 9)), b, SCENE)) + 5.0
+
+
+def test_level_rule_chain_topology():
+    # levels 0, 1, 2: global -> robot 0 -> robot 1 -> robot 2 -> target
+    allowed = np.asarray(tr.level_rule(jnp.asarray([0, 1, 2]), 3))
+    b = mr.measurement_blocks(3)
+    pairs = {(int(o), int(j)) for o, j, a in zip(b.observer, b.observed, allowed, strict=True) if a}
+    assert pairs == {(-1, 0), (0, 1), (1, 2), (2, 3)}
+    # two robots on the top level: both seen by the global camera, both see robot 2
+    allowed = np.asarray(tr.level_rule(jnp.asarray([0, 0, 1]), 3))
+    pairs = {(int(o), int(j)) for o, j, a in zip(b.observer, b.observed, allowed, strict=True) if a}
+    assert pairs == {(-1, 0), (-1, 1), (0, 2), (1, 2), (2, 3)}
+
+
+@pytest.fixture(scope="module")
+def short_episode():
+    traj = jnp.asarray(mr.target_trajectory("figure_eight", 8))
+    r0 = jnp.asarray(mr.initial_robot_positions(1))
+    planner = tr.mpc_planner(SCENE1, horizon=1, max_iter=5)
+    sim = jax.jit(jax.vmap(lambda k: tr.simulate(k, planner, SCENE1, traj, r0)))
+    return sim(jax.random.split(jax.random.PRNGKey(0), 2))
+
+
+def test_simulate_shapes_and_finite(short_episode):
+    h = short_episode
+    chex.assert_shape(h.error_sq, (2, 8))
+    chex.assert_shape(h.robots, (2, 8, 1, 3))
+    chex.assert_shape(h.visible, (2, 8, 3))
+    assert np.all(np.isfinite(np.asarray(h.error_sq)))
+    assert np.all(np.asarray(h.trace) > 0)
+    # the robot starts 1.95 m above the target: it sees it from step 1
+    assert np.all(np.asarray(h.target_seen)[:, 0] >= 1)
+
+
+def test_level_planner_step():
+    planner = tr.level_planner(SCENE)
+    b = _belief()
+    u, state, info = jax.jit(planner.plan)(planner.init(), b, None)
+    chex.assert_shape(u, (9,))
+    assert np.all(np.isfinite(np.asarray(u)))
+    assert int(state.levels.min()) >= 0 and int(state.levels.max()) <= 2
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="`controls`"):
+        tr.planning_cost(jnp.zeros((2, 6)), _belief(), SCENE)
+    with pytest.raises(ValueError, match="`horizon`"):
+        tr.mpc_planner(SCENE, horizon=0)
+    with pytest.raises(ValueError, match="`kind`"):
+        tr.sampling_planner(SCENE, 8, kind="grid")
+    with pytest.raises(ValueError, match="`num_samples`"):
+        tr.sampling_planner(SCENE, 0)
+    with pytest.raises(ValueError, match="`robots0`"):
+        tr.simulate(
+            jax.random.PRNGKey(0),
+            tr.mpc_planner(SCENE),
+            SCENE,
+            jnp.zeros((5, 4)),
+            jnp.zeros((2, 3)),
+        )
+    with pytest.raises(ValueError, match="`x0`"):
+        projected_newton(lambda x: jnp.sum(x), jnp.zeros((2, 2)), -1, 1)
