@@ -62,7 +62,7 @@ class TrackingConfig:
     methods: tuple = METHODS
     num_robots: int = 3
     horizon: int = 2
-    horizons: tuple = (2, 5)
+    horizons: tuple = (2,)
     team_sizes: tuple = (1, 3, 5)
     kappa: float = 20.0
     alpha: float = 1e3
