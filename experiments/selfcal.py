@@ -21,7 +21,6 @@ completed optimisations.
 """
 
 import dataclasses
-import logging
 import os
 import sys
 import time
@@ -39,6 +38,7 @@ from perceptjax.io import (  # noqa: E402
     CheckpointManager,
     Progress,
     bar_comparison,
+    configure_jax,
     format_table,
     save_figure,
     time_series_band,
@@ -206,14 +206,7 @@ def summarize(ev: sc.EkfEvaluation) -> dict:
 
 def run(cfg: SelfCalConfig, outdir: str) -> dict:
     """Runs the whole protocol; returns the results dict (also written to results.json)."""
-    jax.config.update("jax_enable_x64", True)
-    for name in ("absl", "jax"):
-        logging.getLogger(name).setLevel(logging.WARNING)
-    if cfg.compilation_cache:
-        jax.config.update(
-            "jax_compilation_cache_dir", os.path.expanduser("~/.cache/perceptjax/jax")
-        )
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    configure_jax(cfg.compilation_cache)
     t_start = time.perf_counter()
     os.makedirs(outdir, exist_ok=True)
     store = Store(os.path.join(outdir, "checkpoints"))

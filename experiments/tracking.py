@@ -24,7 +24,6 @@ folder; re-running in the same folder (``hydra.run.dir=<folder>``) resumes from 
 completed episode batches.
 """
 
-import logging
 import os
 import sys
 import time
@@ -39,7 +38,14 @@ from omegaconf import DictConfig, OmegaConf
 sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
 
 from experiments.selfcal import parse_config  # noqa: E402
-from perceptjax.io import CheckpointManager, Progress, format_table, save_figure, write_json  # noqa: E402
+from perceptjax.io import (  # noqa: E402
+    CheckpointManager,
+    Progress,
+    configure_jax,
+    format_table,
+    save_figure,
+    write_json,
+)
 from perceptjax.planning import tracking as tr  # noqa: E402
 from perceptjax.systems import multirobot as mr  # noqa: E402
 
@@ -288,14 +294,7 @@ def plot_snapshot(outdir, batch, scene, step):
 
 
 def run(cfg: TrackingConfig, outdir: str) -> dict:
-    jax.config.update("jax_enable_x64", True)
-    for name in ("absl", "jax"):
-        logging.getLogger(name).setLevel(logging.WARNING)
-    if cfg.compilation_cache:
-        jax.config.update(
-            "jax_compilation_cache_dir", os.path.expanduser("~/.cache/perceptjax/jax")
-        )
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    configure_jax(cfg.compilation_cache)
     t_start = time.perf_counter()
     os.makedirs(outdir, exist_ok=True)
     store = Store(os.path.join(outdir, "checkpoints"))

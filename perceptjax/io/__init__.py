@@ -4,11 +4,13 @@ from perceptjax.io.checkpoint import CheckpointManager, restore_latest, save_che
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
 from perceptjax.io.results import format_table, to_jsonable, write_json
+from perceptjax.io.runtime import configure_jax
 
 __all__ = [
     "CheckpointManager",
     "Progress",
     "bar_comparison",
+    "configure_jax",
     "format_table",
     "restore_latest",
     "save_checkpoint",
