@@ -154,28 +154,43 @@ def test_signed_distance_signs_in_a_shadow():
     assert float(mr.visibility_signed_distance(x2, scene)[g1]) < 0
 
 
-def test_signed_distance_continuous_along_lines(rng):
-    """Along straight-line motions sd changes by at most |Δp| between samples except where
-    an occluder crosses the altitude of the observer or the observed point."""
+def test_signed_distance_continuous_along_lines():
+    """sd is continuous along straight-line motions except at gating events (an occluder
+    crossing the altitude of the observer or of a camera).
+
+    Continuity is tested by refinement: every step larger than twice the motion is split
+    into 50 sub-steps; a jump keeps a sub-step about as large as the step, a continuous
+    (even steep, near a shadow's pole) function shrinks it."""
     scene = SCENE
+    rng = np.random.default_rng(7)  # own stream: independent of the other tests' draws
     x0 = _state(mr.initial_robot_positions(3), (0.1, 0.1, 0, 0))
     f = jax.jit(jax.vmap(lambda x: mr.visibility_signed_distance(x, scene)))
-    for _ in range(5):
-        d = jnp.asarray(rng.normal(size=13) * 0.5).at[11:].set(0.0)
-        ts = jnp.linspace(0, 1, 2001)
+    pts_fn = jax.jit(jax.vmap(lambda x: mr.points(x, 3)))
+    ts = np.linspace(0.0, 1.0, 2001)
+    refined = 0
+    for _ in range(8):
+        d = rng.normal(size=13) * 0.5
+        d[11:] = 0.0
         xs = x0[None] + ts[:, None] * d[None]
         sd = np.asarray(f(xs))
         step = np.abs(np.diff(sd, axis=0))
-        move = np.linalg.norm(np.asarray(d)) / 2000
-        pts = np.asarray(jax.vmap(lambda x: mr.points(x, 3))(xs))
-        z = pts[:, :, 2]
-        # gating events: some robot's altitude crosses another point's altitude or a camera
+        move = np.linalg.norm(d) / 2000
+        z = np.asarray(pts_fn(xs))[:, :, 2]
         zz = np.concatenate([z, np.full((len(z), 1), 4.0)], 1)
         order_change = np.any(
             np.diff(np.sign(zz[:, :, None] - zz[:, None, :]), axis=0) != 0, axis=(1, 2)
         )
-        bad = (step > 2.0 * move + 1e-12) & ~order_change[:, None]
-        assert not bad.any()
+        big = (step > 2.0 * move) & ~order_change[:, None]
+        rows = np.unique(np.nonzero(big)[0])
+        if len(rows) == 0:
+            continue
+        sub_t = ts[rows, None] + np.linspace(0.0, 1.0, 51)[None] * (ts[1] - ts[0])
+        sub_sd = np.asarray(f(x0[None] + sub_t.reshape(-1, 1) * d[None]))
+        sub_step = np.abs(np.diff(sub_sd.reshape(len(rows), 51, -1), axis=1)).max(axis=1)
+        ratio = np.where(big[rows], sub_step / np.where(big[rows], step[rows], 1.0), 0.0)
+        refined += int(big.sum())
+        assert ratio.max() < 0.5, ratio.max()
+    assert refined > 0  # the lines do pass steep regions, so the refinement is exercised
 
 
 def test_availability_sigmoid_values():
