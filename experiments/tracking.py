@@ -126,7 +126,9 @@ def episode_batch(cfg, method, target, steps, num_robots, horizon, samples, seed
     traj = jnp.asarray(mr.target_trajectory(target, steps, scene.dt, seed=seed))
     r0 = jnp.asarray(mr.initial_robot_positions(num_robots))
     keys = jax.random.split(jax.random.PRNGKey(seed), cfg.runs)
-    sim = jax.jit(jax.vmap(lambda k: tr.simulate(k, planner, scene, traj, r0)))
+    # runs one after another (lax.map), not vmap: with 5 robots the vmapped closed loop
+    # deadlocks XLA's CPU runtime (jax 0.10.2; all threads idle), 1 and 3 robots do not
+    sim = jax.jit(lambda ks: jax.lax.map(lambda k: tr.simulate(k, planner, scene, traj, r0), ks))
     h = jax.block_until_ready(sim(keys))
     return {
         "error_sq": np.asarray(h.error_sq),

@@ -15,11 +15,13 @@ from perceptjax.estimation.ekf import (
     sequential_update,
 )
 from perceptjax.estimation.information import (
+    binary_entropy,
     discrete_entropy,
     gaussian_entropy,
     gaussian_kl,
     kde_entropy,
     kl_divergence,
+    mixed_kde_entropy,
     scott_bandwidth,
 )
 from perceptjax.estimation.particle import (
@@ -51,10 +53,12 @@ __all__ = [
     "resample",
     "run_particle_filter",
     "weighted_mean",
+    "binary_entropy",
     "discrete_entropy",
     "gaussian_entropy",
     "gaussian_kl",
     "kde_entropy",
     "kl_divergence",
+    "mixed_kde_entropy",
     "scott_bandwidth",
 ]

@@ -138,3 +138,68 @@ def kde_entropy(samples: jax.Array, weights: jax.Array | None = None, bandwidth=
     log_p = jax.nn.logsumexp(-0.5 * sq + jnp.log(jnp.maximum(w, 1e-300))[None, :], axis=1)
     log_p = log_p + log_norm
     return -jnp.sum(jnp.where(w > 0, w * log_p, 0.0))
+
+
+def binary_entropy(p: jax.Array) -> jax.Array:
+    """``h(p) = −p ln p − (1 − p) ln(1 − p)`` [nats], elementwise."""
+    p = jnp.asarray(p)
+    return -_xlogy(p, p) - _xlogy(1.0 - p, 1.0 - p)
+
+
+def mixed_kde_entropy(
+    samples: jax.Array,
+    labels: jax.Array,
+    weights: jax.Array,
+    dims: tuple[int, ...],
+    std_floor: float = 1e-3,
+) -> jax.Array:
+    """Joint entropy [] of a weighted mixed discrete–continuous particle set (nats).
+
+    Particle ``i`` has a discrete label ``labels[i]`` in ``0..len(dims)−1`` and continuous
+    coordinates ``samples[i, :dims[label]]`` (``samples`` [N, D], zero-padded, D ≥ max
+    dims). With global normalised weights ``w`` and, per label ``M``, the weighted Gaussian
+    KDE ``f̂_M(ϑ) = Σ_{j∈M} w_j K_{H_M}(ϑ − ϑ_j)`` (diagonal Scott bandwidth
+    ``√H_kk = n_M^(−1/(d_M+4)) σ_k``, ``σ_k`` the within-label weighted std floored at
+    ``std_floor``, ``n_M`` the label's particle count), the resubstitution estimate is
+
+        Ĥ = Σ_{M: d_M>0, n_M≥2} [−Σ_{i∈M} w_i ln f̂_M(ϑ_i)] + Σ_{other M} (−W_M ln W_M)
+          = Σ_M (−W_M ln W_M) + Σ_{M: d_M>0, n_M≥2} W_M Ĥ_M,
+
+    the mixed joint entropy (dissertation Eqs. 4.16–4.21 with particle weights; the second
+    form follows because ``f̂_M`` carries the label's mass ``W_M = Σ_{i∈M} w_i``).
+    Labels with ``d_M = 0`` (point masses) or fewer than two particles contribute only
+    ``−W_M ln W_M``.
+    """
+    x = jnp.asarray(samples)
+    if x.ndim != 2 or x.shape[1] < max(dims):
+        raise ValueError(
+            f"`samples` must have shape [N, D] with D ≥ {max(dims)}; got {jnp.shape(samples)}."
+        )
+    n = x.shape[0]
+    w = _check_weights("weights", weights, n)
+    w = w / jnp.sum(w)
+    if jnp.shape(labels) != (n,):
+        raise ValueError(f"`labels` must have shape [{n}]; got {jnp.shape(labels)}.")
+    total = jnp.zeros((), x.dtype)
+    for m, d in enumerate(dims):
+        member = labels == m
+        wm = jnp.where(member, w, 0.0)
+        mass = jnp.sum(wm)
+        point = -_xlogy(mass, mass)
+        if d == 0:
+            total = total + point
+            continue
+        count = jnp.sum(member)
+        xm = x[:, :d]
+        wt = wm / jnp.maximum(mass, 1e-300)
+        mean = wt @ xm
+        std = jnp.sqrt(jnp.maximum(wt @ (xm - mean) ** 2, 0.0))
+        h = jnp.maximum(count, 1).astype(x.dtype) ** (-1.0 / (d + 4)) * jnp.maximum(std, std_floor)
+        z = xm / h
+        sq = jnp.sum((z[:, None, :] - z[None, :, :]) ** 2, axis=-1)  # [N, N]
+        log_norm = -0.5 * d * jnp.log(2.0 * jnp.pi) - jnp.sum(jnp.log(h))
+        log_w = jnp.where(wm > 0, jnp.log(jnp.where(wm > 0, wm, 1.0)), -jnp.inf)
+        log_f = jax.nn.logsumexp(-0.5 * sq + log_w[None, :], axis=1) + log_norm
+        cont = -jnp.sum(jnp.where(wm > 0, wm * jnp.where(wm > 0, log_f, 0.0), 0.0))
+        total = total + jnp.where((count >= 2) & (mass > 0), cont, point)
+    return total

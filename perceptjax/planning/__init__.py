@@ -1,5 +1,6 @@
-"""Active-perception decisions: observability-aware trajectory optimisation."""
+"""Active-perception decisions: observability-aware trajectory optimisation, occlusion-aware
+tracking MPC, and information-driven action selection."""
 
-from perceptjax.planning import selfcal
+from perceptjax.planning import action_selection, selfcal, tracking
 
-__all__ = ["selfcal"]
+__all__ = ["action_selection", "selfcal", "tracking"]

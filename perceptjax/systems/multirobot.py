@@ -251,9 +251,15 @@ def _safe_norm(v: jax.Array, axis=-1) -> jax.Array:
 
 
 def block_noise_std(x: jax.Array, scene: TrackingScene) -> jax.Array:
-    """[B] per-block noise std ``σ₀ (d / d_ref)²`` with ``d`` the camera-to-object distance."""
+    """[B] per-block noise std ``σ₀ (max(d, s_min) / d_ref)²`` with ``d`` the
+    camera-to-object distance.
+
+    The quartic law is clamped at the near-plane depth ``s_min``: every visible point has
+    ``d ≥ s_min``, so measurements are unaffected, but without the clamp the planner's
+    sigmoid-weighted gain ``δ²/σ² ∝ δ²/d⁴`` keeps growing past the near plane and a
+    quadrotor parks just below it, predicted "partly visible" while truly blind."""
     cams, obs = block_geometry(x, scene)
-    d = _safe_norm(obs - cams)
+    d = jnp.maximum(_safe_norm(obs - cams), scene.s_min)
     return scene.sigma0 * (d / scene.d_ref) ** 2
 
 

@@ -1,0 +1,222 @@
+"""Articulation models (ch. 4): kinematics, sensor models, canonical form, MLESAC."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from perceptjax.core.rotations import so3_exp
+from perceptjax.systems import articulation as ar
+
+
+def _rand_rot(rng):
+    return so3_exp(jnp.asarray(rng.normal(size=3)))
+
+
+def _rand_unit(rng):
+    v = rng.normal(size=3)
+    return jnp.asarray(v / np.linalg.norm(v))
+
+
+def _hyp(rng, model, radius=0.3):
+    return ar.Articulation(
+        jnp.int32(model),
+        jnp.asarray(rng.normal(size=3)),
+        _rand_rot(rng),
+        _rand_unit(rng),
+        jnp.asarray(radius),
+    )
+
+
+def _track(art, qs):
+    return ar.Track(*jax.vmap(lambda q: ar.forward(art, q))(jnp.asarray(qs)))
+
+
+@pytest.mark.parametrize("model", [ar.RIGID, ar.PRISMATIC, ar.ROTATIONAL])
+@pytest.mark.parametrize("radius", [0.3, 0.01])
+def test_kinematics_round_trip_and_tangent(model, radius):
+    rng = np.random.default_rng(model + 10 * int(radius * 100))
+    for _ in range(3):
+        art = _hyp(rng, model, radius)
+        for q in rng.uniform(-3.0, 3.0, size=4):
+            p, r = ar.forward(art, jnp.asarray(q))
+            q_hat = ar.inverse(art, p, r)
+            if model == ar.ROTATIONAL:
+                assert abs(np.angle(np.exp(1j * (float(q_hat) - q)))) < 1e-9
+            elif model == ar.PRISMATIC:
+                assert abs(float(q_hat) - q) < 1e-9
+            p2, r2 = ar.project(art, p, r)
+            np.testing.assert_allclose(p2, p, atol=1e-9)
+            np.testing.assert_allclose(r2, r, atol=1e-9)
+            # the tangent matches a finite difference of f's position (angle < 0.1°)
+            t = np.asarray(ar.tangent(art, p, r))
+            fd = (np.asarray(ar.forward(art, jnp.asarray(q + 1e-6))[0]) - np.asarray(p)) / 1e-6
+            if model == ar.RIGID:
+                assert np.all(t == 0)
+            else:
+                cos = t @ fd / (np.linalg.norm(t) * np.linalg.norm(fd))
+                assert np.degrees(np.arccos(min(cos, 1.0))) < 0.1
+
+
+def test_rotational_sign_flip_is_the_same_joint(rng):
+    art = _hyp(rng, ar.ROTATIONAL)
+    flipped = art._replace(axis=-art.axis, rotation=jnp.asarray(ar.ROT_X_PI) @ art.rotation)
+    for q in (0.2, 1.0, -2.0):
+        p, r = ar.forward(art, jnp.asarray(q))
+        p2, r2 = ar.forward(flipped, jnp.asarray(-q))
+        np.testing.assert_allclose(p2, p, atol=1e-12)
+        np.testing.assert_allclose(r2, r, atol=1e-12)
+        # and projection of any pose is unchanged
+        pz = p + jnp.asarray(rng.normal(size=3)) * 0.05
+        a, b = ar.project(art, pz, r), ar.project(flipped, pz, r)
+        np.testing.assert_allclose(a[0], b[0], atol=1e-12)
+        np.testing.assert_allclose(a[1], b[1], atol=1e-12)
+
+
+def test_visual_likelihood_noise_free_and_free_body(rng):
+    art = _hyp(rng, ar.ROTATIONAL)
+    track = _track(art, np.linspace(0.0, 0.5, 12))
+    ll = ar.pose_log_likelihoods(art, track)
+    chex.assert_shape(ll, (12,))
+    np.testing.assert_allclose(ll, 2.028, atol=5e-4)  # log N(0; 0, Σ) = 2.028
+    free = art._replace(model=jnp.int32(ar.FREE))
+    sensor = ar.SensorParams(log_c_free=0.7)
+    assert float(ar.visual_log_likelihood(free, track, sensor)) == pytest.approx(12 * 0.7)
+
+
+@pytest.mark.parametrize("model", [ar.RIGID, ar.PRISMATIC, ar.ROTATIONAL])
+def test_visual_likelihood_is_maximal_at_the_truth(model):
+    rng = np.random.default_rng(3 + model)
+    art = _hyp(rng, model)
+    qs = np.linspace(0.0, 0.6, 15) if model != ar.RIGID else np.zeros(15)
+    track = _track(art, qs)
+    best = float(ar.visual_log_likelihood(art, track))
+    for _ in range(10):
+        pert = art._replace(
+            position=art.position + jnp.asarray(rng.normal(size=3)) * 0.02,
+            rotation=art.rotation @ so3_exp(jnp.asarray(rng.normal(size=3)) * 0.05),
+            axis=ar._normalize(art.axis + jnp.asarray(rng.normal(size=3)) * 0.05),
+            radius=art.radius + rng.normal() * 0.02,
+        )
+        assert float(ar.visual_log_likelihood(pert, track)) < best
+
+
+def test_manipulation_model_formula_and_special_cases():
+    art = ar.Articulation(
+        jnp.int32(ar.PRISMATIC), jnp.zeros(3), jnp.eye(3), jnp.array([1.0, 0, 0]), jnp.zeros(())
+    )
+    p, r = jnp.zeros(3), jnp.eye(3)
+    expected = {0: 1.0, 10: 0.59, 30: 0.21, 45: 0.095, 90: 0.009}
+    for deg, val in expected.items():
+        a = np.radians(deg)
+        for sign in (1.0, -1.0):  # folded angle: both senses of the line agree
+            d = sign * jnp.array([np.cos(a), np.sin(a), 0.0])
+            pi = float(ar.success_probability(art, p, r, d))
+            assert pi == pytest.approx(np.exp(-3.0 * a), rel=1e-12)
+            assert pi == pytest.approx(val, abs=0.006)
+    d = jnp.array([0.0, 1.0, 0.0])
+    assert float(ar.success_probability(art._replace(model=jnp.int32(ar.RIGID)), p, r, d)) == 0
+    assert float(ar.success_probability(art._replace(model=jnp.int32(ar.FREE)), p, r, d)) == 1
+    q40 = ar.SensorParams(likelihood="quad40")
+    d30 = jnp.array([np.cos(np.radians(30)), np.sin(np.radians(30)), 0.0])
+    d50 = jnp.array([np.cos(np.radians(50)), np.sin(np.radians(50)), 0.0])
+    assert float(ar.success_probability(art, p, r, d30, q40)) == pytest.approx(
+        4 / np.pi**2 * (np.radians(30) - np.pi / 2) ** 2
+    )
+    assert float(ar.success_probability(art, p, r, d50, q40)) == 0.0
+    # clipping: log-likelihoods stay finite at π ∈ {0, 1}
+    ll = ar.manipulation_log_likelihood(jnp.array([0.0, 1.0]), 1)
+    np.testing.assert_allclose(ll, [np.log(1e-12), 0.0])
+
+
+@pytest.mark.parametrize("model", [ar.RIGID, ar.PRISMATIC, ar.ROTATIONAL])
+def test_mlesac_one_iteration_recovers_noise_free_models(model):
+    rng = np.random.default_rng(20 + model)
+    art = _hyp(rng, model, 0.35)
+    qs = np.linspace(0.0, 0.8, 20) if model != ar.RIGID else np.zeros(20)
+    track = _track(art, qs)
+    modes = set()
+    for seed in range(8):
+        fit = ar.mlesac_fit(jax.random.PRNGKey(seed), model, track, iterations=1)
+        assert int(fit.model) == model
+        # every pose projects onto itself: the fit explains the track exactly
+        ll = ar.pose_log_likelihoods(fit, track)
+        np.testing.assert_allclose(ll, ll[0], atol=1e-9)
+        assert float(ll[0]) == pytest.approx(2.028, abs=5e-4)
+        if model == ar.ROTATIONAL:
+            np.testing.assert_allclose(fit.position, art.position, atol=1e-6)
+            np.testing.assert_allclose(abs(float(fit.axis @ art.axis)), 1.0, atol=1e-9)
+            np.testing.assert_allclose(fit.radius, art.radius, atol=1e-6)
+            modes.add(round(float(fit.position[0]), 12) == round(float(art.position[0]), 12))
+        if model == ar.PRISMATIC:
+            np.testing.assert_allclose(abs(float(fit.axis @ art.axis)), 1.0, atol=1e-9)
+            np.testing.assert_allclose(fit.rotation, art.rotation, atol=1e-9)
+        if model == ar.RIGID:
+            np.testing.assert_allclose(fit.position, art.position, atol=1e-12)
+
+
+def test_canonical_vectors_fix_the_gauges(rng):
+    """Equivalent parameterisations (prismatic origin along the axis, axis signs) map to
+    the same canonical vector."""
+    pr = _hyp(rng, ar.PRISMATIC)
+    ro = _hyp(rng, ar.ROTATIONAL)
+    pr2 = pr._replace(position=pr.position + 0.3 * pr.axis, axis=-pr.axis)
+    ro2 = ro._replace(axis=-ro.axis, rotation=jnp.asarray(ar.ROT_X_PI) @ ro.rotation)
+    parts = jax.tree.map(lambda *x: jnp.stack(x), pr, pr2, ro, ro2)
+    canon = ar.canonical_vectors(parts, jnp.full(4, 0.25), jnp.zeros(3))
+    chex.assert_shape(canon, (4, 9))
+    np.testing.assert_allclose(canon[0], canon[1], atol=1e-9)
+    np.testing.assert_allclose(canon[2], canon[3], atol=1e-9)
+    assert np.all(np.asarray(canon[0, 8]) == 0)  # padding past the 8 prismatic entries
+
+
+def test_initialize_particles_split_and_vmap():
+    rng = np.random.default_rng(5)
+    art = _hyp(rng, ar.ROTATIONAL)
+    track = _track(art, np.linspace(0, 0.5, 10))
+    parts = jax.jit(lambda k: ar.initialize_particles(k, track, 40))(jax.random.PRNGKey(0))
+    chex.assert_shape(parts.position, (40, 3))
+    chex.assert_shape(parts.rotation, (40, 3, 3))
+    np.testing.assert_array_equal(np.bincount(np.asarray(parts.model)), [10, 10, 10, 10])
+    # vmap over hypotheses of mixed types in one call
+    ll = jax.vmap(lambda a: ar.visual_log_likelihood(a, track))(parts)
+    chex.assert_shape(ll, (40,))
+    assert np.all(np.isfinite(np.asarray(ll)))
+    np.testing.assert_allclose(ll[30:], 10 * 2.0)  # free body: N_t log c_free
+
+
+def test_candidate_directions():
+    d = np.asarray(ar.candidate_directions(jnp.eye(3)))
+    assert d.shape == (7, 3)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0)
+    gram = np.abs(d @ d.T) - np.eye(7)
+    assert gram.max() < 1 - 1e-6  # 7 distinct lines
+    assert np.asarray(ar.candidate_directions(jnp.eye(3), lattice=True)).shape == (13, 3)
+    out = ar.executed_direction(jnp.array([0.0, 0, -1.0]), jnp.array([0.0, 0, 1.0]))
+    np.testing.assert_allclose(out, [0, 0, 1.0])
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="unknown articulation model"):
+        ar.model_index("hinge")
+    with pytest.raises(ValueError, match="model types in 0..3"):
+        ar.check_model("model", np.array([0, 5]))
+    with pytest.raises(ValueError, match=r"track.positions"):
+        ar.check_track("track", (jnp.zeros((4, 2)), jnp.zeros((4, 3, 3))))
+    with pytest.raises(ValueError, match=r"track.rotations"):
+        ar.check_track("track", (jnp.zeros((4, 3)), jnp.zeros((3, 3, 3))))
+    with pytest.raises(ValueError, match="empty track"):
+        ar.initialize_particles(jax.random.PRNGKey(0), (jnp.zeros((0, 3)), jnp.zeros((0, 3, 3))))
+    with pytest.raises(ValueError, match="num_particles"):
+        ar.initialize_particles(
+            jax.random.PRNGKey(0), (jnp.zeros((5, 3)), jnp.tile(jnp.eye(3), (5, 1, 1))), 10
+        )
+    with pytest.raises(ValueError, match="sensor.likelihood"):
+        ar.success_probability(
+            ar.Articulation(jnp.int32(1), jnp.zeros(3), jnp.eye(3), jnp.ones(3), jnp.zeros(())),
+            jnp.zeros(3),
+            jnp.eye(3),
+            jnp.ones(3),
+            ar.SensorParams(likelihood="linear"),
+        )
