@@ -9,6 +9,16 @@ import pytest
 from perceptjax.core.rotations import so3_exp
 from perceptjax.systems import articulation as ar
 
+# jitted once per module: eager lax.switch dispatch would retrace on every call
+forward = jax.jit(ar.forward)
+inverse = jax.jit(ar.inverse)
+project = jax.jit(ar.project)
+tangent = jax.jit(ar.tangent)
+pose_ll = jax.jit(ar.pose_log_likelihoods, static_argnums=2)
+visual_ll = jax.jit(ar.visual_log_likelihood, static_argnums=2)
+success = jax.jit(ar.success_probability, static_argnums=4)
+mlesac_fit = jax.jit(ar.mlesac_fit, static_argnums=(1, 3, 4))
+
 
 def _rand_rot(rng):
     return so3_exp(jnp.asarray(rng.normal(size=3)))
@@ -30,7 +40,7 @@ def _hyp(rng, model, radius=0.3):
 
 
 def _track(art, qs):
-    return ar.Track(*jax.vmap(lambda q: ar.forward(art, q))(jnp.asarray(qs)))
+    return ar.Track(*jax.vmap(lambda q: forward(art, q))(jnp.asarray(qs)))
 
 
 @pytest.mark.parametrize("model", [ar.RIGID, ar.PRISMATIC, ar.ROTATIONAL])
@@ -40,18 +50,18 @@ def test_kinematics_round_trip_and_tangent(model, radius):
     for _ in range(3):
         art = _hyp(rng, model, radius)
         for q in rng.uniform(-3.0, 3.0, size=4):
-            p, r = ar.forward(art, jnp.asarray(q))
-            q_hat = ar.inverse(art, p, r)
+            p, r = forward(art, jnp.asarray(q))
+            q_hat = inverse(art, p, r)
             if model == ar.ROTATIONAL:
                 assert abs(np.angle(np.exp(1j * (float(q_hat) - q)))) < 1e-9
             elif model == ar.PRISMATIC:
                 assert abs(float(q_hat) - q) < 1e-9
-            p2, r2 = ar.project(art, p, r)
+            p2, r2 = project(art, p, r)
             np.testing.assert_allclose(p2, p, atol=1e-9)
             np.testing.assert_allclose(r2, r, atol=1e-9)
             # the tangent matches a finite difference of f's position (angle < 0.1°)
-            t = np.asarray(ar.tangent(art, p, r))
-            fd = (np.asarray(ar.forward(art, jnp.asarray(q + 1e-6))[0]) - np.asarray(p)) / 1e-6
+            t = np.asarray(tangent(art, p, r))
+            fd = (np.asarray(forward(art, jnp.asarray(q + 1e-6))[0]) - np.asarray(p)) / 1e-6
             if model == ar.RIGID:
                 assert np.all(t == 0)
             else:
@@ -63,13 +73,13 @@ def test_rotational_sign_flip_is_the_same_joint(rng):
     art = _hyp(rng, ar.ROTATIONAL)
     flipped = art._replace(axis=-art.axis, rotation=jnp.asarray(ar.ROT_X_PI) @ art.rotation)
     for q in (0.2, 1.0, -2.0):
-        p, r = ar.forward(art, jnp.asarray(q))
-        p2, r2 = ar.forward(flipped, jnp.asarray(-q))
+        p, r = forward(art, jnp.asarray(q))
+        p2, r2 = forward(flipped, jnp.asarray(-q))
         np.testing.assert_allclose(p2, p, atol=1e-12)
         np.testing.assert_allclose(r2, r, atol=1e-12)
         # and projection of any pose is unchanged
         pz = p + jnp.asarray(rng.normal(size=3)) * 0.05
-        a, b = ar.project(art, pz, r), ar.project(flipped, pz, r)
+        a, b = project(art, pz, r), project(flipped, pz, r)
         np.testing.assert_allclose(a[0], b[0], atol=1e-12)
         np.testing.assert_allclose(a[1], b[1], atol=1e-12)
 
@@ -77,12 +87,12 @@ def test_rotational_sign_flip_is_the_same_joint(rng):
 def test_visual_likelihood_noise_free_and_free_body(rng):
     art = _hyp(rng, ar.ROTATIONAL)
     track = _track(art, np.linspace(0.0, 0.5, 12))
-    ll = ar.pose_log_likelihoods(art, track)
+    ll = pose_ll(art, track)
     chex.assert_shape(ll, (12,))
     np.testing.assert_allclose(ll, 2.028, atol=5e-4)  # log N(0; 0, Σ) = 2.028
     free = art._replace(model=jnp.int32(ar.FREE))
     sensor = ar.SensorParams(log_c_free=0.7)
-    assert float(ar.visual_log_likelihood(free, track, sensor)) == pytest.approx(12 * 0.7)
+    assert float(visual_ll(free, track, sensor)) == pytest.approx(12 * 0.7)
 
 
 @pytest.mark.parametrize("model", [ar.RIGID, ar.PRISMATIC, ar.ROTATIONAL])
@@ -91,7 +101,7 @@ def test_visual_likelihood_is_maximal_at_the_truth(model):
     art = _hyp(rng, model)
     qs = np.linspace(0.0, 0.6, 15) if model != ar.RIGID else np.zeros(15)
     track = _track(art, qs)
-    best = float(ar.visual_log_likelihood(art, track))
+    best = float(visual_ll(art, track))
     for _ in range(10):
         pert = art._replace(
             position=art.position + jnp.asarray(rng.normal(size=3)) * 0.02,
@@ -99,7 +109,7 @@ def test_visual_likelihood_is_maximal_at_the_truth(model):
             axis=ar._normalize(art.axis + jnp.asarray(rng.normal(size=3)) * 0.05),
             radius=art.radius + rng.normal() * 0.02,
         )
-        assert float(ar.visual_log_likelihood(pert, track)) < best
+        assert float(visual_ll(pert, track)) < best
 
 
 def test_manipulation_model_formula_and_special_cases():
@@ -112,19 +122,19 @@ def test_manipulation_model_formula_and_special_cases():
         a = np.radians(deg)
         for sign in (1.0, -1.0):  # folded angle: both senses of the line agree
             d = sign * jnp.array([np.cos(a), np.sin(a), 0.0])
-            pi = float(ar.success_probability(art, p, r, d))
+            pi = float(success(art, p, r, d))
             assert pi == pytest.approx(np.exp(-3.0 * a), rel=1e-12)
             assert pi == pytest.approx(val, abs=0.006)
     d = jnp.array([0.0, 1.0, 0.0])
-    assert float(ar.success_probability(art._replace(model=jnp.int32(ar.RIGID)), p, r, d)) == 0
-    assert float(ar.success_probability(art._replace(model=jnp.int32(ar.FREE)), p, r, d)) == 1
+    assert float(success(art._replace(model=jnp.int32(ar.RIGID)), p, r, d)) == 0
+    assert float(success(art._replace(model=jnp.int32(ar.FREE)), p, r, d)) == 1
     q40 = ar.SensorParams(likelihood="quad40")
     d30 = jnp.array([np.cos(np.radians(30)), np.sin(np.radians(30)), 0.0])
     d50 = jnp.array([np.cos(np.radians(50)), np.sin(np.radians(50)), 0.0])
-    assert float(ar.success_probability(art, p, r, d30, q40)) == pytest.approx(
+    assert float(success(art, p, r, d30, q40)) == pytest.approx(
         4 / np.pi**2 * (np.radians(30) - np.pi / 2) ** 2
     )
-    assert float(ar.success_probability(art, p, r, d50, q40)) == 0.0
+    assert float(success(art, p, r, d50, q40)) == 0.0
     # clipping: log-likelihoods stay finite at π ∈ {0, 1}
     ll = ar.manipulation_log_likelihood(jnp.array([0.0, 1.0]), 1)
     np.testing.assert_allclose(ll, [np.log(1e-12), 0.0])
@@ -138,10 +148,10 @@ def test_mlesac_one_iteration_recovers_noise_free_models(model):
     track = _track(art, qs)
     modes = set()
     for seed in range(8):
-        fit = ar.mlesac_fit(jax.random.PRNGKey(seed), model, track, iterations=1)
+        fit = mlesac_fit(jax.random.PRNGKey(seed), model, track, ar.DEFAULT_SENSOR, 1)
         assert int(fit.model) == model
         # every pose projects onto itself: the fit explains the track exactly
-        ll = ar.pose_log_likelihoods(fit, track)
+        ll = pose_ll(fit, track)
         np.testing.assert_allclose(ll, ll[0], atol=1e-9)
         assert float(ll[0]) == pytest.approx(2.028, abs=5e-4)
         if model == ar.ROTATIONAL:
@@ -180,7 +190,7 @@ def test_initialize_particles_split_and_vmap():
     chex.assert_shape(parts.rotation, (40, 3, 3))
     np.testing.assert_array_equal(np.bincount(np.asarray(parts.model)), [10, 10, 10, 10])
     # vmap over hypotheses of mixed types in one call
-    ll = jax.vmap(lambda a: ar.visual_log_likelihood(a, track))(parts)
+    ll = jax.vmap(lambda a: visual_ll(a, track))(parts)
     chex.assert_shape(ll, (40,))
     assert np.all(np.isfinite(np.asarray(ll)))
     np.testing.assert_allclose(ll[30:], 10 * 2.0)  # free body: N_t log c_free
@@ -213,7 +223,7 @@ def test_bad_input():
             jax.random.PRNGKey(0), (jnp.zeros((5, 3)), jnp.tile(jnp.eye(3), (5, 1, 1))), 10
         )
     with pytest.raises(ValueError, match="sensor.likelihood"):
-        ar.success_probability(
+        success(
             ar.Articulation(jnp.int32(1), jnp.zeros(3), jnp.eye(3), jnp.ones(3), jnp.zeros(())),
             jnp.zeros(3),
             jnp.eye(3),
