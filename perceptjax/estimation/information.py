@@ -193,9 +193,9 @@ def mixed_kde_entropy(
         xm = x[:, :d]
         wt = wm / jnp.maximum(mass, 1e-300)
         mean = wt @ xm
-        std = jnp.sqrt(jnp.maximum(wt @ (xm - mean) ** 2, 0.0))
+        std = jnp.sqrt(jnp.maximum(wt @ (xm - mean[None]) ** 2, 0.0))
         h = jnp.maximum(count, 1).astype(x.dtype) ** (-1.0 / (d + 4)) * jnp.maximum(std, std_floor)
-        z = xm / h
+        z = xm / h[None]
         sq = jnp.sum((z[:, None, :] - z[None, :, :]) ** 2, axis=-1)  # [N, N]
         log_norm = -0.5 * d * jnp.log(2.0 * jnp.pi) - jnp.sum(jnp.log(h))
         log_w = jnp.where(wm > 0, jnp.log(jnp.where(wm > 0, wm, 1.0)), -jnp.inf)

@@ -232,4 +232,4 @@ def parameter_spread(belief: ArticulationBelief, model: int, p_ref: jax.Array) -
     wm = jnp.where(belief.particles.model == model, w, 0.0)
     wm = wm / jnp.maximum(jnp.sum(wm), 1e-300)
     mean = wm @ canon
-    return jnp.sqrt(jnp.maximum(wm @ (canon - mean) ** 2, 0.0))
+    return jnp.sqrt(jnp.maximum(wm @ (canon - mean[None]) ** 2, 0.0))

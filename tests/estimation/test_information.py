@@ -78,3 +78,67 @@ def test_bad_inputs_name_the_argument():
         kl_divergence(jnp.ones(3), jnp.ones(4))
     with pytest.raises(ValueError, match="weights"):
         discrete_entropy(jnp.asarray([0.5, -0.1]))
+
+
+# ---------------------------------------------------------------- mixed KDE entropy (ch. 4)
+def _mixed(x, labels, w, dims=(6, 8, 9, 0)):
+    from perceptjax.estimation.information import mixed_kde_entropy
+
+    return float(mixed_kde_entropy(x, labels, w, dims))
+
+
+def test_mixed_kde_entropy_scale_equivariance():
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(60, 9))
+    labels = np.full(60, 2)
+    w = rng.uniform(0.5, 1.5, 60)
+    w = w / w.sum()
+    h1 = _mixed(jnp.asarray(x), jnp.asarray(labels), jnp.asarray(w))
+    h2 = _mixed(jnp.asarray(3.0 * x), jnp.asarray(labels), jnp.asarray(w))
+    assert h2 - h1 == pytest.approx(9 * np.log(3.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("d,expected_bias", [(6, 0.18), (8, 0.27), (9, 0.30)])
+def test_mixed_kde_entropy_gaussian_bias(d, expected_bias):
+    """n = 500 standard-Gaussian samples: 0.1–0.4 nats per dimension below the closed form
+    (the resubstitution estimator's known downward bias; reference ≈ 0.18, 0.27, 0.30)."""
+    rng = np.random.default_rng(d)
+    x = np.zeros((500, 9))
+    x[:, :d] = rng.normal(size=(500, d))
+    label = {6: 0, 8: 1, 9: 2}[d]
+    h = _mixed(jnp.asarray(x), jnp.full(500, label), jnp.full(500, 1 / 500))
+    per_dim = (0.5 * d * np.log(2 * np.pi * np.e) - h) / d
+    assert 0.1 < per_dim < 0.4
+    assert per_dim == pytest.approx(expected_bias, abs=0.05)
+
+
+def test_mixed_kde_entropy_decomposes_over_labels():
+    """Weights 0.3 / 0.7 over two labels: Ĥ = h(0.3) + 0.3 Ĥ₁ + 0.7 Ĥ₂."""
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(80, 9))
+    labels = np.r_[np.zeros(30, int), np.full(50, 2)]
+    w = np.r_[np.full(30, 0.3 / 30), np.full(50, 0.7 / 50)]
+    h = _mixed(jnp.asarray(x), jnp.asarray(labels), jnp.asarray(w))
+    h1 = _mixed(jnp.asarray(x[:30]), jnp.zeros(30, int), jnp.full(30, 1 / 30))
+    h2 = _mixed(jnp.asarray(x[30:]), jnp.full(50, 2), jnp.full(50, 1 / 50))
+    hb = -(0.3 * np.log(0.3) + 0.7 * np.log(0.7))
+    assert h == pytest.approx(hb + 0.3 * h1 + 0.7 * h2, abs=1e-9)
+    # a point-mass label (dimension 0) contributes only its discrete term
+    labels3 = np.r_[np.full(30, 3), np.full(50, 2)]
+    h3 = _mixed(jnp.asarray(x), jnp.asarray(labels3), jnp.asarray(w))
+    assert h3 == pytest.approx(hb + 0.7 * h2, abs=1e-9)
+
+
+def test_mixed_kde_entropy_bad_input():
+    from perceptjax.estimation.information import mixed_kde_entropy
+
+    with pytest.raises(ValueError, match="samples"):
+        mixed_kde_entropy(jnp.zeros((5, 3)), jnp.zeros(5, int), jnp.ones(5), (6, 8, 9, 0))
+    with pytest.raises(ValueError, match="labels"):
+        mixed_kde_entropy(jnp.zeros((5, 9)), jnp.zeros(4, int), jnp.ones(5), (6, 8, 9, 0))
+
+
+def test_binary_entropy():
+    from perceptjax.estimation.information import binary_entropy
+
+    np.testing.assert_allclose(binary_entropy(jnp.array([0.0, 0.5, 1.0])), [0, np.log(2), 0])
