@@ -39,8 +39,8 @@ sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")
 
 from experiments.selfcal import parse_config  # noqa: E402
 from perceptjax.io import (  # noqa: E402
-    CheckpointManager,
     Progress,
+    ResultStore,
     configure_jax,
     format_table,
     save_figure,
@@ -184,25 +184,6 @@ def calibrate_samples(cfg, scene):
     return best, t_ours
 
 
-class Store:
-    """Completed episode batches, checkpointed with orbax after each one."""
-
-    def __init__(self, directory):
-        self.mgr = CheckpointManager(directory, max_to_keep=2)
-        step, state = self.mgr.restore_latest()
-        self.data = dict(state) if state is not None else {}
-        self.step = step or 0
-        if self.data:
-            print(f"[tracking] resuming: {len(self.data)} completed batches restored")
-
-    def get_or_run(self, key, fn):
-        if key not in self.data:
-            self.data[key] = fn()
-            self.step += 1
-            self.mgr.save(self.step, self.data)
-        return self.data[key]
-
-
 def summarize(batch, low_altitude):
     e = np.asarray(batch["error_sq"])
     run_mean, run_max = e.mean(1), e.max(1)
@@ -299,7 +280,7 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
     configure_jax(cfg.compilation_cache)
     t_start = time.perf_counter()
     os.makedirs(outdir, exist_ok=True)
-    store = Store(os.path.join(outdir, "checkpoints"))
+    store = ResultStore(os.path.join(outdir, "checkpoints"), "tracking")
     scene = mr.TrackingScene(num_robots=cfg.num_robots)
     steps = dict(zip(cfg.targets, cfg.steps, strict=True))
 
@@ -461,7 +442,7 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
     print(table)
     print(f"[tracking] checks: {checks}")
     print(f"[tracking] wrote {outdir}/results.json, table.txt and {len(plots)} plots")
-    store.mgr.close()
+    store.close()
     return results
 
 

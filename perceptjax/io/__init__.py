@@ -1,6 +1,11 @@
 """Results, plots, progress and checkpoints for experiments."""
 
-from perceptjax.io.checkpoint import CheckpointManager, restore_latest, save_checkpoint
+from perceptjax.io.checkpoint import (
+    CheckpointManager,
+    ResultStore,
+    restore_latest,
+    save_checkpoint,
+)
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
 from perceptjax.io.results import format_table, to_jsonable, write_json
@@ -9,6 +14,7 @@ from perceptjax.io.runtime import configure_jax
 __all__ = [
     "CheckpointManager",
     "Progress",
+    "ResultStore",
     "bar_comparison",
     "configure_jax",
     "format_table",

@@ -53,6 +53,35 @@ class CheckpointManager:
         self._mgr.close()
 
 
+class ResultStore:
+    """Completed units of an experiment (a dict of pytrees by name), checkpointed with
+    orbax after each one, so an interrupted run resumes without redoing them.
+
+    Arguments:
+      directory: checkpoint folder.
+      label: prefix of the progress messages.
+    """
+
+    def __init__(self, directory: str, label: str = "experiment"):
+        self.mgr = CheckpointManager(directory, max_to_keep=2)
+        step, state = self.mgr.restore_latest()
+        self.data = dict(state) if state is not None else {}
+        self.step = step or 0
+        if self.data:
+            print(f"[{label}] resuming: {len(self.data)} completed units restored")
+
+    def get_or_run(self, key: str, fn):
+        """``data[key]``, computing ``fn()`` and checkpointing first if it is missing."""
+        if key not in self.data:
+            self.data[key] = fn()
+            self.step += 1
+            self.mgr.save(self.step, self.data)
+        return self.data[key]
+
+    def close(self) -> None:
+        self.mgr.close()
+
+
 def save_checkpoint(directory: str, step: int, state) -> None:
     """One-shot save of ``state`` at ``step`` under ``directory``."""
     mgr = CheckpointManager(directory)
