@@ -429,7 +429,7 @@ def fit_minimal(key: jax.Array, model: int, track: Track) -> Articulation:
     three positions or the relative rotation of two poses. Degenerate samples give
     finite (if poor) hypotheses, which the MLESAC score then rejects. The track must hold
     at least 3 poses."""
-    ps, rs = track
+    ps, rs = jnp.asarray(track[0]), jnp.asarray(track[1])
     t = ps.shape[0]
     dt = ps.dtype
     k_idx, k_mode = jax.random.split(key)

@@ -1,0 +1,92 @@
+"""MuJoCo articulated scenes (ch. 4): demonstrations, tracker noise, action outcomes."""
+
+import numpy as np
+import pytest
+
+from perceptjax.envs import articulated as env
+from perceptjax.systems import articulation as ar
+
+
+def _angle(u, v):
+    return np.degrees(np.arccos(np.clip(abs(u @ v), 0, 1)))
+
+
+def test_demonstration_lengths_and_shapes():
+    rng = np.random.default_rng(0)
+    expected = {"door": 60, "eraser": 50, "locked_drawer": 30, "stapler": 100, "drawer": 40}
+    for name, n in expected.items():
+        demo = env.ArticulatedObject(name, "threshold").demonstration(rng)
+        assert demo.positions.shape == (n, 3) and demo.rotations.shape == (n, 3, 3)
+        # rotations stay orthonormal through the tracker noise
+        rtr = np.einsum("nji,njk->nik", demo.rotations, demo.rotations)
+        np.testing.assert_allclose(rtr, np.broadcast_to(np.eye(3), rtr.shape), atol=1e-9)
+
+
+def test_door_demonstration_is_a_30_degree_arc_about_the_hinge():
+    obj = env.ArticulatedObject("door", "threshold", position_noise=0.0, rotation_noise_deg=0.0)
+    demo = obj.demonstration(np.random.default_rng(0))
+    # noise-free: the marker moves on a circle of radius 0.40 m (handle to hinge)
+    fit = ar.mlesac_fit(
+        __import__("jax").random.PRNGKey(1),
+        ar.ROTATIONAL,
+        ar.Track(demo.positions, demo.rotations),
+        iterations=5,
+    )
+    assert float(fit.radius) == pytest.approx(0.40, abs=1e-3)
+    angle = np.degrees(np.arccos((np.trace(demo.rotations[0].T @ demo.rotations[30]) - 1) / 2))
+    assert angle == pytest.approx(30.0, abs=0.5)
+
+
+def test_tracker_noise_statistics():
+    obj = env.ArticulatedObject("locked_drawer", "threshold")
+    rng = np.random.default_rng(3)
+    truth = obj.true_pose()
+    obs = [obj.observe(rng) for _ in range(4000)]
+    dp = np.array([p - truth[0] for p, _ in obs])
+    np.testing.assert_allclose(dp.std(0), 0.005, rtol=0.05)
+    np.testing.assert_allclose(dp.mean(0), 0.0, atol=5e-4)
+    ang = np.array([ar.rotation_angle(truth[1], r) for _, r in obs])
+    # |δω| of an isotropic 3-D Gaussian (σ = 3°) has mean σ √(8/π)
+    assert np.degrees(ang.mean()) == pytest.approx(3.0 * np.sqrt(8 / np.pi), rel=0.05)
+
+
+@pytest.mark.parametrize("mode", ["physics", "threshold"])
+def test_door_outcomes(mode):
+    """Closed door: in-plane pulls are resisted, a pull along the door normal opens it."""
+    obj = env.ArticulatedObject("door", mode)
+    rng = np.random.default_rng(0)
+    z_plane, track = obj.execute(np.array([1.0, 0.0, 0.0]), rng)
+    assert z_plane == 0 and track.positions.shape[1] == 3
+    z_normal, track = obj.execute(np.array([0.0, 0.0, 1.0]), rng)
+    assert z_normal == 1
+    # the door stays open where the action left it; the marker moved about 10 cm
+    assert np.linalg.norm(track.positions[-1] - track.positions[0]) > 0.05
+
+
+@pytest.mark.parametrize("mode", ["physics", "threshold"])
+def test_locked_drawer_never_moves_and_eraser_always_does(mode):
+    rng = np.random.default_rng(1)
+    locked = env.ArticulatedObject("locked_drawer", mode)
+    eraser = env.ArticulatedObject("eraser", mode)
+    for d in np.eye(3):
+        assert locked.execute(d, rng)[0] == 0
+        assert eraser.execute(d, rng)[0] == 1
+
+
+def test_drawer_physics_follows_the_30_degree_rule():
+    """Prismatic control: the 0.75 × 10 cm displacement rule ≈ the 30° threshold."""
+    rng = np.random.default_rng(2)
+    for deg, expected in ((0, 1), (20, 1), (45, 0), (90, 0)):
+        obj = env.ArticulatedObject("drawer", "physics")
+        a = np.radians(deg)
+        z, _ = obj.execute(np.array([np.sin(a), 0.0, np.cos(a)]), rng)
+        assert z == expected, (deg, obj.last_displacement)
+
+
+def test_executed_sign_and_bad_input():
+    obj = env.ArticulatedObject("door", "threshold")
+    np.testing.assert_allclose(obj.executed_direction(np.array([0, 0, -2.0])), [0, 0, 1.0])
+    with pytest.raises(ValueError, match="scenario"):
+        env.ArticulatedObject("fridge")
+    with pytest.raises(ValueError, match="mode"):
+        env.ArticulatedObject("door", mode="teleport")

@@ -1,0 +1,67 @@
+"""Chapter-4 experiment: shipped configs parse, bad keys are named, a tiny run writes its
+results and resumes from its checkpoint."""
+
+import json
+import os
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from experiments.articulation import ArticulationConfig, check_config, run
+from experiments.selfcal import parse_config
+
+CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
+
+
+@pytest.mark.parametrize("name", ["articulation", "articulation_paper"])
+def test_shipped_configs_parse(name):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
+        raw = OmegaConf.to_container(compose(config_name=name), resolve=True)
+    cfg = check_config(parse_config(raw, ArticulationConfig))
+    assert cfg.particles == 500 and cfg.comparison_actions == 7
+
+
+@pytest.mark.parametrize(
+    "raw, match",
+    [
+        ({"particle": 100}, "particle"),
+        ({"scenarios": ["fridge"], "scenario_actions": [1]}, "fridge"),
+        ({"scenario_actions": [1]}, "scenario_actions"),
+        ({"comparison_strategies": ["greedy"]}, "strategy"),
+        ({"particles": 30}, "particles"),
+        ({"scenario_mode": "magic"}, "scenario_mode"),
+    ],
+)
+def test_bad_config_is_named(raw, match):
+    with pytest.raises(ValueError, match=match):
+        check_config(parse_config(raw, ArticulationConfig))
+
+
+def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
+    cfg = ArticulationConfig(
+        particles=40,
+        comparison_strategies=("kl",),
+        comparison_runs=1,
+        comparison_actions=1,
+        scenarios=("door",),
+        scenario_actions=(1,),
+        scenario_runs=1,
+        scenario_mode="threshold",
+        passive_iterations=0,
+        compilation_cache=False,
+        progress=False,
+    )
+    out = str(tmp_path)
+    res = run(cfg, out)
+    with open(os.path.join(out, "results.json")) as fh:
+        saved = json.load(fh)
+    assert set(saved["checks"]) >= {"E2"}
+    f = saved["scenarios"]["door"]["fractions"]
+    assert len(f) == 1 and len(f[0]) == 2  # 1 run, before + after one action
+    assert abs(sum(f[0][1]) - 1.0) < 1e-9
+    assert os.path.exists(os.path.join(out, "types_door.png"))
+    assert res["scenarios"]["door"]["outcomes"].shape == (1, 1)
+    capsys.readouterr()
+    run(cfg, out)  # same folder: restored from the orbax checkpoint, not recomputed
+    assert "resuming: 2 completed units restored" in capsys.readouterr().out
