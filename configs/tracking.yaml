@@ -9,6 +9,7 @@ num_robots: 3
 horizon: 2
 horizons: [2]           # Fig. 3.4 (paper: 2, 5, 10; default kept short)
 team_sizes: [1, 3, 5]   # Fig. 3.6
+clamp_noise_at_near_plane: false  # ablation: quartic noise clamped at the near plane
 kappa: 20.0             # sigmoid slope (1/m); spec [C] 10, 20 chosen on tuning seeds (7.6)
 alpha: 1000.0           # weight on trace(target position cov.)    [C] spec 7.8
 beta: 10.0              # collision weight

@@ -71,6 +71,7 @@ class TrackingConfig:
     horizons: tuple = (2,)
     team_sizes: tuple = (1, 3, 5)
     kappa: float = 20.0
+    clamp_noise_at_near_plane: bool = False  # ablation (multirobot.block_noise_std)
     alpha: float = 1e3
     beta: float = 10.0
     gamma: float = 1e-2
@@ -121,7 +122,9 @@ def make_planner(cfg, method, scene, horizon, samples):
 
 
 def episode_batch(cfg, method, target, steps, num_robots, horizon, samples, seed):
-    scene = mr.TrackingScene(num_robots=num_robots)
+    scene = mr.TrackingScene(
+        num_robots=num_robots, clamp_noise_at_near_plane=cfg.clamp_noise_at_near_plane
+    )
     planner = make_planner(cfg, method, scene, horizon, samples)
     traj = jnp.asarray(mr.target_trajectory(target, steps, scene.dt, seed=seed))
     r0 = jnp.asarray(mr.initial_robot_positions(num_robots))
@@ -145,7 +148,9 @@ def episode_batch(cfg, method, target, steps, num_robots, horizon, samples, seed
 
 def step_time(cfg, method, num_robots, horizon, samples):
     """Wall-clock seconds per closed-loop MPC step (after compilation), one scenario."""
-    scene = mr.TrackingScene(num_robots=num_robots)
+    scene = mr.TrackingScene(
+        num_robots=num_robots, clamp_noise_at_near_plane=cfg.clamp_noise_at_near_plane
+    )
     planner = make_planner(cfg, method, scene, horizon, samples)
     traj = jnp.asarray(mr.target_trajectory("figure_eight", cfg.timing_steps, scene.dt))
     r0 = jnp.asarray(mr.initial_robot_positions(num_robots))
@@ -281,7 +286,9 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
     t_start = time.perf_counter()
     os.makedirs(outdir, exist_ok=True)
     store = ResultStore(os.path.join(outdir, "checkpoints"), "tracking")
-    scene = mr.TrackingScene(num_robots=cfg.num_robots)
+    scene = mr.TrackingScene(
+        num_robots=cfg.num_robots, clamp_noise_at_near_plane=cfg.clamp_noise_at_near_plane
+    )
     steps = dict(zip(cfg.targets, cfg.steps, strict=True))
 
     samples, t_ours_plan = cfg.samples, None

@@ -65,6 +65,7 @@ class TrackingScene(NamedTuple):
     d_ref: float = 1.0
     velocity_std: float = 0.1
     target_accel_std: float = 1.0
+    clamp_noise_at_near_plane: bool = False  # ablation, see block_noise_std
 
 
 class MeasurementBlocks(NamedTuple):
@@ -251,15 +252,18 @@ def _safe_norm(v: jax.Array, axis=-1) -> jax.Array:
 
 
 def block_noise_std(x: jax.Array, scene: TrackingScene) -> jax.Array:
-    """[B] per-block noise std ``σ₀ (max(d, s_min) / d_ref)²`` with ``d`` the
-    camera-to-object distance.
+    """[B] per-block noise std ``σ₀ (d / d_ref)²`` with ``d`` the camera-to-object distance.
 
-    The quartic law is clamped at the near-plane depth ``s_min``: every visible point has
-    ``d ≥ s_min``, so measurements are unaffected, but without the clamp the planner's
-    sigmoid-weighted gain ``δ²/σ² ∝ δ²/d⁴`` keeps growing past the near plane and a
-    quadrotor parks just below it, predicted "partly visible" while truly blind."""
+    With ``scene.clamp_noise_at_near_plane`` the law uses ``max(d, s_min)``. Visible
+    points have ``d ≥ s_min``, so real measurements are unaffected; only the planner's
+    sigmoid-weighted gain ``δ²/σ² ∝ δ²/d⁴`` stops growing below the near plane, where a
+    quadrotor can otherwise park, predicted "partly visible" while truly blind. Off by
+    default: on the default figure-eight runs it raised the average error (3 robots
+    0.00112 → 0.00193 m², 5 robots 0.00202 → 0.00576 m², 2 runs each)."""
     cams, obs = block_geometry(x, scene)
-    d = jnp.maximum(_safe_norm(obs - cams), scene.s_min)
+    d = _safe_norm(obs - cams)
+    if scene.clamp_noise_at_near_plane:
+        d = jnp.maximum(d, scene.s_min)
     return scene.sigma0 * (d / scene.d_ref) ** 2
 
 

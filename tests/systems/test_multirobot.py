@@ -54,10 +54,11 @@ def test_noise_is_quartic_in_distance():
     np.testing.assert_allclose(std[k], 0.08, rtol=1e-12)
     r = mr.measurement_noise(x, SCENE)
     np.testing.assert_allclose(np.diag(r)[3 * k : 3 * k + 3], 0.08**2)
-    # below the near plane the law is clamped at s_min (no measurement exists there)
+    # below the near plane: quartic by default, clamped at s_min in the ablation
     x_low = _state([[0, 0, 0.3], [1, 0, 1.0], [-1, 0, 1.0]])
-    std_low = mr.block_noise_std(x_low, SCENE)
-    np.testing.assert_allclose(std_low[k], 0.02 * SCENE.s_min**2, rtol=1e-12)
+    np.testing.assert_allclose(mr.block_noise_std(x_low, SCENE)[k], 0.02 * 0.3**2)
+    clamped = SCENE._replace(clamp_noise_at_near_plane=True)
+    np.testing.assert_allclose(mr.block_noise_std(x_low, clamped)[k], 0.02 * SCENE.s_min**2)
 
 
 def test_process_noise_blocks():
