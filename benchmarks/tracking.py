@@ -13,6 +13,7 @@ Usage::
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 
@@ -27,6 +28,30 @@ from perceptjax.planning import tracking as tr  # noqa: E402
 from perceptjax.systems import multirobot as mr  # noqa: E402
 
 
+def measure(robots, horizon, kappa, batch, steps, use_vmap=True):
+    """Median seconds for ``steps`` closed-loop steps of ``batch`` scenarios (compiled)."""
+    scene = mr.TrackingScene(num_robots=robots)
+    planner = tr.mpc_planner(scene, horizon=horizon, kappa=kappa)
+    traj = jnp.asarray(mr.target_trajectory("figure_eight", steps))
+    r0 = jnp.asarray(mr.initial_robot_positions(robots))
+    one = lambda k: tr.simulate(k, planner, scene, traj, r0).error_sq  # noqa: E731
+    sim = jax.jit(jax.vmap(one) if use_vmap else one)
+    keys = lambda i: (
+        jax.random.split(jax.random.PRNGKey(i), batch)
+        if use_vmap
+        # noqa: E731
+        else (jax.random.PRNGKey(i))
+    )
+    jax.block_until_ready(sim(keys(0)))
+    times = []
+    for i in range(3):
+        k = keys(i + 1)
+        t0 = time.perf_counter()
+        jax.block_until_ready(sim(k))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robots", type=int, default=3)
@@ -34,37 +59,47 @@ def main(argv=None):
     ap.add_argument("--kappa", type=float, default=20.0)
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 64])
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--timeout", type=float, default=600.0, help="per vmapped batch [s]")
+    ap.add_argument("--only-batch", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
+    common = (args.robots, args.horizon, args.kappa)
+    if args.only_batch is not None:  # child process: one vmapped batch
+        print(f"SECONDS {measure(*common, args.only_batch, args.steps):.9g}")
+        return
     print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()})")
-    scene = mr.TrackingScene(num_robots=args.robots)
-    planner = tr.mpc_planner(scene, horizon=args.horizon, kappa=args.kappa)
-    traj = jnp.asarray(mr.target_trajectory("figure_eight", args.steps))
-    r0 = jnp.asarray(mr.initial_robot_positions(args.robots))
-    sim = jax.jit(jax.vmap(lambda k: tr.simulate(k, planner, scene, traj, r0).error_sq))
-    rows, base = [], None
+    t1 = measure(*common, 1, args.steps, use_vmap=False)
+    print(
+        f"[bench] one scenario, no vmap: {t1 / args.steps:.4g} s per MPC step "
+        f"(filter + optimisation, {args.robots} robots, horizon {args.horizon}); "
+        f"dissertation 0.156 s -> {0.156 / (t1 / args.steps):.2f}x"
+    )
+    # vmapped batches run in child processes with a timeout: on XLA's CPU runtime
+    # (jax 0.10.2) the vmapped closed loop can deadlock (all threads idle)
+    rows = []
     for b in args.batches:
-        keys = jax.random.split(jax.random.PRNGKey(0), b)
-        jax.block_until_ready(sim(keys))
-        times = []
-        for i in range(3):
-            keys = jax.random.split(jax.random.PRNGKey(i + 1), b)
-            t0 = time.perf_counter()
-            jax.block_until_ready(sim(keys))
-            times.append(time.perf_counter() - t0)
-        t = float(np.median(times))
+        cmd = [sys.executable, os.path.abspath(__file__), "--only-batch", str(b)]
+        cmd += ["--robots", str(args.robots), "--horizon", str(args.horizon)]
+        cmd += ["--kappa", str(args.kappa), "--steps", str(args.steps)]
+        try:
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+            line = [x for x in out.stdout.splitlines() if x.startswith("SECONDS")]
+            t = float(line[0].split()[1]) if line else float("nan")
+            status = "ok" if line else f"failed: {out.stderr.strip()[-120:]}"
+        except subprocess.TimeoutExpired:
+            t, status = float("nan"), f"no result in {args.timeout:.0f} s (deadlock)"
         rate = b * args.steps / t
-        base = base or rate
         rows.append(
             {
-                "scenarios": b,
+                "scenarios (vmap)": b,
                 "s per step (batch)": t / args.steps,
                 "scenario-steps/s": rate,
-                "throughput vs batch 1": rate / base,
+                "vs unbatched": rate / (args.steps / t1),
+                "status": status,
             }
         )
+        print(format_table(rows[-1:], list(rows[0]), floatfmt=".3g"), flush=True)
     print(format_table(rows, list(rows[0]), floatfmt=".3g"))
-    print(f"[bench] dissertation: 0.156 s per optimisation step ({args.robots} robots here)")
 
 
 if __name__ == "__main__":
