@@ -75,7 +75,8 @@ def main(argv=None):
         f"dissertation 0.156 s -> {0.156 / (t1 / args.steps):.2f}x"
     )
     # vmapped batches run in child processes with a timeout: on XLA's CPU runtime
-    # (jax 0.10.2) the vmapped closed loop can deadlock (all threads idle)
+    # (jax 0.10.2) the vmapped closed loop has deadlocked (all threads idle); a timeout
+    # alone does not tell a deadlock from a slow batch
     rows = []
     for b in args.batches:
         cmd = [sys.executable, os.path.abspath(__file__), "--only-batch", str(b)]
@@ -87,7 +88,7 @@ def main(argv=None):
             t = float(line[0].split()[1]) if line else float("nan")
             status = "ok" if line else f"failed: {out.stderr.strip()[-120:]}"
         except subprocess.TimeoutExpired:
-            t, status = float("nan"), f"no result in {args.timeout:.0f} s (deadlock)"
+            t, status = float("nan"), f"no result in {args.timeout:.0f} s"
         rate = b * args.steps / t
         rows.append(
             {
