@@ -44,7 +44,7 @@ from perceptjax.io import (  # noqa: E402
     configure_jax,
     format_table,
     save_figure,
-    write_json,
+    write_outputs,
 )
 from perceptjax.planning import action_selection as asel  # noqa: E402
 from perceptjax.systems import articulation as ar  # noqa: E402
@@ -131,12 +131,15 @@ class Kernels:
         self.sensor = sensor
 
     def select(self, strategy, key, b, gp, gr, p_ref):
+        """Chosen candidate direction [3] (reference frame) and the scores [A]."""
         if strategy not in self._select:
-            self._select[strategy] = jax.jit(
-                lambda k, b, gp, gr, pr: asel.select_action(
-                    k, strategy, b, gp, gr, ar.candidate_directions(gr), pr, self.sensor
-                )
-            )
+
+            def choose(k, b, gp, gr, pr):
+                dirs = ar.candidate_directions(gr)
+                idx, scores = asel.select_action(k, strategy, b, gp, gr, dirs, pr, self.sensor)
+                return dirs[idx], scores
+
+            self._select[strategy] = jax.jit(choose)
         return self._select[strategy](key, b, gp, gr, p_ref)
 
 
@@ -170,8 +173,8 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
             latest = (new.positions[-1], new.rotations[-1])
         gp, gr = jnp.asarray(latest[0]), jnp.asarray(latest[1])
         key, ks, kr = jax.random.split(key, 3)
-        idx, _ = kernels.select(strategy, ks, b, gp, gr, p_ref)
-        u = np.asarray(ar.candidate_directions(gr))[int(idx)]
+        u, _ = kernels.select(strategy, ks, b, gp, gr, p_ref)
+        u = np.asarray(u)
         u_exec = obj.executed_direction(u)
         z, new = obj.execute(u, rng)
         b = kernels.manip(b, gp, gr, jnp.asarray(u_exec), z)
@@ -192,6 +195,10 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
     }
 
 
+# compiled once per (model, sensor, iterations) and track shape, not once per run
+_MLESAC_FIT = jax.jit(ar.mlesac_fit, static_argnums=(1, 3, 4))
+
+
 def passive_fit(cfg, scenario, seed):
     """R4 baseline: Sturm-style BIC (−2 log L + k ln n) over the best of
     ``passive_iterations`` MLESAC candidates per type on the demonstration only."""
@@ -203,9 +210,7 @@ def passive_fit(cfg, scenario, seed):
     n = demo.positions.shape[0]
     bic = {}
     for m, k in ((ar.RIGID, 6), (ar.PRISMATIC, 8), (ar.ROTATIONAL, 9)):
-        fit = jax.jit(
-            lambda key, m=m: ar.mlesac_fit(key, m, track, sensor, cfg.passive_iterations)
-        )(jax.random.PRNGKey(seed))
+        fit = _MLESAC_FIT(jax.random.PRNGKey(seed), m, track, sensor, cfg.passive_iterations)
         ll = float(ar.visual_log_likelihood(fit, track, sensor))
         bic[NAMES[m]] = -2 * ll + k * np.log(n)
     bic["free"] = -2 * n * sensor.log_c_free
@@ -449,12 +454,7 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
         "plots": plots,
         "wall_time_s": time.perf_counter() - t_start,
     }
-    write_json(os.path.join(outdir, "results.json"), results)
-    with open(os.path.join(outdir, "table.txt"), "w") as fh:
-        fh.write(table + "\n")
-    print(table)
-    print(f"[articulation] checks: {checks}")
-    print(f"[articulation] wrote {outdir}/results.json, table.txt and {len(plots)} plots")
+    write_outputs(outdir, "articulation", results, table)
     store.close()
     return results
 

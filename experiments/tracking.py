@@ -44,7 +44,7 @@ from perceptjax.io import (  # noqa: E402
     configure_jax,
     format_table,
     save_figure,
-    write_json,
+    write_outputs,
 )
 from perceptjax.planning import tracking as tr  # noqa: E402
 from perceptjax.systems import multirobot as mr  # noqa: E402
@@ -443,12 +443,7 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
         "plots": plots,
         "wall_time_s": time.perf_counter() - t_start,
     }
-    write_json(os.path.join(outdir, "results.json"), results)
-    with open(os.path.join(outdir, "table.txt"), "w") as fh:
-        fh.write(table + "\n")
-    print(table)
-    print(f"[tracking] checks: {checks}")
-    print(f"[tracking] wrote {outdir}/results.json, table.txt and {len(plots)} plots")
+    write_outputs(outdir, "tracking", results, table)
     store.close()
     return results
 

@@ -8,7 +8,7 @@ from perceptjax.io.checkpoint import (
 )
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
-from perceptjax.io.results import format_table, to_jsonable, write_json
+from perceptjax.io.results import format_table, to_jsonable, write_json, write_outputs
 from perceptjax.io.runtime import configure_jax
 
 __all__ = [
@@ -25,4 +25,5 @@ __all__ = [
     "time_series_band",
     "to_jsonable",
     "write_json",
+    "write_outputs",
 ]

@@ -63,3 +63,16 @@ def format_table(rows: Sequence[Mapping], columns: Sequence[str], floatfmt: str 
     out = [line, sep]
     out += ["  ".join(v.ljust(w) for v, w in zip(b, widths, strict=True)) for b in body]
     return "\n".join(out)
+
+
+def write_outputs(outdir: str, label: str, results: Mapping, table: str) -> str:
+    """Writes an experiment's ``results.json`` and ``table.txt`` into ``outdir`` and prints
+    the table, its checks and what was written. Returns the JSON path."""
+    path = write_json(os.path.join(outdir, "results.json"), results)
+    with open(os.path.join(outdir, "table.txt"), "w") as fh:
+        fh.write(table + "\n")
+    print(table)
+    print(f"[{label}] checks: {results.get('checks')}")
+    n = len(results.get("plots", ()))
+    print(f"[{label}] wrote {outdir}/results.json, table.txt and {n} plots")
+    return path
