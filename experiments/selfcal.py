@@ -35,8 +35,8 @@ from omegaconf import DictConfig, OmegaConf
 sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
 
 from perceptjax.io import (  # noqa: E402
-    CheckpointManager,
     Progress,
+    ResultStore,
     bar_comparison,
     configure_jax,
     format_table,
@@ -152,16 +152,11 @@ def make_problem(cfg: SelfCalConfig, space, states) -> sc.SelfCalProblem:
     )
 
 
-class Store:
+class Store(ResultStore):
     """Completed optimisation results, checkpointed with orbax after each one."""
 
     def __init__(self, directory: str):
-        self.mgr = CheckpointManager(directory, max_to_keep=2)
-        step, state = self.mgr.restore_latest()
-        self.data = dict(state) if state is not None else {}
-        self.step = step or 0
-        if self.data:
-            print(f"[selfcal] resuming: {len(self.data)} completed optimisations restored")
+        super().__init__(directory, "selfcal")
 
     def get(self, key):
         return self.data.get(key)
