@@ -18,6 +18,6 @@ scenario_actions: [4, 3, 4, 3]
 scenario_runs: 5
 scenario_mode: physics       # MuJoCo compliant pull, success = >= 7.5 cm along the action
 scenario_strategy: kl
-passive_iterations: 300      # R4 baseline: BIC over MLESAC fits; 0 = skip
+passive_iterations: 300      # R4 baseline: BIC over refined MLESAC fits (rigid/prismatic/rotational); 0 = skip
 compilation_cache: true
 progress: true

@@ -197,11 +197,19 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
 
 # compiled once per (model, sensor, iterations) and track shape, not once per run
 _MLESAC_FIT = jax.jit(ar.mlesac_fit, static_argnums=(1, 3, 4))
+_REFINE = jax.jit(ar.refine_fit, static_argnums=(2, 3))
+PASSIVE_TYPES = ((ar.RIGID, 6), (ar.PRISMATIC, 8), (ar.ROTATIONAL, 9))
 
 
 def passive_fit(cfg, scenario, seed):
-    """R4 baseline: Sturm-style BIC (−2 log L + k ln n) over the best of
-    ``passive_iterations`` MLESAC candidates per type on the demonstration only."""
+    """R4 baseline: Sturm-style BIC (−2 log L + k ln n) over the fitted kinematic types
+    (rigid, prismatic, rotational), each the best of ``passive_iterations`` MLESAC
+    candidates on the demonstration followed by a nonlinear refinement
+    (:func:`perceptjax.systems.articulation.refine_fit`). The free body has no fit — its
+    constant density is not a kinematic model, and Sturm et al.'s selector has no such
+    type — so it is not a candidate; its BIC (k = 0) is still returned for reference.
+
+    Returns ``(choice, bic)``, ``bic`` a dict over the three types plus ``"free"``."""
     rng = np.random.default_rng(seed)
     obj = env.ArticulatedObject(scenario, "threshold")
     demo = obj.demonstration(rng)
@@ -209,12 +217,14 @@ def passive_fit(cfg, scenario, seed):
     sensor = sensor_for(cfg, scenario)
     n = demo.positions.shape[0]
     bic = {}
-    for m, k in ((ar.RIGID, 6), (ar.PRISMATIC, 8), (ar.ROTATIONAL, 9)):
+    for m, k in PASSIVE_TYPES:
         fit = _MLESAC_FIT(jax.random.PRNGKey(seed), m, track, sensor, cfg.passive_iterations)
+        fit = _REFINE(fit, track, sensor, 30)
         ll = float(ar.visual_log_likelihood(fit, track, sensor))
         bic[NAMES[m]] = -2 * ll + k * np.log(n)
+    choice = min(bic, key=bic.get)
     bic["free"] = -2 * n * sensor.log_c_free
-    return min(bic, key=bic.get), bic
+    return choice, bic
 
 
 def _pm(x):
@@ -446,6 +456,11 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
             "entropy": "mixed KDE joint entropy, weighted resubstitution (spec 2.7)",
             "comparison_outcomes": cfg.comparison_mode,
             "scenario_outcomes": cfg.scenario_mode,
+            "passive_baseline": (
+                f"BIC over rigid/prismatic/rotational, best of {cfg.passive_iterations} "
+                "MLESAC fits + 30 damped-Newton refinement steps; free body not a candidate "
+                "(its BIC reported for reference)"
+            ),
         },
         "comparison": comparison,
         "scenarios": scenarios,

@@ -153,9 +153,16 @@ def axis_frame(a: jax.Array) -> jax.Array:
 
 
 def rotation_angle(r_a: jax.Array, r_b: jax.Array) -> jax.Array:
-    """``‖Log(R_aᵀ R_b)‖`` in [0, π] for [3, 3] rotations."""
-    cos = (jnp.sum(r_a * r_b) - 1.0) / 2.0  # tr(R_aᵀ R_b) = Σ R_a ⊙ R_b
-    return jnp.arccos(jnp.clip(cos, -1.0, 1.0))
+    """``‖Log(R_aᵀ R_b)‖`` in [0, π] for [3, 3] rotations, as ``atan2(sin θ, cos θ)``:
+    accurate near 0 and differentiable there (gradient 0 at θ = 0, where ``arccos``
+    would give NaN), so likelihoods built on it can be refined by Newton steps."""
+    m = r_a.T @ r_b
+    cos = (jnp.trace(m) - 1.0) / 2.0
+    vee = jnp.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    ss = jnp.sum(vee * vee)
+    tiny = ss < 1e-200
+    sin = jnp.where(tiny, 0.0, 0.5 * jnp.sqrt(jnp.where(tiny, 1.0, ss)))
+    return jnp.arctan2(sin, cos)
 
 
 def chordal_mean(rotations: jax.Array, weights: jax.Array) -> jax.Array:
@@ -479,6 +486,55 @@ def mlesac_fit(
     scores = jax.vmap(lambda c: mlesac_score(pose_log_likelihoods(c, track, sensor), sensor))(cands)
     best = jnp.argmax(jnp.where(jnp.isfinite(scores), scores, -jnp.inf))
     return jax.tree.map(lambda x: x[best], cands)
+
+
+def _retract(art: Articulation, delta: jax.Array) -> Articulation:
+    """Local update of a hypothesis by ``delta`` [10] = (δp [3], δω [3], δa [3], δr)."""
+    axis = art.axis + delta[6:9] - (delta[6:9] @ art.axis) * art.axis
+    return art._replace(
+        position=art.position + delta[:3],
+        rotation=art.rotation @ so3_exp(delta[3:6]),
+        axis=_normalize(axis),
+        radius=jnp.maximum(art.radius + delta[9], 0.0),
+    )
+
+
+def refine_fit(
+    art: Articulation,
+    track: Track,
+    sensor: SensorParams = DEFAULT_SENSOR,
+    iterations: int = 30,
+    damping: float = 1e-3,
+) -> Articulation:
+    """Nonlinear refinement of one hypothesis: damped-Newton (Levenberg) ascent of the
+    visual log-likelihood (4.5) over the track, in local coordinates (position, rotation
+    vector, axis tangent, radius; unused coordinates have zero gradient and are held by the
+    damping). A step is kept only if it raises the likelihood; otherwise the damping grows
+    tenfold. A free body (constant likelihood) is returned unchanged.
+
+    ``art``: one hypothesis (scalar ``model``); returns the refined hypothesis."""
+    track = check_track("track", track)
+    dt = art.position.dtype
+    f = lambda a, d: visual_log_likelihood(_retract(a, d), track, sensor)  # noqa: E731
+    zero = jnp.zeros((10,), dt)
+
+    def step(_, carry):
+        a, lam, ll = carry
+        g = jax.grad(lambda d: f(a, d))(zero)
+        h = jax.hessian(lambda d: f(a, d))(zero)
+        h = 0.5 * (h + h.T)
+        # ascent step of the Levenberg-damped negative Hessian
+        m = -h + lam * (1.0 + jnp.abs(jnp.diag(h))).mean() * jnp.eye(10, dtype=dt)
+        delta = jnp.linalg.solve(m, g)
+        cand = _retract(a, delta)
+        ll_new = visual_log_likelihood(cand, track, sensor)
+        ok = jnp.isfinite(ll_new) & (ll_new > ll) & jnp.all(jnp.isfinite(delta))
+        a = jax.tree.map(lambda x, y: jnp.where(ok, x, y), cand, a)
+        return a, jnp.where(ok, lam * 0.3, lam * 10.0), jnp.where(ok, ll_new, ll)
+
+    ll0 = visual_log_likelihood(art, track, sensor)
+    a, _, _ = jax.lax.fori_loop(0, iterations, step, (art, jnp.asarray(damping, dt), ll0))
+    return a
 
 
 def initialize_particles(

@@ -166,6 +166,45 @@ def test_mlesac_one_iteration_recovers_noise_free_models(model):
             np.testing.assert_allclose(fit.position, art.position, atol=1e-12)
 
 
+def test_rotation_angle_matches_log_and_has_finite_gradient(rng):
+    for _ in range(5):
+        w = jnp.asarray(rng.normal(size=3)) * rng.uniform(1e-6, 3.0)
+        r = _rand_rot(rng)
+        assert float(ar.rotation_angle(r, r @ so3_exp(w))) == pytest.approx(
+            float(jnp.linalg.norm(w)), rel=1e-7
+        )
+    g = jax.grad(lambda x: ar.rotation_angle(jnp.eye(3), so3_exp(x)) ** 2)(jnp.zeros(3))
+    np.testing.assert_array_equal(g, 0.0)  # d(θ²)/dω = 0 at θ = 0, not NaN
+
+
+refine = jax.jit(ar.refine_fit, static_argnums=(2, 3))
+
+
+@pytest.mark.parametrize("model", [ar.RIGID, ar.PRISMATIC, ar.ROTATIONAL])
+def test_refine_fit_climbs_to_the_maximum(model):
+    """From a perturbed hypothesis, refinement raises the likelihood and, on a
+    noise-free track, returns to its maximum 2.028 per pose (within 1e-6)."""
+    rng = np.random.default_rng(40 + model)
+    art = _hyp(rng, model, 0.35)
+    qs = np.linspace(0.0, 0.8, 20) if model != ar.RIGID else np.zeros(20)
+    track = _track(art, qs)
+    pert = art._replace(
+        position=art.position + jnp.asarray(rng.normal(size=3)) * 0.01,
+        rotation=art.rotation @ so3_exp(jnp.asarray(rng.normal(size=3)) * 0.03),
+        axis=ar._normalize(art.axis + jnp.asarray(rng.normal(size=3)) * 0.03),
+        radius=art.radius + 0.01,
+    )
+    before = float(visual_ll(pert, track))
+    fit = refine(pert, track, ar.DEFAULT_SENSOR, 30)
+    after = float(visual_ll(fit, track))
+    assert after > before
+    assert after == pytest.approx(
+        20 * float(ar.residual_log_density(jnp.zeros(2), 0.04, np.radians(30))), abs=1e-6
+    )
+    free = pert._replace(model=jnp.int32(ar.FREE))
+    chex.assert_trees_all_close(refine(free, track, ar.DEFAULT_SENSOR, 5), free)
+
+
 def test_canonical_vectors_fix_the_gauges(rng):
     """Equivalent parameterisations (prismatic origin along the axis, axis signs) map to
     the same canonical vector."""
