@@ -14,6 +14,7 @@ alpha: 1000.0           # weight on trace(target position cov.)    [C] spec 7.8
 beta: 10.0              # collision weight
 gamma: 0.01             # control-effort weight
 d_max: 0.5              # collision distance (m)                   [C] spec 7.7
+ground_clearance: 0.0   # >0: the ground as an obstacle, beta*max(g - z, 0)^2 (off in the dissertation)
 max_iter: 20            # projected-Newton iterations per MPC step [C] spec 3.8
 ftol: 1.0e-5            # stop when an iteration gains < ftol (1 + |cost|)
 samples: 0              # N_s for sampling baselines; 0 = match ours' optimisation time

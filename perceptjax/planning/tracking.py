@@ -42,12 +42,17 @@ from perceptjax.systems import multirobot as mr
 class TrackingCost(NamedTuple):
     """Weights of Eq. 3.6 ([C] values of the spec): ``alpha`` on the trace of the target's
     2×2 position covariance, ``beta`` on the collision term
-    ``Σ_{i<j} max(d_max² − ‖x_j − x_i‖², 0)``, ``gamma`` on ``‖u‖²``."""
+    ``Σ_{i<j} max(d_max² − ‖x_j − x_i‖², 0)``, ``gamma`` on ``‖u‖²``.
+
+    ``ground`` (m, default 0 = off, as in the dissertation, which has no altitude bounds)
+    adds the ground as one more obstacle under the same weight ``beta``:
+    ``Σ_i max(ground − z_i, 0)²``."""
 
     alpha: float = 1e3
     beta: float = 10.0
     gamma: float = 1e-2
     d_max: float = 0.5
+    ground: float = 0.0
 
 
 class Planner(NamedTuple):
@@ -63,6 +68,12 @@ def collision_cost(x: jax.Array, num_robots: int, d_max: float) -> jax.Array:
     i, j = np.triu_indices(num_robots, 1)
     d2 = jnp.sum((p[j] - p[i]) ** 2, axis=1)
     return jnp.sum(jnp.maximum(d_max**2 - d2, 0.0))
+
+
+def ground_cost(x: jax.Array, num_robots: int, clearance: float) -> jax.Array:
+    """``Σ_i max(clearance − z_i, 0)²`` over the quadrotors' altitudes."""
+    z = mr.robot_positions(x, num_robots)[:, 2]
+    return jnp.sum(jnp.maximum(clearance - z, 0.0) ** 2)
 
 
 def covariance_update(cov: jax.Array, h: jax.Array, delta: jax.Array, std: jax.Array):
@@ -141,6 +152,8 @@ def planning_cost(
     ts = mr.target_slice(n)
     tr = jnp.trace(ps[:, ts, ts], axis1=1, axis2=2)
     coll = jax.vmap(lambda x: collision_cost(x, n, cost.d_max))(xs)
+    if cost.ground > 0:
+        coll = coll + jax.vmap(lambda x: ground_cost(x, n, cost.ground))(xs)
     return cost.alpha * jnp.sum(tr) + cost.beta * jnp.sum(coll) + cost.gamma * jnp.sum(controls**2)
 
 

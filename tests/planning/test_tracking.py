@@ -78,6 +78,27 @@ def test_cost_gradient_finite_and_informative(rng):
     assert np.linalg.norm(g.reshape(2, 3, 3)[:, 2, :2]) > 1e-3
 
 
+def test_ground_term_is_a_one_sided_quadratic():
+    r = mr.initial_robot_positions(3).copy()
+    x = jnp.concatenate([jnp.asarray(r.reshape(-1)), jnp.zeros(4)])
+    assert float(tr.ground_cost(x, 3, 0.5)) == 0.0  # all above 0.5 m
+    r[2, 2] = 0.2
+    x = jnp.concatenate([jnp.asarray(r.reshape(-1)), jnp.zeros(4)])
+    assert float(tr.ground_cost(x, 3, 0.5)) == pytest.approx(0.09)
+    # in the planning cost it pushes the low robot up: d cost / d u_z < 0 for that robot
+    b = tr.initial_belief(jnp.asarray(r), jnp.asarray([5.0, 5.0, 0.0, 0.0]))  # target unseen
+    g_off, g_on = (
+        np.asarray(
+            jax.grad(lambda u, c=c: tr.planning_cost(u, b, SCENE, c, 20.0))(jnp.zeros((2, 9)))
+        )
+        for c in (tr.TrackingCost(), tr.TrackingCost(ground=0.5))
+    )
+    assert g_on[0, 8] < g_off[0, 8] - 1e-3
+    np.testing.assert_allclose(
+        np.delete(g_on, [2 * 3 + 2], 1), np.delete(g_off, [8], 1), atol=1e-12
+    )
+
+
 def test_projected_newton_matches_scipy_on_box_qp(rng):
     a = rng.normal(size=(6, 6))
     q = a @ a.T + 0.1 * np.eye(6)
