@@ -36,12 +36,11 @@ def measure(robots, horizon, kappa, batch, steps, use_vmap=True):
     r0 = jnp.asarray(mr.initial_robot_positions(robots))
     one = lambda k: tr.simulate(k, planner, scene, traj, r0).error_sq  # noqa: E731
     sim = jax.jit(jax.vmap(one) if use_vmap else one)
-    keys = lambda i: (
-        jax.random.split(jax.random.PRNGKey(i), batch)
-        if use_vmap
-        # noqa: E731
-        else (jax.random.PRNGKey(i))
-    )
+
+    def keys(i):
+        k = jax.random.PRNGKey(i)
+        return jax.random.split(k, batch) if use_vmap else k
+
     jax.block_until_ready(sim(keys(0)))
     times = []
     for i in range(3):

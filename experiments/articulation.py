@@ -164,6 +164,7 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
         rec["spread"].append(np.asarray(s))
 
     record(b)
+    poses = [demo.positions.shape[0]]  # poses used by the visual corrections so far
     latest = (demo.positions[-1], demo.rotations[-1])
     new = None
     actions, executed, outcomes = [], [], []
@@ -171,6 +172,9 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
         if new is not None:
             b = kernels.visual(b, ar.Track(jnp.asarray(new.positions), jnp.asarray(new.rotations)))
             latest = (new.positions[-1], new.rotations[-1])
+            poses.append(poses[-1] + new.positions.shape[0])
+        else:
+            poses.append(poses[-1])
         gp, gr = jnp.asarray(latest[0]), jnp.asarray(latest[1])
         key, ks, kr = jax.random.split(key, 3)
         u, _ = kernels.select(strategy, ks, b, gp, gr, p_ref)
@@ -189,6 +193,9 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
         "h_type": np.array(rec["h_type"]),  # [T+1]
         "m_true": np.array(rec["fractions"])[:, true_model],  # [T+1]
         "spread": np.array(rec["spread"]),  # [T+1, 9]
+        # poses in the visual corrections behind each record (the last action's own
+        # poses enter only at the next correction)
+        "poses": np.array(poses, np.int32),  # [T+1]
         "actions": np.array(executed).reshape(num_actions, 3),
         "outcomes": np.array(outcomes, np.int32),
         "demo_line": line,
@@ -239,7 +246,14 @@ def _angle_to_plane(u, normal):
     return np.degrees(np.arcsin(np.clip(abs(u @ normal), 0, 1)))
 
 
-def evaluate(comparison, scenarios, passive):
+def _offset_floor(runs, t, sigma_r):
+    """Smallest possible posterior std of an orientation-offset coordinate after record
+    ``t``: each pose's rotational residual carries information ``1/σ_r²`` on a common
+    offset, so an exact posterior has std ≥ ``σ_r / √N`` with ``N`` poses used."""
+    return float(sigma_r / np.sqrt(np.mean(runs["poses"][:, t])))
+
+
+def evaluate(comparison, scenarios, passive, sigma_r=0.5235987755982988):
     checks = {}
     if comparison:
         h = {s: v["h_type"].mean(0) for s, v in comparison.items()}
@@ -273,6 +287,8 @@ def evaluate(comparison, scenarios, passive):
             "m_rot_after_2": float(f[min(2, len(f) - 1), ar.ROTATIONAL]),
             "m_rot_by_4": float(f[min(4, len(f) - 1), ar.ROTATIONAL]),
             "final_rot_std_max": float(d["spread"][:, -1, :9].mean(0).max()),
+            "final_rot_std": d["spread"][:, -1, :9].mean(0).tolist(),
+            "orientation_offset_std_floor": _offset_floor(d, -1, sigma_r),
             "pass": bool(
                 sum(ok1) >= 0.8 * len(ok1)
                 and f[1, ar.FREE] < 0.05
@@ -325,6 +341,8 @@ def evaluate(comparison, scenarios, passive):
             "m_rot_before": float(f[0, ar.ROTATIONAL]),
             "m_rot_after_1": float(f[1, ar.ROTATIONAL]),
             "rot_std_max_after_1": float(sd[1].max()),
+            "rot_std_after_1": sd[1].tolist(),
+            "orientation_offset_std_floor": _offset_floor(st, 1, sigma_r),
             "rot_std_mean_ratio_after_vs_before": float(sd[1].mean() / sd[0].mean()),
             "pass": bool(
                 f[0, ar.ROTATIONAL] > 0.5
@@ -412,7 +430,7 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
         passive["eraser"] = [
             passive_fit(cfg, "eraser", cfg.seed * 1000 + i) for i in range(cfg.scenario_runs)
         ]
-    checks = evaluate(comparison, scenarios, passive)
+    checks = evaluate(comparison, scenarios, passive, float(np.deg2rad(cfg.sigma_r_deg)))
     rows = []
     for s, v in comparison.items():
         for t in range(v["h_type"].shape[1]):

@@ -77,6 +77,7 @@ class TrackingConfig:
     gamma: float = 1e-2
     d_max: float = 0.5
     ground_clearance: float = 0.0
+    margin: float = 0.0
     max_iter: int = 20
     ftol: float = 1e-5
     samples: int = 0  # N_s for random/lattice; 0 = match ours' time per optimisation
@@ -109,12 +110,11 @@ def check_config(cfg: TrackingConfig) -> TrackingConfig:
 def make_planner(cfg, method, scene, horizon, samples):
     cost = tr.TrackingCost(cfg.alpha, cfg.beta, cfg.gamma, cfg.d_max, cfg.ground_clearance)
     common = dict(horizon=horizon, cost=cost, kappa=cfg.kappa)
+    opt = dict(max_iter=cfg.max_iter, ftol=cfg.ftol, margin=cfg.margin)
     if method == "ours":
-        return tr.mpc_planner(scene, max_iter=cfg.max_iter, ftol=cfg.ftol, **common)
+        return tr.mpc_planner(scene, **opt, **common)
     if method == "no_occ":
-        return tr.mpc_planner(
-            scene, occlusions=False, max_iter=cfg.max_iter, ftol=cfg.ftol, **common
-        )
+        return tr.mpc_planner(scene, occlusions=False, **opt, **common)
     if method in ("random", "lattice"):
         return tr.sampling_planner(scene, samples, kind=method, **common)
     if method == "level":
@@ -429,6 +429,7 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
             "weights": {"alpha": cfg.alpha, "beta": cfg.beta, "gamma": cfg.gamma},
             "d_max_m": cfg.d_max,
             "ground_clearance_m": cfg.ground_clearance,
+            "visibility_margin_m": cfg.margin,
             "noise": "std 0.02 (d/1 m)^2 m; filter at the estimate, simulator at the truth",
             "motion_noise": "velocity noise 0.1 m/s over 0.1 s",
             "target_process_noise": "white acceleration 1 m/s^2",
