@@ -8,7 +8,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from experiments.articulation import ArticulationConfig, check_config, run
+from experiments.articulation import ArticulationConfig, check_config, passive_fit, run
 from experiments.selfcal import parse_config
 
 CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
@@ -65,3 +65,14 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     run(cfg, out)  # same folder: restored from the orbax checkpoint, not recomputed
     assert "resuming: 2 completed units restored" in capsys.readouterr().out
+
+
+def test_passive_bic_fits_prismatic_to_the_erasers_line():
+    """R4: a passive fit-based selector explains the erasers' straight-line demonstration
+    with a prismatic joint (the free body, not a fit, is reported but not a candidate)."""
+    cfg = ArticulationConfig(passive_iterations=50)
+    choice, bic = passive_fit(cfg, "eraser", 0)
+    assert choice == "prismatic"
+    assert set(bic) == {"rigid", "prismatic", "rotational", "free"}
+    assert bic["prismatic"] < min(bic["rigid"], bic["rotational"])
+    assert bic["free"] < bic["prismatic"]  # why the free body is kept out of the selector
