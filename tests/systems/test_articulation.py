@@ -166,9 +166,10 @@ def test_mlesac_one_iteration_recovers_noise_free_models(model):
             np.testing.assert_allclose(fit.position, art.position, atol=1e-12)
 
 
-def test_rotation_angle_matches_log_and_has_finite_gradient(rng):
-    for _ in range(5):
-        w = jnp.asarray(rng.normal(size=3)) * rng.uniform(1e-6, 3.0)
+def test_rotation_angle_matches_log_and_has_finite_gradient():
+    rng = np.random.default_rng(7)
+    for angle in (1e-6, 1e-3, 0.5, 2.0, 3.1):  # below π, where ‖Log‖ = ‖w‖
+        w = _rand_unit(rng) * angle
         r = _rand_rot(rng)
         assert float(ar.rotation_angle(r, r @ so3_exp(w))) == pytest.approx(
             float(jnp.linalg.norm(w)), rel=1e-7
