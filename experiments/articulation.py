@@ -63,6 +63,7 @@ class ArticulationConfig:
     likelihood: str = "exp"
     log_c_free: float | None = None  # None = per scenario (spec §2.4)
     jitter: float = 1e-3
+    tracker_depth_noise: float = 0.0
     comparison_strategies: tuple = ("kl", "entropy", "random")
     comparison_runs: int = 5
     comparison_actions: int = 7
@@ -148,7 +149,7 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
     steps. Returns numpy arrays (metrics at T+1 instants, actions, outcomes)."""
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed)
-    obj = env.ArticulatedObject(scenario, mode)
+    obj = env.ArticulatedObject(scenario, mode, depth_noise=cfg.tracker_depth_noise)
     true_model = env.INFO[scenario].true_model
     demo = obj.demonstration(rng)
     p_ref = jnp.asarray(demo.positions[0])
@@ -218,7 +219,7 @@ def passive_fit(cfg, scenario, seed):
 
     Returns ``(choice, bic)``, ``bic`` a dict over the three types plus ``"free"``."""
     rng = np.random.default_rng(seed)
-    obj = env.ArticulatedObject(scenario, "threshold")
+    obj = env.ArticulatedObject(scenario, "threshold", depth_noise=cfg.tracker_depth_noise)
     demo = obj.demonstration(rng)
     track = ar.Track(jnp.asarray(demo.positions), jnp.asarray(demo.rotations))
     sensor = sensor_for(cfg, scenario)

@@ -171,6 +171,9 @@ class ArticulatedObject:
       mode: ``"physics"`` or ``"threshold"`` (how action outcomes are produced).
       systematic_noise: override the scenario's default (stapler: on).
       position_noise, rotation_noise_deg: tracker noise std (5 mm, 3°).
+      depth_noise: extra position noise std (m) along each marker's line of sight from
+        the virtual camera (ablation, default 0): marker trackers are least precise in
+        depth, which makes jitter-fitted axes cluster instead of spreading uniformly.
     """
 
     def __init__(
@@ -180,6 +183,7 @@ class ArticulatedObject:
         systematic_noise: bool | None = None,
         position_noise: float = 0.005,
         rotation_noise_deg: float = 3.0,
+        depth_noise: float = 0.0,
     ):
         if scenario not in SCENARIOS:
             raise ValueError(f"`scenario` must be one of {SCENARIOS}; got {scenario!r}.")
@@ -192,6 +196,9 @@ class ArticulatedObject:
         )
         self.position_noise = position_noise
         self.rotation_noise = np.deg2rad(rotation_noise_deg)
+        if depth_noise < 0:
+            raise ValueError(f"`depth_noise` must be >= 0; got {depth_noise}.")
+        self.depth_noise = depth_noise
         body, grasp = {
             "door": (_DOOR, "door"),
             "eraser": (_ERASER, "eraser"),
@@ -259,6 +266,10 @@ class ArticulatedObject:
         if self.systematic:
             pr, rr = self._biased(pr, rr)
             pm, rm = self._biased(pm, rm)
+        if self.depth_noise > 0:  # independent depth errors of the two markers
+            los_ref, los_marker = (x - self._camera() for x in (pr, pm))
+            pr = pr + rng.normal() * self.depth_noise * los_ref / np.linalg.norm(los_ref)
+            pm = pm + rng.normal() * self.depth_noise * los_marker / np.linalg.norm(los_marker)
         p, r = rr.T @ (pm - pr), rr.T @ rm
         p = p + rng.normal(size=3) * self.position_noise
         r = _rotvec_to_mat(rng.normal(size=3) * self.rotation_noise) @ r

@@ -50,6 +50,26 @@ def test_tracker_noise_statistics():
     assert np.degrees(ang.mean()) == pytest.approx(3.0 * np.sqrt(8 / np.pi), rel=0.05)
 
 
+def test_depth_noise_moves_the_markers_along_their_lines_of_sight():
+    """Depth-only noise: the relative-position error lies in the plane spanned by the two
+    markers' lines of sight (expressed in the reference frame) and is non-zero."""
+    obj = env.ArticulatedObject(
+        "locked_drawer", "threshold", position_noise=0.0, rotation_noise_deg=0.0, depth_noise=0.02
+    )
+    p_true, _ = obj.true_pose()
+    pr, rr = obj._world_pose("ref")
+    pm, _ = obj._world_pose("marker")
+    cam = obj._camera()
+    normal = rr.T @ np.cross(pr - cam, pm - cam)
+    normal /= np.linalg.norm(normal)
+    rng = np.random.default_rng(0)
+    errs = np.array([obj.observe(rng)[0] - p_true for _ in range(200)])
+    np.testing.assert_allclose(errs @ normal, 0.0, atol=1e-12)
+    assert 0.015 < np.sqrt(np.mean(np.sum(errs**2, 1)) / 2) < 0.025
+    with pytest.raises(ValueError, match="depth_noise"):
+        env.ArticulatedObject("door", depth_noise=-1.0)
+
+
 @pytest.mark.parametrize("mode", ["physics", "threshold"])
 def test_door_outcomes(mode):
     """Closed door: in-plane pulls are resisted, a pull along the door normal opens it."""
