@@ -10,6 +10,7 @@ likelihood: exp          # exp | quad40 (authors' implementation)
 log_c_free: null         # null = per scenario: 2.0 (door, eraser, drawer), 0.2 (stapler)
 jitter: 0.001            # roughening std after resampling
 tracker_depth_noise: 0.0  # ablation: extra std (m) along the line of sight
+visual_poses: all         # per correction: all new poses, or "latest" only (ablation)
 comparison_strategies: [kl, entropy, random]
 comparison_runs: 5
 comparison_actions: 7

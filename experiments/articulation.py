@@ -64,6 +64,7 @@ class ArticulationConfig:
     log_c_free: float | None = None  # None = per scenario (spec §2.4)
     jitter: float = 1e-3
     tracker_depth_noise: float = 0.0
+    visual_poses: str = "all"  # per correction: all new poses, or only the latest
     comparison_strategies: tuple = ("kl", "entropy", "random")
     comparison_runs: int = 5
     comparison_actions: int = 7
@@ -89,6 +90,8 @@ def check_config(cfg: ArticulationConfig) -> ArticulationConfig:
     for key in ("comparison_mode", "scenario_mode"):
         if getattr(cfg, key) not in ("physics", "threshold"):
             raise ValueError(f"config key `{key}` must be 'physics' or 'threshold'.")
+    if cfg.visual_poses not in ("all", "latest"):
+        raise ValueError("config key `visual_poses` must be 'all' or 'latest'.")
     if cfg.likelihood not in ar.LIKELIHOODS:
         raise ValueError(f"config key `likelihood` must be one of {ar.LIKELIHOODS}.")
     if cfg.particles <= 0 or cfg.particles % 4:
@@ -171,9 +174,12 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
     actions, executed, outcomes = [], [], []
     for _ in range(num_actions):
         if new is not None:
-            b = kernels.visual(b, ar.Track(jnp.asarray(new.positions), jnp.asarray(new.rotations)))
+            used = slice(None) if cfg.visual_poses == "all" else slice(-1, None)
+            b = kernels.visual(
+                b, ar.Track(jnp.asarray(new.positions[used]), jnp.asarray(new.rotations[used]))
+            )
             latest = (new.positions[-1], new.rotations[-1])
-            poses.append(poses[-1] + new.positions.shape[0])
+            poses.append(poses[-1] + new.positions[used].shape[0])
         else:
             poses.append(poses[-1])
         gp, gr = jnp.asarray(latest[0]), jnp.asarray(latest[1])
@@ -475,6 +481,7 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
             "entropy": "mixed KDE joint entropy, weighted resubstitution (spec 2.7)",
             "comparison_outcomes": cfg.comparison_mode,
             "scenario_outcomes": cfg.scenario_mode,
+            "visual_poses": f"{cfg.visual_poses} new poses per correction (spec 6.14)",
             "passive_baseline": (
                 f"BIC over rigid/prismatic/rotational, best of {cfg.passive_iterations} "
                 "MLESAC fits + 30 damped-Newton refinement steps; free body not a candidate "

@@ -31,6 +31,7 @@ def test_shipped_configs_parse(name):
         ({"comparison_strategies": ["greedy"]}, "strategy"),
         ({"particles": 30}, "particles"),
         ({"scenario_mode": "magic"}, "scenario_mode"),
+        ({"visual_poses": "some"}, "visual_poses"),
     ],
 )
 def test_bad_config_is_named(raw, match):
