@@ -213,6 +213,7 @@ def run_episode(cfg, kernels, scenario, mode, strategy, num_actions, seed):
 _MLESAC_FIT = jax.jit(ar.mlesac_fit, static_argnums=(1, 3, 4))
 _REFINE = jax.jit(ar.refine_fit, static_argnums=(2, 3))
 PASSIVE_TYPES = ((ar.RIGID, 6), (ar.PRISMATIC, 8), (ar.ROTATIONAL, 9))
+PASSIVE_REFINE_STEPS = 30
 
 
 def passive_fit(cfg, scenario, seed):
@@ -233,7 +234,7 @@ def passive_fit(cfg, scenario, seed):
     bic = {}
     for m, k in PASSIVE_TYPES:
         fit = _MLESAC_FIT(jax.random.PRNGKey(seed), m, track, sensor, cfg.passive_iterations)
-        fit = _REFINE(fit, track, sensor, 30)
+        fit = _REFINE(fit, track, sensor, PASSIVE_REFINE_STEPS)
         ll = float(ar.visual_log_likelihood(fit, track, sensor))
         bic[NAMES[m]] = -2 * ll + k * np.log(n)
     choice = min(bic, key=bic.get)
@@ -260,7 +261,7 @@ def _offset_floor(runs, t, sigma_r):
     return float(sigma_r / np.sqrt(np.mean(runs["poses"][:, t])))
 
 
-def evaluate(comparison, scenarios, passive, sigma_r=0.5235987755982988):
+def evaluate(comparison, scenarios, passive, sigma_r):
     checks = {}
     if comparison:
         h = {s: v["h_type"].mean(0) for s, v in comparison.items()}
@@ -484,7 +485,8 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
             "visual_poses": f"{cfg.visual_poses} new poses per correction (spec 6.14)",
             "passive_baseline": (
                 f"BIC over rigid/prismatic/rotational, best of {cfg.passive_iterations} "
-                "MLESAC fits + 30 damped-Newton refinement steps; free body not a candidate "
+                f"MLESAC fits + {PASSIVE_REFINE_STEPS} damped-Newton refinement steps; "
+                "free body not a candidate "
                 "(its BIC reported for reference)"
             ),
         },

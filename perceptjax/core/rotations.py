@@ -40,13 +40,27 @@ def so3_exp(phi: jax.Array) -> jax.Array:
     return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
 
 
-def so3_log(r: jax.Array) -> jax.Array:
-    """[3, 3] rotation matrix -> [3] rotation vector (angles below π)."""
-    cos = jnp.clip((jnp.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    vee = jnp.stack(
+def _vee_antisymmetric(r: jax.Array) -> jax.Array:
+    """[3, 3] -> [3]: ``vee(R − Rᵀ)`` = ``2 sin θ · axis`` for a rotation matrix."""
+    return jnp.stack(
         [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
         -1,
     )
+
+
+def so3_angle(r: jax.Array) -> jax.Array:
+    """[3, 3] rotation matrix -> ``θ = ‖Log(R)‖`` in [0, π], as ``atan2(sin θ, cos θ)``:
+    accurate near 0 and differentiable there (gradient 0 at θ = 0, where ``arccos`` of
+    the trace would give NaN)."""
+    cos = (jnp.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
+    norm, tiny = _safe_norm(_vee_antisymmetric(r), 1e-100)
+    return jnp.arctan2(jnp.where(tiny, 0.0, 0.5 * norm), cos)
+
+
+def so3_log(r: jax.Array) -> jax.Array:
+    """[3, 3] rotation matrix -> [3] rotation vector (angles below π)."""
+    cos = jnp.clip((jnp.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    vee = _vee_antisymmetric(r)
     # below θ ≈ 1e-4 (float64; 1.5e-3 in float32) use θ/(2 sin θ) ≈ 1/2 + θ²/12 with
     # θ² ≈ 2(1 − cos θ); the arccos branch is fed a safe value there so that its
     # (infinite) derivative at cos = 1 never reaches the gradient as 0·∞ = NaN

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.rotations import so3_exp, so3_log
+from perceptjax.core.rotations import so3_angle, so3_exp, so3_log
 
 RIGID, PRISMATIC, ROTATIONAL, FREE = 0, 1, 2, 3
 MODEL_NAMES = ("rigid", "prismatic", "rotational", "free")
@@ -153,16 +153,9 @@ def axis_frame(a: jax.Array) -> jax.Array:
 
 
 def rotation_angle(r_a: jax.Array, r_b: jax.Array) -> jax.Array:
-    """``‖Log(R_aᵀ R_b)‖`` in [0, π] for [3, 3] rotations, as ``atan2(sin θ, cos θ)``:
-    accurate near 0 and differentiable there (gradient 0 at θ = 0, where ``arccos``
-    would give NaN), so likelihoods built on it can be refined by Newton steps."""
-    m = r_a.T @ r_b
-    cos = (jnp.trace(m) - 1.0) / 2.0
-    vee = jnp.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
-    ss = jnp.sum(vee * vee)
-    tiny = ss < 1e-200
-    sin = jnp.where(tiny, 0.0, 0.5 * jnp.sqrt(jnp.where(tiny, 1.0, ss)))
-    return jnp.arctan2(sin, cos)
+    """``‖Log(R_aᵀ R_b)‖`` in [0, π] for [3, 3] rotations (:func:`so3_angle`: finite
+    gradient at 0, so likelihoods built on it can be refined by Newton steps)."""
+    return so3_angle(r_a.T @ r_b)
 
 
 def chordal_mean(rotations: jax.Array, weights: jax.Array) -> jax.Array:
@@ -520,8 +513,13 @@ def refine_fit(
 
     def step(_, carry):
         a, lam, ll = carry
-        g = jax.grad(lambda d: f(a, d))(zero)
-        h = jax.hessian(lambda d: f(a, d))(zero)
+
+        def grad_and_aux(d):
+            g = jax.grad(lambda e: f(a, e))(d)
+            return g, g
+
+        # Hessian forward-over-reverse, the gradient as its by-product (one pass)
+        h, g = jax.jacfwd(grad_and_aux, has_aux=True)(zero)
         h = 0.5 * (h + h.T)
         # ascent step of the Levenberg-damped negative Hessian
         m = -h + lam * (1.0 + jnp.abs(jnp.diag(h))).mean() * jnp.eye(10, dtype=dt)
