@@ -1,5 +1,6 @@
-"""Environments that close the perception-action loop (MuJoCo scenes)."""
+"""Environments that close the perception-action loop (MuJoCo scenes and a fast test env)."""
 
-from perceptjax.envs import articulated
+from perceptjax.envs import articulated, base, point_mass
+from perceptjax.envs.base import make, register, registered
 
-__all__ = ["articulated"]
+__all__ = ["articulated", "base", "make", "point_mass", "register", "registered"]
