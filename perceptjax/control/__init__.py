@@ -32,6 +32,7 @@ __all__ = [
     "pi2_update",
     "pi2_weights",
     "pilqr",
+    "quadratize",
     "rollout",
     "tvlg",
     "update",

@@ -137,7 +137,7 @@ def gmm_prior(gmm: GMM, y: jax.Array, strength: float = 1.0) -> NIWPrior:
 
 
 def tuples(x: jax.Array, u: jax.Array) -> jax.Array:
-    """All ``[x_t; u_t; x_{t+1}]`` tuples [N·(T−1), 2n+m] of samples ``x`` [N,T,n], ``u`` [N,T,m]."""
+    """All ``[x_t; u_t; x_{t+1}]`` tuples [N·(T−1), 2n+m] of ``x`` [N,T,n], ``u`` [N,T,m]."""
     y = jnp.concatenate([x[:, :-1], u[:, :-1], x[:, 1:]], axis=-1)
     return y.reshape(-1, y.shape[-1])
 
