@@ -1,0 +1,114 @@
+"""PILQR: residual consistency on a linear-quadratic problem (spec A4), the step rule,
+NaN reporting, and an end-to-end learning threshold on the fast point-mass env."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from perceptjax.control import pilqr, rollout, tvlg
+from perceptjax.envs.point_mass import PointMass
+
+
+def _lq_samples(lq, N=12, seed=0):
+    """Deterministic LTI rollouts of a random initial TVLG policy with stored noise."""
+    policy = tvlg.init_policy(lq.T, lq.n, lq.m, sigma0=1.0)
+    eps = jax.random.normal(jax.random.PRNGKey(seed), (N, lq.T, lq.m))
+
+    def one(e):
+        def step(x, inp):
+            t, e_t = inp
+            u = tvlg.policy_action(policy, t, x, e_t)
+            return lq.step(x, u), (x, u, lq.cost.value(x, u, t))
+
+        _, out = jax.lax.scan(step, jnp.asarray(lq.x0), (jnp.arange(lq.T), e))
+        return out
+
+    x, u, c = jax.vmap(one)(eps)
+    return policy, pilqr.Samples(x=x, u=u, eps=eps, c=c)
+
+
+def test_residual_vanishes_and_pilqr_matches_lqr_flm(lq):
+    policy, samples = _lq_samples(lq)
+    state = pilqr.init_state(policy, lq.n)
+    step = jax.jit(pilqr.update, static_argnums=(2, 3))
+    new_p, met_p = step(state, samples, lq.cost, pilqr.PILQRConfig("pilqr"))
+    new_l, _ = step(state, samples, lq.cost, pilqr.PILQRConfig("lqr_flm"))
+    assert float(met_p["residual_fraction"]) < 1e-3
+    assert np.all(np.asarray(met_p["rho"]) < 0.05)
+    # Same gains; feed-forward differs only by the PI² average of the stored noise.
+    np.testing.assert_allclose(new_p.policy.K, new_l.policy.K, rtol=1e-10, atol=1e-10)
+    N = samples.x.shape[0]
+    mean_eps = jnp.mean(samples.eps, 0)  # near-uniform weights when S̃ ≈ 0
+    expected = new_l.policy.k + jnp.einsum("tij,tj->ti", new_l.policy.chol, mean_eps)
+    np.testing.assert_allclose(new_p.policy.k, expected, atol=0.05 / np.sqrt(N))
+    sampling_error = np.linalg.norm(np.asarray(new_l.policy.chol), axis=(1, 2)) * 4 / np.sqrt(N)
+    gap = np.linalg.norm(np.asarray(new_p.policy.k - new_l.policy.k), axis=-1)
+    assert np.all(gap <= sampling_error)
+    chex.assert_shape(met_p["rho"], (lq.T,))
+    assert np.all(np.linalg.eigvalsh(np.asarray(new_p.policy.cov)) > 0)
+
+
+def test_step_rule_shrinks_on_large_residual(lq):
+    policy, samples = _lq_samples(lq)
+    state = pilqr.init_state(policy, lq.n)._replace(iteration=jnp.ones((), jnp.int32))
+    # A cost the quadratic model cannot represent: |x|^1 kinks make the residual large.
+    bad_cost = pilqr.quadratize.__globals__["ExactCost"](
+        lambda x, u, t: 10.0 * jnp.sum(jnp.abs(x)) + 0.5 * u @ u
+    )
+    samples = samples._replace(
+        c=jax.vmap(jax.vmap(bad_cost.value))(
+            samples.x, samples.u, jnp.broadcast_to(jnp.arange(lq.T), samples.c.shape)
+        )
+    )
+    _, met = pilqr.update(state, samples, bad_cost, pilqr.PILQRConfig("pilqr"))
+    rho = np.asarray(met["rho"])
+    mu = np.asarray(met["step_mult"])
+    assert np.all(mu[rho > 0.2] <= 0.5 + 1e-12)
+
+
+def test_nan_costs_are_reported_with_iteration_and_condition(lq):
+    policy, samples = _lq_samples(lq)
+    samples = samples._replace(c=samples.c.at[0, 3].set(jnp.nan))
+    _, met = pilqr.update(pilqr.init_state(policy, lq.n), samples, lq.cost)
+    with pytest.raises(FloatingPointError, match="iteration 4, condition 2"):
+        pilqr.check_finite(met, iteration=4, condition=2)
+
+
+def test_unknown_algorithm_rejected():
+    with pytest.raises(ValueError, match="`algorithm`"):
+        pilqr.PILQRConfig(algorithm="ilqg").validate()
+
+
+@pytest.fixture(scope="module")
+def point_mass_runs():
+    env = PointMass(horizon=30)
+    out = {}
+    for alg in ("pilqr", "pi2"):
+        cfg = pilqr.PILQRConfig(algorithm=alg)
+
+        @jax.jit
+        def iterate(state, key, cfg=cfg):
+            s, _ = rollout.rollout(env, state.policy, 1, key, 10)
+            new, met = pilqr.update(state, s, env.cost, cfg)
+            return new, met, jnp.mean(jnp.linalg.norm(s.x[:, -1, :2] - s.x[:, -1, 4:6], axis=-1))
+
+        state = pilqr.init_state(tvlg.init_policy(30, 6, 2, 0.5), 6)
+        key, dists = jax.random.PRNGKey(0), []
+        for _ in range(8):
+            key, sub = jax.random.split(key)
+            state, _, d = iterate(state, sub)
+            dists.append(float(d))
+        out[alg] = dists
+    return out
+
+
+def test_pilqr_learns_point_mass_reach(point_mass_runs):
+    d = point_mass_runs["pilqr"]
+    assert d[0] > 1.0  # starts ~√2 away
+    assert d[-1] < 0.2
+
+
+def test_pilqr_beats_pi2_at_equal_samples(point_mass_runs):
+    assert point_mass_runs["pilqr"][-1] < point_mass_runs["pi2"][-1]
