@@ -1,0 +1,81 @@
+"""2-DoF reacher (brax's Gym-geometry ``reacher`` on MJX) as a control environment.
+
+Follows :mod:`perceptjax.envs.base`. Sixteen fixed conditions (initial arm configuration
+and target) are drawn once from Gym's initial distribution with a fixed seed (spec §6);
+``reset`` draws fresh ones for testing and for PPO/SAC. TVLG state (10):
+``[q (2), q̇ (2), fingertip xy (2), fingertip velocity xy (2), target xy (2)]``; the
+target is constant within an episode. Cost: ``ℓ_{0,1}(fingertip − target)`` plus
+``½·10⁻³‖u‖²`` (spec §3.11). Control period 0.02 s (brax default), T = 50.
+"""
+
+import jax
+import jax.numpy as jnp
+from brax import base as brax_base
+from brax.envs.base import State
+from brax.envs.reacher import Reacher as BraxReacher
+
+from perceptjax.control.cost import RobustCost, RobustTerm
+from perceptjax.envs.base import register
+
+_TIP = brax_base.Transform.create(pos=jnp.array([0.11, 0.0, 0.0]))
+
+
+class Reacher(BraxReacher):
+    """brax reacher on the MJX backend with fixed conditions, a TVLG state and our cost."""
+
+    state_size = 10
+
+    def __init__(self, num_conditions: int = 16, horizon: int = 50, seed: int = 0, **kwargs):
+        super().__init__(backend=kwargs.pop("backend", "mjx"), **kwargs)
+        self.horizon = int(horizon)
+        self.num_conditions = int(num_conditions)
+        keys = jax.random.split(jax.random.PRNGKey(seed), self.num_conditions)
+        self._q0, self._qd0 = jax.vmap(self._sample_q)(keys)
+        self.cost = RobustCost(
+            terms=(RobustTerm(lambda x, u, t: x[4:6] - x[8:10], 0.0, 1.0, 1.0, "tip"),),
+            torque_weight=1e-3,
+        )
+
+    def _sample_q(self, rng):
+        rng1, rng2, rng3 = jax.random.split(rng, 3)
+        q = self.sys.init_q + jax.random.uniform(rng1, (self.sys.q_size(),), minval=-0.1, maxval=0.1)
+        qd = jax.random.uniform(rng2, (self.sys.qd_size(),), minval=-0.005, maxval=0.005)
+        _, target = self._random_target(rng3)
+        return q.at[2:].set(target), qd.at[2:].set(0.0)
+
+    def _wrap(self, pipeline_state):
+        zero = jnp.zeros(())
+        return State(
+            pipeline_state,
+            self._get_obs(pipeline_state),
+            zero,
+            zero,
+            {"distance": zero},
+            {"t": jnp.zeros((), jnp.int32)},
+        )
+
+    def reset(self, rng: jax.Array) -> State:
+        q, qd = self._sample_q(rng)
+        return self._wrap(self.pipeline_init(q, qd))
+
+    def reset_to(self, condition) -> State:
+        return self._wrap(self.pipeline_init(self._q0[condition], self._qd0[condition]))
+
+    def tvlg_state(self, state: State) -> jax.Array:
+        ps = state.pipeline_state
+        tip = ps.x.take(1).do(_TIP).pos[:2]
+        tip_vel = _TIP.do(ps.xd.take(1)).vel[:2]
+        return jnp.concatenate([ps.q[:2], ps.qd[:2], tip, tip_vel, ps.q[2:4]])
+
+    def step(self, state: State, action: jax.Array) -> State:
+        t = state.info["t"]
+        x = self.tvlg_state(state)
+        action = jnp.clip(action, -1.0, 1.0)
+        reward = -self.cost.value(x, action, t)
+        ps = self.pipeline_step(state.pipeline_state, action)
+        nxt = state.replace(pipeline_state=ps, obs=self._get_obs(ps), reward=reward)
+        dist = jnp.linalg.norm(self.tvlg_state(nxt)[4:6] - x[8:10])
+        return nxt.replace(metrics={**state.metrics, "distance": dist}, info={**state.info, "t": t + 1})
+
+
+register("reacher", Reacher)
