@@ -1,6 +1,15 @@
 """Environments that close the perception-action loop (MuJoCo scenes and a fast test env)."""
 
-from perceptjax.envs import articulated, base, point_mass
+from perceptjax.envs import articulated, base, point_mass, pusher, reacher
 from perceptjax.envs.base import make, register, registered
 
-__all__ = ["articulated", "base", "make", "point_mass", "register", "registered"]
+__all__ = [
+    "articulated",
+    "base",
+    "make",
+    "point_mass",
+    "pusher",
+    "reacher",
+    "register",
+    "registered",
+]

@@ -72,6 +72,13 @@ class PointMass(Env):
     def tvlg_state(self, state: State) -> jax.Array:
         return state.pipeline_state
 
+    goal_radius = 0.05
+
+    @staticmethod
+    def distance(x: jax.Array) -> jax.Array:
+        """Task metric of a state [..., 6]: position–goal distance."""
+        return jnp.linalg.norm(x[..., :2] - x[..., 4:6], axis=-1)
+
     def step(self, state: State, action: jax.Array) -> State:
         x = state.pipeline_state
         t = state.info["t"]

@@ -38,7 +38,9 @@ class Reacher(BraxReacher):
 
     def _sample_q(self, rng):
         rng1, rng2, rng3 = jax.random.split(rng, 3)
-        q = self.sys.init_q + jax.random.uniform(rng1, (self.sys.q_size(),), minval=-0.1, maxval=0.1)
+        q = self.sys.init_q + jax.random.uniform(
+            rng1, (self.sys.q_size(),), minval=-0.1, maxval=0.1
+        )
         qd = jax.random.uniform(rng2, (self.sys.qd_size(),), minval=-0.005, maxval=0.005)
         _, target = self._random_target(rng3)
         return q.at[2:].set(target), qd.at[2:].set(0.0)
@@ -67,6 +69,13 @@ class Reacher(BraxReacher):
         tip_vel = _TIP.do(ps.xd.take(1)).vel[:2]
         return jnp.concatenate([ps.q[:2], ps.qd[:2], tip, tip_vel, ps.q[2:4]])
 
+    goal_radius = 0.01
+
+    @staticmethod
+    def distance(x: jax.Array) -> jax.Array:
+        """Task metric of a TVLG state [..., 10]: fingertip–target distance (m)."""
+        return jnp.linalg.norm(x[..., 4:6] - x[..., 8:10], axis=-1)
+
     def step(self, state: State, action: jax.Array) -> State:
         t = state.info["t"]
         x = self.tvlg_state(state)
@@ -75,7 +84,9 @@ class Reacher(BraxReacher):
         ps = self.pipeline_step(state.pipeline_state, action)
         nxt = state.replace(pipeline_state=ps, obs=self._get_obs(ps), reward=reward)
         dist = jnp.linalg.norm(self.tvlg_state(nxt)[4:6] - x[8:10])
-        return nxt.replace(metrics={**state.metrics, "distance": dist}, info={**state.info, "t": t + 1})
+        return nxt.replace(
+            metrics={**state.metrics, "distance": dist}, info={**state.info, "t": t + 1}
+        )
 
 
 register("reacher", Reacher)
