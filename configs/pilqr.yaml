@@ -2,12 +2,14 @@
 # Paper scale (20 x 20 episodes per condition, 3 seeds): --config-name pilqr_paper
 task: gripper_pusher        # gripper_pusher | reacher | point_mass
 algorithms: [pilqr, lqr_flm, pi2]
-conditions: null            # null = all conditions of the task
+conditions: [0, 2]          # one easy, one hard (top-left); null = all four
 iterations: 5
 samples: 10                 # episodes per condition per iteration
 pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
 sigma0: 0.5                 # initial exploration std (normalised actions)  [choice]
 prior_buffer: 20            # trajectories per condition in the GMM prior
+prior_max_clusters: 8       # spec: 20 (paper config); 8 keeps EM cheap on two CPU cores
+prior_em_iters: 30          # spec: 100 (paper config)
 pool_prior: false           # pool the prior over conditions (reacher, N = 3)
 seeds: 1
 seed: 0

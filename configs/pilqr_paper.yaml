@@ -5,3 +5,6 @@ defaults:
 iterations: 20
 samples: 20
 seeds: 3
+conditions: null
+prior_max_clusters: 20
+prior_em_iters: 100

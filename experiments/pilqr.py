@@ -23,6 +23,8 @@ Writes ``results.json``, ``table.txt``, PNG plots and ``checkpoints/`` (orbax, a
 iteration; re-running in the same folder resumes mid-run) into the Hydra run folder.
 """
 
+import hashlib
+import json
 import os
 import sys
 import time
@@ -39,15 +41,17 @@ sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")
 from experiments.selfcal import parse_config  # noqa: E402
 from perceptjax import envs  # noqa: E402
 from perceptjax.control import dynamics as dy  # noqa: E402
-from perceptjax.control import pilqr, rollout, tvlg  # noqa: E402
+from perceptjax.control import mdgps, pilqr, rollout, tvlg  # noqa: E402
 from perceptjax.io import (  # noqa: E402
     CheckpointManager,
     Progress,
+    ResultStore,
     format_table,
     save_figure,
     write_outputs,
 )
 from perceptjax.io.runtime import configure_jax  # noqa: E402
+from perceptjax.learning import baselines as bl  # noqa: E402
 
 TASKS = ("gripper_pusher", "reacher", "point_mass")
 
@@ -62,10 +66,22 @@ class PILQRExperimentConfig:
     pi2_sample_multiplier: int = 1
     sigma0: float = 0.5
     prior_buffer: int = 20
+    prior_max_clusters: int = 20
+    prior_em_iters: int = 100
     pool_prior: bool = False
     seeds: int = 1
     seed: int = 0
     horizon: int | None = None
+    mdgps: bool = False  # train a global network policy (MDGPS) with the local optimiser
+    network_hidden: tuple = (32, 32)
+    sgd_steps: int = 2000
+    test_episodes: int = 300
+    baselines: tuple = ()  # ppo, sac (brax.training; substitutes for TRPO, DDPG)
+    ppo_episodes: int = 72_000
+    sac_episodes: int = 12_000
+    baseline_learning_rates: tuple = (3e-4,)
+    baseline_batch_sizes: tuple = (64,)
+    baseline_seeds: int = 1
     compilation_cache: bool = True
     progress: bool = True
 
@@ -78,11 +94,26 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
             raise ValueError(
                 f"config key `algorithms` holds {a!r}; expected values in {pilqr.ALGORITHMS}"
             )
-    for key in ("iterations", "samples", "seeds", "prior_buffer", "pi2_sample_multiplier"):
+    for key in (
+        "iterations",
+        "samples",
+        "seeds",
+        "prior_buffer",
+        "pi2_sample_multiplier",
+        "prior_max_clusters",
+        "prior_em_iters",
+    ):
         if int(getattr(cfg, key)) < 1:
             raise ValueError(f"config key `{key}` must be >= 1; got {getattr(cfg, key)}")
     if cfg.samples < 2:
         raise ValueError(f"config key `samples` must be >= 2; got {cfg.samples}")
+    for b in cfg.baselines:
+        if b not in bl.ALGORITHMS:
+            raise ValueError(
+                f"config key `baselines` holds {b!r}; expected values in {bl.ALGORITHMS}"
+            )
+    if cfg.baselines and not cfg.mdgps:
+        raise ValueError("config key `baselines` needs `mdgps: true` (network-policy comparison)")
     if cfg.sigma0 <= 0:
         raise ValueError(f"config key `sigma0` must be > 0; got {cfg.sigma0}")
     return cfg
@@ -94,32 +125,57 @@ def make_env(cfg: PILQRExperimentConfig):
 
 
 def build_iteration(env, cfg, algorithm, conditions):
-    """Jitted ``(states, buffer, key) -> (states, buffer, metrics)`` over all conditions."""
+    """Jitted ``(carry, key) -> (carry, metrics)`` over all conditions.
+
+    ``carry = (states, buffer, global_policy)``; the global policy is only updated (and the
+    local KL reference replaced by its linearisation) when ``cfg.mdgps``.
+    """
     M = len(conditions)
     N = cfg.samples * (cfg.pi2_sample_multiplier if algorithm == "pi2" else 1)
     T, n, m = env.horizon, env.state_size, env.action_size
     B = max(cfg.prior_buffer, N)
-    K = dy.gmm_num_clusters(B * (T - 1) * (M if cfg.pool_prior else 1))
+    K = dy.gmm_num_clusters(
+        B * (T - 1) * (M if cfg.pool_prior else 1), max_clusters=cfg.prior_max_clusters
+    )
     conf = pilqr.PILQRConfig(algorithm=algorithm)
     cond_idx = jnp.asarray(conditions)
+    obs_fn = env.policy_observation
+    gcfg = mdgps.MDGPSConfig(hidden=tuple(cfg.network_hidden), sgd_steps=cfg.sgd_steps)
+    net, gp0 = mdgps.make_global_policy(
+        jax.random.PRNGKey(cfg.seed), int(obs_fn(jnp.zeros(n)).shape[0]), m, gcfg
+    )
+    # The initial local policies are N(0, σ₀² I): fitting θ to them gives a zero mean (the
+    # zero-initialised output layer) and Σ^π = σ₀² I.
+    gp0 = gp0._replace(cov=cfg.sigma0**2 * gp0.cov, chol=cfg.sigma0 * gp0.chol)
+    test_keys = jax.random.split(jax.random.PRNGKey(10_000 + cfg.seed), cfg.test_episodes)
 
-    def iterate(states, buffer, key):
-        k_roll, k_gmm = jax.random.split(key)
+    def evaluate_global(gp):
+        act = lambda o, x, t: net.apply(gp.params, obs_fn(x))
+
+        def one(k):
+            x, _, _ = rollout.rollout_policy_fn(env, act, env.reset(k), k, T)
+            return env.distance(x[-1])
+
+        return jnp.mean(jax.vmap(one)(test_keys))
+
+    def iterate(carry, key):
+        states, buffer, gp = carry
+        k_roll, k_gmm, k_sgd = jax.random.split(key, 3)
         keys = jax.random.split(k_roll, M)
         samples, _ = jax.vmap(lambda p, c, k: rollout.rollout(env, p, c, k, N))(
             states.policy, cond_idx, keys
         )
         # Ring buffer of the last B trajectories per condition (mask marks filled slots).
         bx, bu, count = buffer
-        slots = (count + jnp.arange(N)) % B
-        bx = bx.at[:, slots].set(samples.x[:, -B:] if N > B else samples.x)
-        bu = bu.at[:, slots].set(samples.u[:, -B:] if N > B else samples.u)
+        slots = (count + jnp.arange(min(N, B))) % B
+        bx = bx.at[:, slots].set(samples.x[:, -B:])
+        bu = bu.at[:, slots].set(samples.u[:, -B:])
         count = count + N
         filled = (jnp.arange(B) < count).astype(bx.dtype)
         mask_t = jnp.repeat(filled, T - 1)
 
         def gmm_for(xb, ub, k, mask):
-            return dy.fit_gmm(k, dy.tuples(xb, ub), K, mask=mask)
+            return dy.fit_gmm(k, dy.tuples(xb, ub), K, mask=mask, max_iters=cfg.prior_em_iters)
 
         if cfg.pool_prior:
             data_x = bx.reshape(M * B, T, n)
@@ -130,68 +186,110 @@ def build_iteration(env, cfg, algorithm, conditions):
             gmms = jax.vmap(gmm_for, in_axes=(0, 0, 0, None))(
                 bx, bu, jax.random.split(k_gmm, M), mask_t
             )
-        new, met = jax.vmap(lambda s, smp, g: pilqr.update(s, smp, env.cost, conf, g))(
-            states, samples, gmms
+        if cfg.mdgps:
+            refs = jax.vmap(lambda xs: mdgps.linearize(net, gp, obs_fn, xs))(samples.x)
+        else:
+            refs = states.policy
+        new, met = jax.vmap(lambda s, smp, g, r: pilqr.update(s, smp, env.cost, conf, g, r))(
+            states, samples, gmms, refs
         )
+        d_final = env.distance(samples.x[:, :, -1])
         met = {
             **met,
-            "final_distance": jnp.mean(env.distance(samples.x[:, :, -1]), axis=1),
-            "final_distance_std": jnp.std(env.distance(samples.x[:, :, -1]), axis=1),
+            "final_distance": jnp.mean(d_final, axis=1),
+            "final_distance_std": jnp.std(d_final, axis=1),
         }
-        return new, (bx, bu, count), met
+        if cfg.mdgps:
+            gp, loss = mdgps.s_step(net, gp, obs_fn, samples.x, new.policy, k_sgd, gcfg)
+            met["global_final_distance"] = evaluate_global(gp)
+            met["s_step_loss"] = loss
+        return (new, (bx, bu, count), gp), met
 
-    def init_state():
+    def init_carry():
         p = tvlg.init_policy(T, n, m, cfg.sigma0)
         st = pilqr.init_state(p, n)
         states = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), st)
         buffer = (jnp.zeros((M, B, T, n)), jnp.zeros((M, B, T, m)), jnp.zeros((), jnp.int32))
-        return states, buffer
+        return states, buffer, gp0
 
-    return jax.jit(iterate), init_state, N
+    return jax.jit(iterate), init_carry, N
+
+
+HISTORY_KEYS = (
+    "final_distance",
+    "final_distance_std",
+    "cost",
+    "lqr_converged",
+    "rho",
+    "step_mult",
+    "global_final_distance",
+    "seconds",
+)
+
+
+def _empty_history(iterations, M, T):
+    return {
+        "final_distance": np.full((iterations, M), np.nan),
+        "final_distance_std": np.full((iterations, M), np.nan),
+        "cost": np.full((iterations, M), np.nan),
+        "lqr_converged": np.zeros((iterations, M)),
+        "rho": np.full((iterations, M, T), np.nan),
+        "step_mult": np.full((iterations, M, T), np.nan),
+        "global_final_distance": np.full(iterations, np.nan),
+        "seconds": np.zeros(iterations),
+    }
 
 
 def run_unit(env, cfg, algorithm, seed, conditions, ckpt_dir, prog):
-    """One (algorithm, seed) learning run, checkpointed after every iteration."""
-    iterate, init_state, N = build_iteration(env, cfg, algorithm, conditions)
-    states, buffer = init_state()
-    M = len(conditions)
-    history = {
-        "final_distance": np.zeros((cfg.iterations, M)),
-        "final_distance_std": np.zeros((cfg.iterations, M)),
-        "cost": np.zeros((cfg.iterations, M)),
-        "rho": np.zeros((cfg.iterations, M, env.horizon)),
-        "step_mult": np.zeros((cfg.iterations, M, env.horizon)),
-        "lqr_converged": np.zeros((cfg.iterations, M)),
-        "seconds": np.zeros(cfg.iterations),
-    }
-    abstract = {"states": states, "buffer": buffer, "history": history, "done": np.zeros((), int)}
+    """One (algorithm, seed) learning run. The learner state is checkpointed with orbax
+    after every iteration and the per-iteration history written next to it, so a re-run in
+    the same folder (also with more ``iterations``) resumes where it stopped."""
+    iterate, init_carry, N = build_iteration(env, cfg, algorithm, conditions)
+    carry = init_carry()
+    M, T = len(conditions), env.horizon
+    history = _empty_history(cfg.iterations, M, T)
     mgr = CheckpointManager(ckpt_dir, max_to_keep=1)
-    step, saved = mgr.restore_latest(abstract)
+    hist_path = os.path.join(ckpt_dir, "history.npz")
+    step, saved = mgr.restore_latest(carry)
     start = 0
-    if step is not None:
-        states, buffer, history = saved["states"], saved["buffer"], saved["history"]
-        states = jax.tree.map(jnp.asarray, states)
-        buffer = jax.tree.map(jnp.asarray, buffer)
-        start = int(saved["done"])
+    if step is not None and os.path.exists(hist_path):
+        carry = jax.tree.map(jnp.asarray, saved)
+        with np.load(hist_path) as old:
+            start = min(int(step), cfg.iterations)
+            for k in HISTORY_KEYS:
+                history[k][:start] = old[k][:start]
         print(f"[pilqr] {algorithm} seed {seed}: resuming after iteration {start}")
         prog.update(start)
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), seed)
     for it in range(start, cfg.iterations):
         t0 = time.perf_counter()
-        states, buffer, met = iterate(states, buffer, jax.random.fold_in(key, it))
+        carry, met = iterate(carry, jax.random.fold_in(key, it))
         met = jax.tree.map(np.asarray, met)
         for c in range(M):
-            pilqr.check_finite({k: v[c] for k, v in met.items()}, it + 1, conditions[c])
-        for k in ("final_distance", "final_distance_std", "cost", "rho", "step_mult"):
+            pilqr.check_finite(
+                {k: met[k][c] for k in met if k.startswith("finite")}, it + 1, conditions[c]
+            )
+        for k in (
+            "final_distance",
+            "final_distance_std",
+            "cost",
+            "rho",
+            "step_mult",
+            "lqr_converged",
+        ):
             history[k][it] = met[k]
-        history["lqr_converged"][it] = met["lqr_converged"]
+        if cfg.mdgps:
+            history["global_final_distance"][it] = met["global_final_distance"]
         history["seconds"][it] = time.perf_counter() - t0
-        mgr.save(
-            it + 1,
-            {"states": states, "buffer": buffer, "history": history, "done": np.asarray(it + 1)},
-        )
-        d = ", ".join(f"{v:.3f}" for v in met["final_distance"])
-        prog.update(message=f"{algorithm} seed {seed} it {it + 1}: final distance [{d}]")
+        mgr.save(it + 1, carry)
+        tmp = hist_path + ".tmp.npz"
+        np.savez(tmp, **history)
+        os.replace(tmp, hist_path)
+        d = ", ".join(f"{v:.3f}" for v in met["final_distance"][:6])
+        msg = f"{algorithm} seed {seed} it {it + 1}: final distance [{d}{', …' if M > 6 else ''}]"
+        if cfg.mdgps:
+            msg += f" global {float(met['global_final_distance']):.4f}"
+        prog.update(message=msg)
     mgr.close()
     history["episodes_per_condition"] = N * np.arange(1, cfg.iterations + 1)
     return history
@@ -241,6 +339,90 @@ def _plots(outdir, task, conditions, results, horizon, radius):
     return paths
 
 
+SUBSTITUTES = {"ppo": "TRPO", "sac": "DDPG"}
+
+
+def run_baseline(env, cfg, name, outdir, prog_log=print):
+    """PPO or SAC over the learning-rate × batch-size grid and seeds; keeps every curve and
+    the best configuration (lowest final distance at the end, averaged over seeds). Each
+    finished grid point is checkpointed (orbax) so an interrupted sweep resumes."""
+    store = ResultStore(os.path.join(outdir, "checkpoints", f"baseline_{name}"), "pilqr")
+    episodes = cfg.ppo_episodes if name == "ppo" else cfg.sac_episodes
+    curves = {}
+    for lr in cfg.baseline_learning_rates:
+        for bs in cfg.baseline_batch_sizes:
+            runs = []
+            for s in range(cfg.baseline_seeds):
+                bcfg = bl.BaselineConfig(
+                    algorithm=name,
+                    episodes=int(episodes),
+                    horizon=env.horizon,
+                    learning_rate=float(lr),
+                    batch_size=int(bs),
+                    hidden=tuple(cfg.network_hidden),
+                    seed=cfg.seed + s,
+                )
+                key = f"{name}_lr{lr}_bs{bs}_s{s}"
+                runs.append(
+                    store.get_or_run(
+                        key,
+                        lambda bcfg=bcfg: bl.train_baseline(
+                            env, bcfg, log=lambda m: prog_log(f"[pilqr] {m}")
+                        ),
+                    )
+                )
+            curves[f"lr={lr},batch={bs}"] = {
+                "episodes": np.asarray(runs[0]["episodes"]),
+                "final_distance": np.mean([r["final_distance"] for r in runs], axis=0),
+                "seconds": float(np.sum([r["seconds"] for r in runs])),
+            }
+    store.close()
+    best = min(curves, key=lambda k: curves[k]["final_distance"][-1])
+    return {"grid": curves, "best_setting": best, "best": curves[best]}
+
+
+def run_fingerprint(cfg: PILQRExperimentConfig) -> str:
+    """Hash of the settings a learning run depends on (not ``iterations``, so a finished
+    run can be extended); checkpoints of other settings in the same folder are not reused."""
+    keep = {
+        k: v
+        for k, v in cfg.__dict__.items()
+        if k not in ("iterations", "progress", "compilation_cache", "algorithms", "seeds")
+    }
+    return hashlib.sha1(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+
+def _global_plot(outdir, cfg, results, baselines):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for alg, runs in results.items():
+        g = np.stack([r["global_final_distance"] for r in runs])
+        ep = runs[0]["episodes_per_condition"] * _num_conditions(cfg)
+        ax.plot(ep, g.mean(0), marker="o", label=f"MDGPS-{alg}")
+    for name, b in baselines.items():
+        ax.plot(
+            b["best"]["episodes"],
+            b["best"]["final_distance"],
+            marker="s",
+            label=f"{name} ({SUBSTITUTES[name]} substitute)",
+        )
+    ax.set_xscale("log")
+    ax.set_xlabel("training episodes (all conditions)")
+    ax.set_ylabel(f"final distance, {cfg.test_episodes} test episodes [m]")
+    ax.set_title(f"{cfg.task}: network policies")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, os.path.join(outdir, "network_policies.png"))
+
+
+def _num_conditions(cfg):
+    return len(cfg.conditions) if cfg.conditions is not None else make_env(cfg).num_conditions
+
+
 def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
     configure_jax(cfg.compilation_cache)
     t_start = time.perf_counter()
@@ -253,6 +435,7 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
             )
     prog = Progress("pilqr", len(cfg.algorithms) * cfg.seeds * cfg.iterations, enabled=cfg.progress)
     results = {}
+    fingerprint = run_fingerprint(cfg)
     for alg in cfg.algorithms:
         results[alg] = [
             run_unit(
@@ -261,7 +444,7 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
                 alg,
                 s,
                 conditions,
-                os.path.join(outdir, "checkpoints", f"{alg}_seed{s}"),
+                os.path.join(outdir, "checkpoints", f"{alg}_seed{s}_{fingerprint}"),
                 prog,
             )
             for s in range(cfg.seeds)
@@ -284,6 +467,18 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
                 )
             ),
         }
+        if cfg.mdgps:
+            g = np.stack([r["global_final_distance"] for r in runs])  # [S, I]
+            summary[alg]["global_final_distance_mean"] = float(g[:, -1].mean())
+            summary[alg]["global_final_distance_std"] = float(g[:, -1].std())
+            rows.append(
+                {
+                    "algorithm": f"mdgps-{alg} (network, {cfg.test_episodes} test episodes)",
+                    "condition": "random",
+                    "episodes": summary[alg]["total_episodes"],
+                    "final distance": f"{g[:, -1].mean():.4f} ± {g[:, -1].std():.4f}",
+                }
+            )
         for j, c in enumerate(conditions):
             rows.append(
                 {
@@ -307,7 +502,32 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
     if "pilqr" in results:
         rho = np.stack([r["rho"] for r in results["pilqr"]])
         checks["pilqr_mean_rho_by_iteration"] = rho.mean(axis=(0, 2, 3))
+    baselines = {}
+    for name in cfg.baselines:
+        baselines[name] = run_baseline(env, cfg, name, outdir, prog_log=print)
+        b = baselines[name]
+        rows.append(
+            {
+                "algorithm": f"{name} (substitute for {SUBSTITUTES[name]}), best of grid",
+                "condition": "random",
+                "episodes": int(b["best"]["episodes"][-1]),
+                "final distance": f"{b['best']['final_distance'][-1]:.4f}",
+            }
+        )
+    if cfg.mdgps and baselines:
+        best_level = min(float(np.min(b["best"]["final_distance"])) for b in baselines.values())
+        for alg in summary:
+            level = summary[alg]["global_final_distance_mean"]
+            entry = {"within_20pct_of_best_baseline": bool(level <= 1.2 * best_level)}
+            for name, b in baselines.items():
+                need = bl.episodes_to_reach(b["best"], level)
+                entry[f"{name}_episodes_to_reach"] = need
+                entry[f"{name}_sample_ratio"] = need / summary[alg]["total_episodes"]
+            checks[f"mdgps_{alg}_vs_baselines"] = entry
+        checks["best_baseline_final_distance"] = best_level
     plots = _plots(outdir, cfg.task, conditions, results, env.horizon, radius)
+    if cfg.mdgps:
+        plots.append(_global_plot(outdir, cfg, results, baselines))
     out = {
         "config": cfg.__dict__,
         "task": cfg.task,
@@ -315,6 +535,7 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
         "goal_radius": radius,
         "summary": summary,
         "history": {alg: runs for alg, runs in results.items()},
+        "baselines": baselines,
         "checks": checks,
         "plots": plots,
         "seconds": time.perf_counter() - t_start,

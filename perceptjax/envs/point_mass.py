@@ -75,6 +75,11 @@ class PointMass(Env):
     goal_radius = 0.05
 
     @staticmethod
+    def policy_observation(x: jax.Array) -> jax.Array:
+        """Network input: the state itself [6]."""
+        return x
+
+    @staticmethod
     def distance(x: jax.Array) -> jax.Array:
         """Task metric of a state [..., 6]: position–goal distance."""
         return jnp.linalg.norm(x[..., :2] - x[..., 4:6], axis=-1)

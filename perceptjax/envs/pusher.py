@@ -20,8 +20,8 @@ goal, two hard ones (top-left, bottom-right) with block–gripper and block–go
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import mujoco
+import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
@@ -185,6 +185,11 @@ class GripperPusher(Env):
         return self._tvlg(state.pipeline_state, state.info["goal"])
 
     goal_radius = 0.05
+
+    @staticmethod
+    def policy_observation(x: jax.Array) -> jax.Array:
+        """Network input: the TVLG state itself [22]."""
+        return x
 
     @staticmethod
     def distance(x: jax.Array) -> jax.Array:

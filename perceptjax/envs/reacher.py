@@ -52,7 +52,7 @@ class Reacher(BraxReacher):
             self._get_obs(pipeline_state),
             zero,
             zero,
-            {"distance": zero},
+            {"distance": zero, "final_distance": zero},
             {"t": jnp.zeros((), jnp.int32)},
         )
 
@@ -72,6 +72,13 @@ class Reacher(BraxReacher):
     goal_radius = 0.01
 
     @staticmethod
+    def policy_observation(x: jax.Array) -> jax.Array:
+        """brax's 11-dim reacher observation as a function of the TVLG state [10]."""
+        q, tip_vel, tip, target = x[0:2], x[6:8], x[4:6], x[8:10]
+        rel = jnp.concatenate([tip - target, jnp.zeros(1, x.dtype)])
+        return jnp.concatenate([jnp.cos(q), jnp.sin(q), target, tip_vel, rel])
+
+    @staticmethod
     def distance(x: jax.Array) -> jax.Array:
         """Task metric of a TVLG state [..., 10]: fingertip–target distance (m)."""
         return jnp.linalg.norm(x[..., 4:6] - x[..., 8:10], axis=-1)
@@ -84,9 +91,10 @@ class Reacher(BraxReacher):
         ps = self.pipeline_step(state.pipeline_state, action)
         nxt = state.replace(pipeline_state=ps, obs=self._get_obs(ps), reward=reward)
         dist = jnp.linalg.norm(self.tvlg_state(nxt)[4:6] - x[8:10])
-        return nxt.replace(
-            metrics={**state.metrics, "distance": dist}, info={**state.info, "t": t + 1}
-        )
+        # Non-zero only on the last step, so brax's per-episode metric sums give d(T).
+        final = jnp.where(t + 1 == self.horizon, dist, 0.0)
+        metrics = {**state.metrics, "distance": dist, "final_distance": final}
+        return nxt.replace(metrics=metrics, info={**state.info, "t": t + 1})
 
 
 register("reacher", Reacher)

@@ -1,0 +1,132 @@
+"""Mirror-descent guided policy search with TVLG local policies (spec §3.10; Montgomery &
+Levine 2016; dissertation §6.5).
+
+Global policy ``π_θ(u | o) = N(μ_θ(o), Σ^π)``: an MLP with a state-independent covariance;
+the observation ``o = obs_fn(x)`` is a differentiable function of the TVLG state.
+
+- C-step: the local update (:func:`perceptjax.control.pilqr.update`) with its KL reference
+  p̄ replaced by the global policy linearised at the condition's samples,
+  ``K̄_t = mean_i ∂μ_θ(o(x))/∂x |_{x_{i,t}}``, ``k̄_t = mean_i μ_θ(o_{i,t}) − K̄_t mean_i x_{i,t}``.
+- S-step: minimise ``mean_{m,i,t} ½ (μ_θ(o) − μ^p_{m,t}(x))ᵀ Σ^{new −1}_{m,t} (μ_θ(o) − μ^p_{m,t}(x))``
+  over the iteration's samples (Adam with weight decay, minibatches), and set
+  ``Σ^π = [mean_{m,t} Σ^{new −1}_{m,t}]⁻¹`` in closed form.
+"""
+
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+
+from perceptjax.control.tvlg import TVLGPolicy
+from perceptjax.core.linalg import symmetrize
+
+
+class MLP(nn.Module):
+    """ReLU MLP with a linear output (the dissertation's reacher: 2×32, door: 2×100)."""
+
+    hidden: Sequence[int]
+    out: int
+
+    @nn.compact
+    def __call__(self, o):
+        h = o
+        for width in self.hidden:
+            h = nn.relu(nn.Dense(width)(h))
+        return nn.Dense(self.out, kernel_init=nn.initializers.zeros)(h)
+
+
+class MDGPSConfig(NamedTuple):
+    """S-step settings (spec §3.10 choices)."""
+
+    hidden: tuple = (32, 32)
+    learning_rate: float = 1e-3
+    batch_size: int = 64
+    sgd_steps: int = 2000
+    weight_decay: float = 1e-4
+
+
+class GlobalPolicy(NamedTuple):
+    """Attributes: params (flax), cov [m, m] Σ^π, chol [m, m]."""
+
+    params: object
+    cov: jax.Array
+    chol: jax.Array
+
+
+def make_global_policy(key, obs_size: int, action_size: int, config: MDGPSConfig = MDGPSConfig()):
+    """Returns ``(network, GlobalPolicy)`` with zero output and identity covariance."""
+    net = MLP(hidden=tuple(config.hidden), out=int(action_size))
+    params = net.init(key, jnp.zeros((obs_size,)))
+    eye = jnp.eye(action_size)
+    return net, GlobalPolicy(params=params, cov=eye, chol=eye)
+
+
+def linearize(net, gp: GlobalPolicy, obs_fn: Callable, x: jax.Array) -> TVLGPolicy:
+    """Linearised global policy ``N(K̄_t x + k̄_t, Σ^π)`` at samples ``x`` [N, T, n]."""
+    mu = lambda xx: net.apply(gp.params, obs_fn(xx))
+    J = jax.vmap(jax.vmap(jax.jacfwd(mu)))(x)  # [N, T, m, n]
+    means = jax.vmap(jax.vmap(mu))(x)  # [N, T, m]
+    K = jnp.mean(J, 0)
+    k = jnp.mean(means, 0) - jnp.einsum("tmn,tn->tm", K, jnp.mean(x, 0))
+    T, m = k.shape
+    cov = jnp.broadcast_to(gp.cov, (T, m, m))
+    return TVLGPolicy(K=K, k=k, cov=cov, chol=jnp.broadcast_to(gp.chol, (T, m, m)))
+
+
+def s_step(
+    net,
+    gp: GlobalPolicy,
+    obs_fn: Callable,
+    x: jax.Array,
+    local: TVLGPolicy,
+    key: jax.Array,
+    config: MDGPSConfig = MDGPSConfig(),
+):
+    """Supervised S-step on every condition's samples.
+
+    Arguments:
+      net, gp: network and current global policy.
+      obs_fn: ``x [n] -> o``.
+      x: [M, N, T, n] the iteration's samples per condition.
+      local: the new local policies, leaves stacked over M (K [M, T, m, n], ...).
+      key: minibatch PRNG key.
+
+    Returns:
+      ``(GlobalPolicy, final_loss)``.
+    """
+    M, N, T, n = x.shape
+    m = local.k.shape[-1]
+    targets = jnp.einsum("Mtmn,MNtn->MNtm", local.K, x) + local.k[:, None]
+    eye = jnp.eye(m, dtype=x.dtype)
+    prec = jax.vmap(jax.vmap(lambda L: jax.scipy.linalg.cho_solve((L, True), eye)))(local.chol)
+    obs = jax.vmap(jax.vmap(jax.vmap(obs_fn)))(x)
+    flat_obs = obs.reshape(M * N * T, -1)
+    flat_tgt = targets.reshape(M * N * T, m)
+    flat_prec = jnp.broadcast_to(prec[:, None], (M, N, T, m, m)).reshape(M * N * T, m, m)
+    # Normalise the precision so the loss scale (and Adam's step) does not depend on Σ.
+    scale = jnp.mean(jnp.trace(prec, axis1=-2, axis2=-1)) / m
+    flat_prec = flat_prec / scale
+    P = flat_obs.shape[0]
+    opt = optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
+
+    def loss_fn(params, idx):
+        d = net.apply(params, flat_obs[idx]) - flat_tgt[idx]
+        return 0.5 * jnp.mean(jnp.einsum("bi,bij,bj->b", d, flat_prec[idx], d))
+
+    def step(carry, k):
+        params, opt_state = carry
+        idx = jax.random.randint(k, (config.batch_size,), 0, P)
+        loss, g = jax.value_and_grad(loss_fn)(params, idx)
+        upd, opt_state = opt.update(g, opt_state, params)
+        return (optax.apply_updates(params, upd), opt_state), loss
+
+    (params, _), losses = jax.lax.scan(
+        step, (gp.params, opt.init(gp.params)), jax.random.split(key, config.sgd_steps)
+    )
+    cov = symmetrize(jnp.linalg.inv(jnp.mean(prec, axis=(0, 1))))
+    return GlobalPolicy(params=params, cov=cov, chol=jnp.linalg.cholesky(cov)), jnp.mean(
+        losses[-100:]
+    )

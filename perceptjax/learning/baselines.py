@@ -1,0 +1,139 @@
+"""brax.training's PPO and SAC on our environments, as the model-free baselines of ch. 6.
+
+They stand in for the dissertation's TRPO (→ PPO) and DDPG (→ SAC); results say so. The
+environment must report a ``final_distance`` metric that is non-zero only on the last step
+of an episode (see :mod:`perceptjax.envs.reacher`), so brax's per-episode metric sums give
+the final distance d(T) at every evaluation.
+
+brax 0.14's trainers call ``jax.device_put_replicated``, which current jax no longer
+provides; :func:`ensure_brax_compat` installs the one-device equivalent (stack along a new
+leading axis) when it is missing.
+"""
+
+import functools
+import time
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+ALGORITHMS = ("ppo", "sac")
+
+
+def ensure_brax_compat() -> None:
+    """Provides ``jax.device_put_replicated`` for brax.training if jax lacks it."""
+    try:
+        jax.device_put_replicated  # noqa: B018
+    except AttributeError:
+
+        def device_put_replicated(x, devices):
+            n = len(devices)
+            return jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * n), x)
+
+        jax.device_put_replicated = device_put_replicated
+
+
+@dataclass(frozen=True)
+class BaselineConfig:
+    """One baseline run. ``episodes`` is the training budget in episodes of ``horizon``."""
+
+    algorithm: str = "ppo"
+    episodes: int = 2000
+    horizon: int = 50
+    learning_rate: float = 3e-4
+    batch_size: int = 64
+    num_envs: int = 64
+    hidden: tuple = (32, 32)
+    num_evals: int = 8
+    discounting: float = 0.97
+    seed: int = 0
+
+    def validate(self) -> "BaselineConfig":
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"`algorithm` must be one of {ALGORITHMS}; got {self.algorithm!r}.")
+        if self.episodes < 1 or self.num_evals < 1:
+            raise ValueError(
+                f"`episodes` and `num_evals` must be >= 1; got {self.episodes}, {self.num_evals}."
+            )
+        return self
+
+
+def train_baseline(env, cfg: BaselineConfig, log=None) -> dict:
+    """Trains PPO or SAC on ``env`` and returns its learning curve.
+
+    Returns:
+      dict with ``episodes`` [E] (training episodes at each evaluation), ``final_distance``
+      [E] (mean d(T) over brax's evaluation episodes), ``seconds``.
+    """
+    cfg = cfg.validate()
+    ensure_brax_compat()
+    steps = int(cfg.episodes) * int(cfg.horizon)
+    curve_ep, curve_d = [], []
+    t0 = time.perf_counter()
+
+    def progress(step, metrics):
+        if "eval/episode_final_distance" in metrics:
+            curve_ep.append(int(step) / cfg.horizon)
+            curve_d.append(float(metrics["eval/episode_final_distance"]))
+            if log:
+                log(f"{cfg.algorithm}: {curve_ep[-1]:.0f} episodes, final distance {curve_d[-1]:.4f}")
+
+    if cfg.algorithm == "ppo":
+        from brax.training.agents.ppo import networks as ppo_networks
+        from brax.training.agents.ppo import train as ppo
+
+        ppo.train(
+            environment=env,
+            num_timesteps=steps,
+            episode_length=cfg.horizon,
+            num_envs=cfg.num_envs,
+            batch_size=cfg.batch_size,
+            num_minibatches=4,
+            unroll_length=10,
+            num_updates_per_batch=4,
+            learning_rate=cfg.learning_rate,
+            entropy_cost=1e-3,
+            discounting=cfg.discounting,
+            num_evals=cfg.num_evals,
+            normalize_observations=True,
+            seed=cfg.seed,
+            progress_fn=progress,
+            network_factory=functools.partial(
+                ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=tuple(cfg.hidden)
+            ),
+        )
+    else:
+        from brax.training.agents.sac import networks as sac_networks
+        from brax.training.agents.sac import train as sac
+
+        sac.train(
+            environment=env,
+            num_timesteps=steps,
+            episode_length=cfg.horizon,
+            num_envs=cfg.num_envs,
+            batch_size=cfg.batch_size,
+            learning_rate=cfg.learning_rate,
+            discounting=cfg.discounting,
+            num_evals=cfg.num_evals,
+            normalize_observations=True,
+            min_replay_size=min(10 * cfg.horizon * cfg.num_envs, steps // 4),
+            max_replay_size=max(steps, 1000),
+            grad_updates_per_step=1,
+            seed=cfg.seed,
+            progress_fn=progress,
+            network_factory=functools.partial(
+                sac_networks.make_sac_networks, hidden_layer_sizes=tuple(cfg.hidden)
+            ),
+        )
+    return {
+        "episodes": np.asarray(curve_ep),
+        "final_distance": np.asarray(curve_d),
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def episodes_to_reach(curve: dict, level: float) -> float:
+    """First evaluated episode count whose final distance is ≤ ``level`` (inf if never)."""
+    ok = np.nonzero(np.asarray(curve["final_distance"]) <= level)[0]
+    return float(curve["episodes"][ok[0]]) if ok.size else float("inf")

@@ -1,0 +1,59 @@
+"""Chapter-6 experiment: shipped configs parse, bad keys are named, a tiny point-mass run
+writes its results and resumes from its per-iteration checkpoint."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from experiments.pilqr import PILQRExperimentConfig, check_config, run, run_fingerprint
+from experiments.selfcal import parse_config
+
+CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
+
+
+@pytest.mark.parametrize("name", ["pilqr", "pilqr_paper"])
+def test_shipped_configs_parse(name):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
+        raw = OmegaConf.to_container(compose(config_name=name), resolve=True)
+    cfg = check_config(parse_config(raw, PILQRExperimentConfig))
+    assert cfg.task == "gripper_pusher"
+
+
+@pytest.mark.parametrize(
+    "raw, match",
+    [
+        ({"sample": 3}, "sample"),
+        ({"task": "hockey"}, "task"),
+        ({"algorithms": ["trpo"]}, "algorithms"),
+        ({"samples": 1}, "samples"),
+        ({"sigma0": 0.0}, "sigma0"),
+    ],
+)
+def test_bad_config_is_named(raw, match):
+    with pytest.raises(ValueError, match=match):
+        check_config(parse_config(raw, PILQRExperimentConfig))
+
+
+def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
+    base = dict(task="point_mass", algorithms=("pilqr",), conditions=(0, 1), samples=6,
+                prior_max_clusters=2, prior_em_iters=5, progress=True, compilation_cache=False)
+    cfg = check_config(PILQRExperimentConfig(iterations=2, **base))
+    out1 = run(cfg, str(tmp_path))
+    with open(os.path.join(tmp_path, "results.json")) as fh:
+        saved = json.load(fh)
+    assert saved["summary"]["pilqr"]["episodes_per_condition"] == 12
+    assert os.path.exists(os.path.join(tmp_path, "learning_curves.png"))
+    assert os.path.exists(os.path.join(tmp_path, "step_rule.png"))
+    # Extending the run resumes after iteration 2 and keeps the first two iterations.
+    cfg3 = check_config(PILQRExperimentConfig(iterations=3, **base))
+    assert run_fingerprint(cfg3) == run_fingerprint(cfg)
+    capsys.readouterr()
+    out2 = run(cfg3, str(tmp_path))
+    assert "resuming after iteration 2" in capsys.readouterr().out
+    h1, h2 = out1["history"]["pilqr"][0], out2["history"]["pilqr"][0]
+    np.testing.assert_allclose(h2["final_distance"][:2], h1["final_distance"])
+    assert h2["final_distance"].shape == (3, 2)
