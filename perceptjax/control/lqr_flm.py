@@ -11,8 +11,8 @@ of ``Q_uu/η + Σ̄⁻¹`` fails, η_t is raised by δ (1e-4, doubling) and the 
 rerun of the pass would repeat steps T..t+1 exactly, the retry happens inside the step.
 
 :func:`lqr_flm` then runs dual gradient descent on η: a log-space bracketing phase (≤ 20
-passes), and, if some step is still outside ``|KL_t − ε_t| < 0.1 ε_t``, Adam ascent on η
-(≤ 200 passes), each pass one backward and one forward sweep over all T.
+passes), and, if some step is still outside ``|KL_t − ε_t| < 0.1 ε_t``, Adam ascent on
+log η (≤ 200 passes), each pass one backward and one forward sweep over all T.
 """
 
 from typing import NamedTuple
@@ -143,7 +143,7 @@ def lqr_flm(
     eta_init: jax.Array | None = None,
     bracket_iters: int = 20,
     adam_iters: int = 200,
-    adam_lr: float = 0.005,
+    adam_lr: float = 0.05,
     tol: float = 0.1,
 ) -> LQRFLMResult:
     """LQR-FLM with a separate KL bound per step and dual descent on η (spec §3.5).
@@ -153,7 +153,10 @@ def lqr_flm(
       epsilon: [T] KL bounds ε_t (nats), or a scalar.
       eta_init: [T] warm start (default 1.0).
       bracket_iters, adam_iters: pass budgets of the two phases.
-      adam_lr: Adam step on η directly (β₁ 0.9, β₂ 0.999, ε 1e-8).
+      adam_lr: Adam step on log η (β₁ 0.9, β₂ 0.999, ε 1e-8). The spec's public-GPS
+        choice steps η itself by 0.005; for the small η of weakly constrained steps that
+        overshoots to the 1e-8 bound, where Σ̂ ≈ η Q_uu⁻¹ collapses, so the step is taken
+        in log space (a relative change of about 5 % per pass).
       tol: relative tolerance on ``|KL_t − ε_t|``.
     """
     T = ref.K.shape[0]
@@ -210,7 +213,8 @@ def lqr_flm(
         vel = b2 * vel + (1 - b2) * g * g
         mhat = mom / (1 - b1 ** (j + 1.0))
         vhat = vel / (1 - b2 ** (j + 1.0))
-        eta = jnp.clip(eta + adam_lr * mhat / (jnp.sqrt(vhat) + eps_adam), ETA_MIN, ETA_MAX)
+        log_eta = jnp.log(eta) + adam_lr * mhat / (jnp.sqrt(vhat) + eps_adam)
+        eta = jnp.clip(jnp.exp(log_eta), ETA_MIN, ETA_MAX)
         res, kl = evaluate(eta)
         return j + 1, res.eta, mom, vel, kl
 

@@ -17,7 +17,8 @@ DT = 0.05
 
 
 class PointMass(Env):
-    """Point mass with four fixed conditions (starts at the corners of a square, goal at 0)."""
+    """Point mass with four fixed conditions (starts at the corners of a square, goal at 0);
+    ``reset`` draws a uniform start in the square (the goal stays at 0)."""
 
     def __init__(self, horizon: int = 30, gain: float = 2.0, damping: float = 0.5):
         self.horizon = int(horizon)
@@ -60,10 +61,8 @@ class PointMass(Env):
         )
 
     def reset(self, rng: jax.Array) -> State:
-        k1, k2 = jax.random.split(rng)
-        p = jax.random.uniform(k1, (2,), minval=-1.0, maxval=1.0)
-        g = jax.random.uniform(k2, (2,), minval=-0.5, maxval=0.5)
-        return self._state(jnp.concatenate([p, jnp.zeros(2), g]))
+        p = jax.random.uniform(rng, (2,), minval=-1.0, maxval=1.0)
+        return self._state(jnp.concatenate([p, jnp.zeros(4, p.dtype)]))
 
     def reset_to(self, condition) -> State:
         p = self.starts[condition]
