@@ -3,8 +3,8 @@
 task: gripper_pusher        # gripper_pusher | reacher | point_mass
 algorithms: [pilqr, lqr_flm, pi2]
 conditions: [0, 2]          # one easy, one hard (top-left); null = all four
-iterations: 5
-samples: 10                 # episodes per condition per iteration
+iterations: 15
+samples: 20                 # episodes per condition per iteration (spec: 20)
 pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
 sigma0: 0.5                 # initial exploration std (normalised actions)  [choice]
 prior_buffer: 20            # trajectories per condition in the GMM prior

@@ -20,7 +20,7 @@ class PointMass(Env):
     """Point mass with four fixed conditions (starts at the corners of a square, goal at 0);
     ``reset`` draws a uniform start in the square (the goal stays at 0)."""
 
-    def __init__(self, horizon: int = 30, gain: float = 2.0, damping: float = 0.5):
+    def __init__(self, horizon: int = 30, gain: float = 4.0, damping: float = 0.5):
         self.horizon = int(horizon)
         self.gain, self.damping = float(gain), float(damping)
         self.starts = jnp.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])

@@ -39,8 +39,16 @@ def test_bad_config_is_named(raw, match):
 
 
 def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
-    base = dict(task="point_mass", algorithms=("pilqr",), conditions=(0, 1), samples=6,
-                prior_max_clusters=2, prior_em_iters=5, progress=True, compilation_cache=False)
+    base = dict(
+        task="point_mass",
+        algorithms=("pilqr",),
+        conditions=(0, 1),
+        samples=6,
+        prior_max_clusters=2,
+        prior_em_iters=5,
+        progress=True,
+        compilation_cache=False,
+    )
     cfg = check_config(PILQRExperimentConfig(iterations=2, **base))
     out1 = run(cfg, str(tmp_path))
     with open(os.path.join(tmp_path, "results.json")) as fh:
@@ -57,3 +65,35 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
     h1, h2 = out1["history"]["pilqr"][0], out2["history"]["pilqr"][0]
     np.testing.assert_allclose(h2["final_distance"][:2], h1["final_distance"])
     assert h2["final_distance"].shape == (3, 2)
+
+
+def test_mdgps_network_learns_point_mass_from_random_starts(tmp_path):
+    """MDGPS-PILQR: the network, trained only on the four corner conditions, reaches the goal
+    from random starts in the square (a learning threshold on a small real problem)."""
+    cfg = check_config(
+        PILQRExperimentConfig(
+            task="point_mass",
+            algorithms=("pilqr",),
+            conditions=None,
+            samples=8,
+            iterations=7,
+            mdgps=True,
+            sgd_steps=1000,
+            test_episodes=20,
+            prior_max_clusters=2,
+            prior_em_iters=5,
+            progress=False,
+            compilation_cache=False,
+        )
+    )
+    out = run(cfg, str(tmp_path))
+    g = out["history"]["pilqr"][0]["global_final_distance"]
+    assert g[0] > 0.2
+    assert g[-1] < 0.06
+    assert out["summary"]["pilqr"]["total_episodes"] == 4 * 8 * 7
+    assert os.path.exists(os.path.join(tmp_path, "network_policies.png"))
+
+
+def test_baselines_need_mdgps():
+    with pytest.raises(ValueError, match="mdgps"):
+        check_config(PILQRExperimentConfig(task="reacher", baselines=("ppo",)))
