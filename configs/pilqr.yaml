@@ -7,6 +7,7 @@ iterations: 15
 samples: 20                 # episodes per condition per iteration (spec: 20)
 pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
 sigma0: 0.5                 # initial exploration std (normalised actions)  [choice]
+pi2_epsilon: 1.0            # PI2 KL bound (nats); must be < log(samples)
 prior_buffer: 20            # trajectories per condition in the GMM prior
 prior_max_clusters: 8       # spec: 20 (paper config); 8 keeps EM cheap on two CPU cores
 prior_em_iters: 30          # spec: 100 (paper config)

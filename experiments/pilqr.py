@@ -65,6 +65,7 @@ class PILQRExperimentConfig:
     samples: int = 10
     pi2_sample_multiplier: int = 1
     sigma0: float = 0.5
+    pi2_epsilon: float = 1.0
     prior_buffer: int = 20
     prior_max_clusters: int = 20
     prior_em_iters: int = 100
@@ -114,6 +115,11 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
             )
     if cfg.baselines and not cfg.mdgps:
         raise ValueError("config key `baselines` needs `mdgps: true` (network-policy comparison)")
+    if not 0 < cfg.pi2_epsilon < np.log(cfg.samples):
+        raise ValueError(
+            f"config key `pi2_epsilon` must lie in (0, log samples) = (0, "
+            f"{np.log(cfg.samples):.3g}); got {cfg.pi2_epsilon}"
+        )
     if cfg.sigma0 <= 0:
         raise ValueError(f"config key `sigma0` must be > 0; got {cfg.sigma0}")
     return cfg
@@ -137,7 +143,7 @@ def build_iteration(env, cfg, algorithm, conditions):
     K = dy.gmm_num_clusters(
         B * (T - 1) * (M if cfg.pool_prior else 1), max_clusters=cfg.prior_max_clusters
     )
-    conf = pilqr.PILQRConfig(algorithm=algorithm)
+    conf = pilqr.PILQRConfig(algorithm=algorithm, pi2_epsilon=cfg.pi2_epsilon)
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation
     gcfg = mdgps.MDGPSConfig(hidden=tuple(cfg.network_hidden), sgd_steps=cfg.sgd_steps)

@@ -7,8 +7,9 @@ the observation ``o = obs_fn(x)`` is a differentiable function of the TVLG state
 - C-step: the local update (:func:`perceptjax.control.pilqr.update`) with its KL reference
   p̄ replaced by the global policy linearised at the condition's samples,
   ``K̄_t = mean_i ∂μ_θ(o(x))/∂x |_{x_{i,t}}``, ``k̄_t = mean_i μ_θ(o_{i,t}) − K̄_t mean_i x_{i,t}``.
-- S-step: minimise ``mean_{m,i,t} ½ (μ_θ(o) − μ^p_{m,t}(x))ᵀ Σ^{new −1}_{m,t} (μ_θ(o) − μ^p_{m,t}(x))``
-  over the iteration's samples (Adam with weight decay, minibatches), and set
+- S-step: minimise ``mean_{m,i,t} ½ dᵀ Σ^{new −1}_{m,t} d`` with
+  ``d = μ_θ(o) − μ^p_{m,t}(x)``, over the iteration's samples (Adam with weight decay,
+  minibatches), and set
   ``Σ^π = [mean_{m,t} Σ^{new −1}_{m,t}]⁻¹`` in closed form.
 """
 

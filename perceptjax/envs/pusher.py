@@ -49,7 +49,8 @@ _XML = """
           <body name="wrist" pos="0.3 0 0">
             <body name="hand" pos="0 0 0">
               <joint name="wrist_yaw" type="hinge" axis="0 0 1"/>
-              <joint name="wrist_pitch" type="hinge" axis="0 1 0" range="-1 1" limited="true" damping="2"/>
+              <joint name="wrist_pitch" type="hinge" axis="0 1 0" range="-1 1" limited="true"
+                     damping="2"/>
               <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.015" mass="0.2"/>
               <geom name="palm" type="capsule" fromto="0.1 -0.05 -0.02 0.1 0.05 -0.02"
                     size="0.012" mass="0.05" contype="1" conaffinity="1"/>

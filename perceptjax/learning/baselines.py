@@ -1,6 +1,7 @@
 """brax.training's PPO and SAC on our environments, as the model-free baselines of ch. 6.
 
 They stand in for the dissertation's TRPO (→ PPO) and DDPG (→ SAC); results say so. The
+policies are evaluated deterministically (their mean action), like the MDGPS network. The
 environment must report a ``final_distance`` metric that is non-zero only on the last step
 of an episode (see :mod:`perceptjax.envs.reacher`), so brax's per-episode metric sums give
 the final distance d(T) at every evaluation.
@@ -77,7 +78,8 @@ def train_baseline(env, cfg: BaselineConfig, log=None) -> dict:
             curve_ep.append(int(step) / cfg.horizon)
             curve_d.append(float(metrics["eval/episode_final_distance"]))
             if log:
-                log(f"{cfg.algorithm}: {curve_ep[-1]:.0f} episodes, final distance {curve_d[-1]:.4f}")
+                d = curve_d[-1]
+                log(f"{cfg.algorithm}: {curve_ep[-1]:.0f} episodes, final distance {d:.4f}")
 
     if cfg.algorithm == "ppo":
         from brax.training.agents.ppo import networks as ppo_networks
@@ -97,6 +99,7 @@ def train_baseline(env, cfg: BaselineConfig, log=None) -> dict:
             discounting=cfg.discounting,
             num_evals=cfg.num_evals,
             normalize_observations=True,
+            deterministic_eval=True,
             seed=cfg.seed,
             progress_fn=progress,
             network_factory=functools.partial(
@@ -120,6 +123,7 @@ def train_baseline(env, cfg: BaselineConfig, log=None) -> dict:
             min_replay_size=min(10 * cfg.horizon * cfg.num_envs, steps // 4),
             max_replay_size=max(steps, 1000),
             grad_updates_per_step=1,
+            deterministic_eval=True,
             seed=cfg.seed,
             progress_fn=progress,
             network_factory=functools.partial(
