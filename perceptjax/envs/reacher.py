@@ -4,7 +4,8 @@ Follows :mod:`perceptjax.envs.base`. Sixteen fixed conditions (initial arm confi
 and target) are drawn once from Gym's initial distribution with a fixed seed (spec §6);
 ``reset`` draws fresh ones for testing and for PPO/SAC. TVLG state (10):
 ``[q (2), q̇ (2), fingertip xy (2), fingertip velocity xy (2), target xy (2)]``; the
-target is constant within an episode. Cost: ``ℓ_{0,1}(fingertip − target)`` plus
+target is constant within an episode. Observation (networks, PPO, SAC): brax's 11 values
+plus the joint velocities (13). Cost: ``ℓ_{0,1}(fingertip − target)`` plus
 ``½·10⁻³‖u‖²`` (spec §3.11). Control period 0.02 s (brax default), T = 50.
 """
 
@@ -73,10 +74,16 @@ class Reacher(BraxReacher):
 
     @staticmethod
     def policy_observation(x: jax.Array) -> jax.Array:
-        """brax's 11-dim reacher observation as a function of the TVLG state [10]."""
-        q, tip_vel, tip, target = x[0:2], x[6:8], x[4:6], x[8:10]
+        """The 13-dim network observation as a function of the TVLG state [10]."""
+        q, qd, tip_vel, tip, target = x[0:2], x[2:4], x[6:8], x[4:6], x[8:10]
         rel = jnp.concatenate([tip - target, jnp.zeros(1, x.dtype)])
-        return jnp.concatenate([jnp.cos(q), jnp.sin(q), target, tip_vel, rel])
+        return jnp.concatenate([jnp.cos(q), jnp.sin(q), target, tip_vel, rel, qd])
+
+    def _get_obs(self, pipeline_state) -> jax.Array:
+        # brax's 11-dim observation plus the joint velocities: without them no network can
+        # reproduce the local policies' velocity feedback (with gear 200 the arm then
+        # oscillates); Gym's reacher observation has them too. [choice]
+        return jnp.concatenate([super()._get_obs(pipeline_state), pipeline_state.qd[:2]])
 
     @staticmethod
     def distance(x: jax.Array) -> jax.Array:
