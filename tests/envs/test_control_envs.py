@@ -56,7 +56,8 @@ def test_reacher_observation_is_a_function_of_the_tvlg_state(reacher):
     np.testing.assert_allclose(0.5 * (x[6:8] + x2[6:8]), fd, rtol=0.2, atol=0.02)
 
 
-def test_pusher_state_and_contact_moves_block():
+@jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
+def test_pusher_state_and_grasp_velocity():
     env = envs.make("gripper_pusher")
     s = jax.jit(env.reset_to)(0)
     x = env.tvlg_state(s)
