@@ -16,6 +16,8 @@ Actions are normalised to [-1, 1]; environments clip them.
 
 from collections.abc import Callable
 
+import jax.numpy as jnp
+
 _REGISTRY: dict[str, Callable] = {}
 
 
@@ -33,3 +35,33 @@ def make(name: str, **kwargs):
 
 def registered() -> list[str]:
     return sorted(_REGISTRY)
+
+
+class ControlTask:
+    """Mixin implementing the shared parts of the conventions above.
+
+    Subclasses set ``goal_radius`` and ``distance_slices = ((a, b), (c, d))``, the two
+    TVLG-state slices whose Euclidean distance is the task metric, and may override
+    ``policy_observation`` (default: the TVLG state itself).
+    """
+
+    goal_radius: float = 0.05
+    distance_slices: tuple = ((0, 2), (2, 4))
+
+    @classmethod
+    def distance(cls, x):
+        """Task metric ``‖x[a:b] − x[c:d]‖`` of TVLG states ``x`` [..., n]."""
+        (a, b), (c, d) = cls.distance_slices
+        return jnp.linalg.norm(x[..., a:b] - x[..., c:d], axis=-1)
+
+    @staticmethod
+    def policy_observation(x):
+        """Network input as a function of the TVLG state (default: ``x`` itself)."""
+        return x
+
+    def _step_reward(self, state, action):
+        """``(t, x, clipped action, −cost(x, u, t))`` at the start of a step."""
+        t = state.info["t"]
+        x = self.tvlg_state(state)
+        reward = -self.cost.value(x, action, t)
+        return t, x, jnp.clip(action, -1.0, 1.0), reward

@@ -11,12 +11,12 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from perceptjax.control.cost import RobustCost, RobustTerm
-from perceptjax.envs.base import register
+from perceptjax.envs.base import ControlTask, register
 
 DT = 0.05
 
 
-class PointMass(Env):
+class PointMass(ControlTask, Env):
     """Point mass with four fixed conditions (starts at the corners of a square, goal at 0);
     ``reset`` draws a uniform start in the square (the goal stays at 0)."""
 
@@ -72,25 +72,13 @@ class PointMass(Env):
         return state.pipeline_state
 
     goal_radius = 0.05
-
-    @staticmethod
-    def policy_observation(x: jax.Array) -> jax.Array:
-        """Network input: the state itself [6]."""
-        return x
-
-    @staticmethod
-    def distance(x: jax.Array) -> jax.Array:
-        """Task metric of a state [..., 6]: position–goal distance."""
-        return jnp.linalg.norm(x[..., :2] - x[..., 4:6], axis=-1)
+    distance_slices = ((0, 2), (4, 6))  # position–goal; network input: x itself
 
     def step(self, state: State, action: jax.Array) -> State:
-        x = state.pipeline_state
-        t = state.info["t"]
-        u = jnp.clip(action, -1.0, 1.0)
+        t, x, u, reward = self._step_reward(state, action)
         p, v, g = x[:2], x[2:4], x[4:6]
         v = v + DT * (self.gain * u - self.damping * v)
         p = p + DT * v
-        reward = -self.cost.value(x, action, t)
         nxt = jnp.concatenate([p, v, g])
         return state.replace(
             pipeline_state=nxt,

@@ -26,7 +26,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from perceptjax.control.cost import RobustCost, RobustTerm
-from perceptjax.envs.base import register
+from perceptjax.envs.base import ControlTask, register
 
 _XML = """
 <mujoco model="gripper_pusher">
@@ -96,7 +96,7 @@ CONDITIONS = np.array(
 HARD = (2, 3)
 
 
-class GripperPusher(Env):
+class GripperPusher(ControlTask, Env):
     """Follows :mod:`perceptjax.envs.base`; physics by ``mujoco.mjx`` directly."""
 
     state_size = 22
@@ -186,22 +186,10 @@ class GripperPusher(Env):
         return self._tvlg(state.pipeline_state, state.info["goal"])
 
     goal_radius = 0.05
-
-    @staticmethod
-    def policy_observation(x: jax.Array) -> jax.Array:
-        """Network input: the TVLG state itself [22]."""
-        return x
-
-    @staticmethod
-    def distance(x: jax.Array) -> jax.Array:
-        """Task metric of a TVLG state [..., 22]: block–goal distance (m)."""
-        return jnp.linalg.norm(x[..., 14:16] - x[..., 20:22], axis=-1)
+    distance_slices = ((14, 16), (20, 22))  # block–goal (m); network input: x itself
 
     def step(self, state: State, action: jax.Array) -> State:
-        t = state.info["t"]
-        x = self.tvlg_state(state)
-        action = jnp.clip(action, -1.0, 1.0)
-        reward = -self.cost.value(x, action, t)
+        t, x, action, reward = self._step_reward(state, action)
         ps = self.pipeline_step(state.pipeline_state, action)
         goal = state.info["goal"]
         dist = jnp.linalg.norm(ps.qpos[4:6] - goal)

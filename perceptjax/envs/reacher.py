@@ -16,12 +16,12 @@ from brax.envs.base import State
 from brax.envs.reacher import Reacher as BraxReacher
 
 from perceptjax.control.cost import RobustCost, RobustTerm
-from perceptjax.envs.base import register
+from perceptjax.envs.base import ControlTask, register
 
 _TIP = brax_base.Transform.create(pos=jnp.array([0.11, 0.0, 0.0]))
 
 
-class Reacher(BraxReacher):
+class Reacher(ControlTask, BraxReacher):
     """brax reacher on the MJX backend with fixed conditions, a TVLG state and our cost."""
 
     state_size = 10
@@ -71,6 +71,7 @@ class Reacher(BraxReacher):
         return jnp.concatenate([ps.q[:2], ps.qd[:2], tip, tip_vel, ps.q[2:4]])
 
     goal_radius = 0.01
+    distance_slices = ((4, 6), (8, 10))  # fingertip–target (m)
 
     @staticmethod
     def policy_observation(x: jax.Array) -> jax.Array:
@@ -85,16 +86,8 @@ class Reacher(BraxReacher):
         # oscillates); Gym's reacher observation has them too. [choice]
         return jnp.concatenate([super()._get_obs(pipeline_state), pipeline_state.qd[:2]])
 
-    @staticmethod
-    def distance(x: jax.Array) -> jax.Array:
-        """Task metric of a TVLG state [..., 10]: fingertip–target distance (m)."""
-        return jnp.linalg.norm(x[..., 4:6] - x[..., 8:10], axis=-1)
-
     def step(self, state: State, action: jax.Array) -> State:
-        t = state.info["t"]
-        x = self.tvlg_state(state)
-        action = jnp.clip(action, -1.0, 1.0)
-        reward = -self.cost.value(x, action, t)
+        t, x, action, reward = self._step_reward(state, action)
         ps = self.pipeline_step(state.pipeline_state, action)
         nxt = state.replace(pipeline_state=ps, obs=self._get_obs(ps), reward=reward)
         dist = jnp.linalg.norm(self.tvlg_state(nxt)[4:6] - x[8:10])
