@@ -6,7 +6,10 @@ conditions: [0, 2]          # one easy, one hard (top-left); null = all four
 iterations: 15
 samples: 20                 # episodes per condition per iteration (spec: 20)
 pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
-sigma0: 0.5                 # initial exploration std (normalised actions)  [choice]
+# Initial exploration std (normalised actions). [choice] The spec suggests 0.5; on this
+# pusher (15 x 20 episodes, conditions 0 / 2, one seed) 0.5 gave PILQR 0.241 / 0.562 m and
+# 0.2 gave 0.068 / 0.046 m (LQR-FLM 0.170 / 0.419, PI2 0.112 / 0.284).
+sigma0: 0.2
 pi2_epsilon: 1.0            # PI2 KL bound (nats); must be < log(samples)
 prior_buffer: 20            # trajectories per condition in the GMM prior
 prior_max_clusters: 8       # spec: 20 (paper config); 8 keeps EM cheap on two CPU cores
