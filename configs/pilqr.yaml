@@ -8,7 +8,8 @@ samples: 20                 # episodes per condition per iteration (spec: 20)
 pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
 # Initial exploration std (normalised actions). [choice] The spec suggests 0.5; on this
 # pusher (15 x 20 episodes, conditions 0 / 2, one seed) 0.5 gave PILQR 0.241 / 0.562 m and
-# 0.2 gave 0.068 / 0.046 m (LQR-FLM 0.170 / 0.419, PI2 0.112 / 0.284).
+# 0.2 gave 0.068 / 0.046 m (LQR-FLM 0.170 / 0.419, PI2 0.112 / 0.284); seed=1: PILQR
+# 0.053 / 0.182, LQR-FLM 0.099 / 0.149, PI2 0.131 / 0.431.
 sigma0: 0.2
 pi2_epsilon: 1.0            # PI2 KL bound (nats); must be < log(samples)
 prior_buffer: 20            # trajectories per condition in the GMM prior
