@@ -57,7 +57,7 @@ def rollout_throughput(batches, repeats, c_episodes):
     m = env.mj_model
     d = mujoco.MjData(m)
     K, k, L = (np.asarray(a) for a in (policy.K, policy.k, policy.chol))
-    grasp, body = env._grasp, env._grasp_body
+    grasp = env._grasp
     jacp = np.zeros((3, m.nv))
     cond = np.asarray(env._conds[2])
 
@@ -84,7 +84,6 @@ def rollout_throughput(batches, repeats, c_episodes):
                 mujoco.mj_step(m, d)
         return d.qpos[4:6].copy()
 
-    del body
     eps = rng.standard_normal((c_episodes, T, 4))
     t0 = time.perf_counter()
     for e in eps:

@@ -159,7 +159,7 @@ def build_iteration(env, cfg, algorithm, conditions):
         act = lambda o, x, t: net.apply(gp.params, obs_fn(x))
 
         def one(k):
-            x, _, _ = rollout.rollout_policy_fn(env, act, env.reset(k), k, T)
+            x, _, _ = rollout.rollout_policy_fn(env, act, env.reset(k), T)
             return env.distance(x[-1])
 
         return jnp.mean(jax.vmap(one)(test_keys))
@@ -213,7 +213,7 @@ def build_iteration(env, cfg, algorithm, conditions):
 
     def init_carry():
         p = tvlg.init_policy(T, n, m, cfg.sigma0)
-        st = pilqr.init_state(p, n)
+        st = pilqr.init_state(p)
         states = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), st)
         buffer = (jnp.zeros((M, B, T, n)), jnp.zeros((M, B, T, m)), jnp.zeros((), jnp.int32))
         return states, buffer, gp0
@@ -398,7 +398,7 @@ def run_fingerprint(cfg: PILQRExperimentConfig) -> str:
     return hashlib.sha1(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:10]
 
 
-def _global_plot(outdir, cfg, results, baselines):
+def _global_plot(outdir, cfg, results, baselines, num_conditions):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -407,7 +407,7 @@ def _global_plot(outdir, cfg, results, baselines):
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for alg, runs in results.items():
         g = np.stack([r["global_final_distance"] for r in runs])
-        ep = runs[0]["episodes_per_condition"] * _num_conditions(cfg)
+        ep = runs[0]["episodes_per_condition"] * num_conditions
         ax.plot(ep, g.mean(0), marker="o", label=f"MDGPS-{alg}")
     for name, b in baselines.items():
         ax.plot(
@@ -423,10 +423,6 @@ def _global_plot(outdir, cfg, results, baselines):
     ax.legend(fontsize=8)
     fig.tight_layout()
     return save_figure(fig, os.path.join(outdir, "network_policies.png"))
-
-
-def _num_conditions(cfg):
-    return len(cfg.conditions) if cfg.conditions is not None else make_env(cfg).num_conditions
 
 
 def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
@@ -533,7 +529,7 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
         checks["best_baseline_final_distance"] = best_level
     plots = _plots(outdir, cfg.task, conditions, results, env.horizon, radius)
     if cfg.mdgps:
-        plots.append(_global_plot(outdir, cfg, results, baselines))
+        plots.append(_global_plot(outdir, cfg, results, baselines, len(conditions)))
     out = {
         "config": cfg.__dict__,
         "task": cfg.task,

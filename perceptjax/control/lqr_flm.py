@@ -24,8 +24,8 @@ from perceptjax.control.cost import CostExpansion
 from perceptjax.control.tvlg import (
     TVLGDynamics,
     TVLGPolicy,
-    _pad_dynamics,
     forward_marginals,
+    pad_dynamics,
     policy_kl,
 )
 from perceptjax.core.linalg import symmetrize
@@ -80,7 +80,7 @@ def backward_pass(
     """
     n = dyn.x0_mean.shape[0]
     T, m, _ = ref.K.shape
-    fxu, fc, _ = _pad_dynamics(dyn)
+    fxu, fc, _ = pad_dynamics(dyn)
     eye_m = jnp.eye(m, dtype=ref.k.dtype)
     ref_inv = jax.vmap(lambda L: jax.scipy.linalg.cho_solve((L, True), eye_m))(ref.chol)
 

@@ -32,7 +32,13 @@ from perceptjax.control.cost import (
 from perceptjax.control.dynamics import GMM, fit_dynamics
 from perceptjax.control.lqr_flm import lqr_flm
 from perceptjax.control.pi2 import cost_to_go, pi2_temperature, pi2_update, pi2_weights
-from perceptjax.control.tvlg import TVLGDynamics, TVLGPolicy, forward_marginals, policy_action
+from perceptjax.control.tvlg import (
+    TVLGDynamics,
+    TVLGPolicy,
+    forward_marginals,
+    pad_dynamics,
+    policy_action,
+)
 
 ALGORITHMS = ("pilqr", "lqr_flm", "pi2")
 
@@ -99,7 +105,7 @@ class ConditionState(NamedTuple):
     prev_cexp: CostExpansion
 
 
-def init_state(policy: TVLGPolicy, state_dim: int) -> ConditionState:
+def init_state(policy: TVLGPolicy) -> ConditionState:
     """Initial learner state for a start policy (placeholders for the previous model)."""
     T, m, n = policy.K.shape
     dt = policy.k.dtype
@@ -113,7 +119,6 @@ def init_state(policy: TVLGPolicy, state_dim: int) -> ConditionState:
     cexp = CostExpansion(
         C=jnp.zeros((T, n + m, n + m), dt), c=jnp.zeros((T, n + m), dt), cc=jnp.zeros(T, dt)
     )
-    del state_dim
     return ConditionState(
         policy=policy,
         lqr_eta=jnp.ones(T, dt),
@@ -139,8 +144,7 @@ def model_costs(
       eps: [N, T, m] stored noise.
     """
     T = policy.K.shape[0]
-    fxu = jnp.concatenate([dyn.fxu, jnp.zeros_like(dyn.fxu[:1])])
-    fc = jnp.concatenate([dyn.fc, jnp.zeros_like(dyn.fc[:1])])
+    fxu, fc, _ = pad_dynamics(dyn)
 
     def one(e):
         def step(x, inp):

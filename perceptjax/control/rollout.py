@@ -44,7 +44,7 @@ def rollout(env, policy: TVLGPolicy, condition, key: jax.Array, num_samples: int
     return Samples(x=x, u=u, eps=eps, c=c), obs
 
 
-def rollout_policy_fn(env, act, condition_state, key, horizon: int):
+def rollout_policy_fn(env, act, condition_state, horizon: int):
     """One episode of a general (e.g. neural) policy ``act(obs, x, t) -> u`` from a start
     state; returns ``(x [T, n], u [T, m], c [T])``. Used to evaluate global policies."""
 
@@ -54,6 +54,5 @@ def rollout_policy_fn(env, act, condition_state, key, horizon: int):
         c = env.cost.value(x, u, t)
         return env.step(s, u), (x, u, c)
 
-    del key
     _, out = jax.lax.scan(step, condition_state, jnp.arange(horizon))
     return out

@@ -120,16 +120,14 @@ def forward_marginals(policy: TVLGPolicy, dyn: TVLGDynamics) -> StateMarginals:
         nxt = (fxu @ mu_xu + fc, symmetrize(fxu @ xu_cov @ fxu.T + F))
         return nxt, (mu_x, cov_x, mu_u, symmetrize(xu_cov))
 
-    n = dyn.x0_mean.shape[0]
-    fxu, fc, F = _pad_dynamics(dyn)
+    fxu, fc, F = pad_dynamics(dyn)
     _, (x_mean, x_cov, u_mean, xu_cov) = jax.lax.scan(
         step, (dyn.x0_mean, dyn.x0_cov), (policy.K, policy.k, policy.cov, fxu, fc, F)
     )
-    del n
     return StateMarginals(x_mean, x_cov, u_mean, xu_cov)
 
 
-def _pad_dynamics(dyn: TVLGDynamics):
+def pad_dynamics(dyn: TVLGDynamics):
     """Appends a zero transition for t = T so scans can run over all T steps."""
     return (
         jnp.concatenate([dyn.fxu, jnp.zeros_like(dyn.fxu[:1])]),

@@ -31,7 +31,7 @@ def _lq_samples(lq, N=12, seed=0):
 
 def test_residual_vanishes_and_pilqr_matches_lqr_flm(lq):
     policy, samples = _lq_samples(lq)
-    state = pilqr.init_state(policy, lq.n)
+    state = pilqr.init_state(policy)
     step = jax.jit(pilqr.update, static_argnums=(2, 3))
     new_p, met_p = step(state, samples, lq.cost, pilqr.PILQRConfig("pilqr"))
     new_l, _ = step(state, samples, lq.cost, pilqr.PILQRConfig("lqr_flm"))
@@ -52,7 +52,7 @@ def test_residual_vanishes_and_pilqr_matches_lqr_flm(lq):
 
 def test_step_rule_shrinks_on_large_residual(lq):
     policy, samples = _lq_samples(lq)
-    state = pilqr.init_state(policy, lq.n)._replace(iteration=jnp.ones((), jnp.int32))
+    state = pilqr.init_state(policy)._replace(iteration=jnp.ones((), jnp.int32))
     # A cost the quadratic model cannot represent: |x|^1 kinks make the residual large.
     bad_cost = pilqr.quadratize.__globals__["ExactCost"](
         lambda x, u, t: 10.0 * jnp.sum(jnp.abs(x)) + 0.5 * u @ u
@@ -71,7 +71,7 @@ def test_step_rule_shrinks_on_large_residual(lq):
 def test_nan_costs_are_reported_with_iteration_and_condition(lq):
     policy, samples = _lq_samples(lq)
     samples = samples._replace(c=samples.c.at[0, 3].set(jnp.nan))
-    _, met = pilqr.update(pilqr.init_state(policy, lq.n), samples, lq.cost)
+    _, met = pilqr.update(pilqr.init_state(policy), samples, lq.cost)
     with pytest.raises(FloatingPointError, match="iteration 4, condition 2"):
         pilqr.check_finite(met, iteration=4, condition=2)
 
@@ -94,7 +94,7 @@ def point_mass_runs():
             new, met = pilqr.update(state, s, env.cost, cfg)
             return new, met, jnp.mean(jnp.linalg.norm(s.x[:, -1, :2] - s.x[:, -1, 4:6], axis=-1))
 
-        state = pilqr.init_state(tvlg.init_policy(30, 6, 2, 0.5), 6)
+        state = pilqr.init_state(tvlg.init_policy(30, 6, 2, 0.5))
         key, dists = jax.random.PRNGKey(0), []
         for _ in range(8):
             key, sub = jax.random.split(key)
