@@ -66,6 +66,7 @@ class PILQRExperimentConfig:
     pi2_sample_multiplier: int = 1
     sigma0: float = 0.5
     pi2_epsilon: float = 1.0
+    pi2_residual_kl_cap: bool = True  # PILQR: keep the PI² step on S̃ within ε (see pilqr)
     prior_buffer: int = 20
     prior_max_clusters: int = 20
     prior_em_iters: int = 100
@@ -143,7 +144,11 @@ def build_iteration(env, cfg, algorithm, conditions):
     K = dy.gmm_num_clusters(
         B * (T - 1) * (M if cfg.pool_prior else 1), max_clusters=cfg.prior_max_clusters
     )
-    conf = pilqr.PILQRConfig(algorithm=algorithm, pi2_epsilon=cfg.pi2_epsilon)
+    conf = pilqr.PILQRConfig(
+        algorithm=algorithm,
+        pi2_epsilon=cfg.pi2_epsilon,
+        residual_kl_cap=bool(cfg.pi2_residual_kl_cap),
+    )
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation
     gcfg = mdgps.MDGPSConfig(hidden=tuple(cfg.network_hidden), sgd_steps=cfg.sgd_steps)

@@ -9,7 +9,8 @@ stored noise ε:
    to get the model cost ĉ_{i,t}, the residual ``c̃ = c − ĉ`` and its cost-to-go S̃ (6.5);
 3. adjust the LQR-FLM step ``ε_t = ε^base_t μ_t`` from the residual share
    ``ρ_t = mean_i Σ_{j≥t}|c̃| / mean_i Σ_{j≥t}|c|`` (shrink above 0.2, grow below 0.05);
-4. PI² temperatures η_t from the *total* cost-to-go S (6.4);
+4. PI² temperatures η_t from the *total* cost-to-go S (6.4), raised where the residual
+   weights at that temperature would exceed the KL bound (``residual_kl_cap``, below);
 5. LQR-FLM against p̄ (p^(k-1), or the linearised global policy in MDGPS) → p̂;
 6. PI² on S̃ with the controls re-parameterised through p̂ → p^(k) (K = K̂).
 
@@ -31,7 +32,13 @@ from perceptjax.control.cost import (
 )
 from perceptjax.control.dynamics import GMM, fit_dynamics
 from perceptjax.control.lqr_flm import lqr_flm
-from perceptjax.control.pi2 import cost_to_go, pi2_temperature, pi2_update, pi2_weights
+from perceptjax.control.pi2 import (
+    cost_to_go,
+    pi2_temperature,
+    pi2_update,
+    pi2_weights,
+    weight_kl,
+)
 from perceptjax.control.tvlg import (
     TVLGDynamics,
     TVLGPolicy,
@@ -73,6 +80,11 @@ class PILQRConfig(NamedTuple):
     mu_max: tuple = (10.0, 5.0)
     classic_mu_bounds: tuple = (0.01, 10.0)
     gmm_strength: float = 1.0
+    # The spec takes η_t from the total S and applies it to S̃. Where the model replay is
+    # poor, S̃ spreads wider than S and those weights collapse onto one sample (KL = log N,
+    # Σ shrinks by orders of magnitude in one step). With the cap, η_t is the larger of the
+    # two duals' solutions, so the PI² step stays within its ε also on S̃. [departure]
+    residual_kl_cap: bool = True
 
     def validate(self) -> "PILQRConfig":
         if self.algorithm not in ALGORITHMS:
@@ -192,7 +204,8 @@ def update(
 
     Returns:
       ``(new_state, metrics)``; metrics is a flat dict of scalars and [T] diagnostics
-      (``rho``, ``step_mult``, ``kl``), with ``finite`` false when the fitted dynamics,
+      (``rho``, ``step_mult``, ``kl``, ``pi2_kl`` = Σ_i P log(N P) of the applied PI²
+      weights), with ``finite`` false when the fitted dynamics,
       cost expansion or new policy contain NaN/inf.
     """
     config = config.validate()
@@ -240,9 +253,14 @@ def update(
     epsilon = base * mu
 
     pi2_eta = pi2_temperature(S, config.pi2_epsilon, config.pi2_eta_min)
+    if config.algorithm == "pilqr" and config.residual_kl_cap:
+        pi2_eta = jnp.maximum(
+            pi2_eta, pi2_temperature(S_tilde, config.pi2_epsilon, config.pi2_eta_min)
+        )
     lqr = None
+    weights = pi2_weights(S_tilde if config.algorithm == "pilqr" else S, pi2_eta)
     if config.algorithm == "pi2":
-        new = pi2_update(old, eps, pi2_weights(S, pi2_eta), config.covariance_damping)
+        new = pi2_update(old, eps, weights, config.covariance_damping)
         lqr_eta = state.lqr_eta
         kl = jnp.zeros(T, dt)
     else:
@@ -250,9 +268,7 @@ def update(
         lqr_eta = lqr.eta
         kl = lqr.kl
         if config.algorithm == "pilqr":
-            new = pi2_update(
-                lqr.policy, eps, pi2_weights(S_tilde, pi2_eta), config.covariance_damping
-            )
+            new = pi2_update(lqr.policy, eps, weights, config.covariance_damping)
         else:
             new = lqr.policy
 
@@ -266,6 +282,7 @@ def update(
         "step_mult": mu,
         "epsilon": epsilon,
         "kl": kl,
+        "pi2_kl": weight_kl(weights),
         "lqr_converged": jnp.asarray(True) if lqr is None else lqr.converged,
         "finite_dynamics": finite_dyn,
         "finite_cost": finite_cost,

@@ -68,6 +68,30 @@ def test_step_rule_shrinks_on_large_residual(lq):
     assert np.all(mu[rho > 0.2] <= 0.5 + 1e-12)
 
 
+def test_residual_pi2_step_stays_within_its_kl_bound(lq):
+    """With a poor model the residual cost-to-go S̃ spreads wider than S; η_t from S alone
+    then gives weights beyond ε (the spec-literal variant, checked to show it), and the
+    capped temperature keeps Σ P log(NP) ≤ ε at every step."""
+    policy, samples = _lq_samples(lq, N=8)
+    bad = pilqr.quadratize.__globals__["ExactCost"](
+        lambda x, u, t: 10.0 * jnp.sum(jnp.abs(x)) + 0.5 * u @ u
+    )
+    t_idx = jnp.broadcast_to(jnp.arange(lq.T), samples.c.shape)
+    samples = samples._replace(c=jax.vmap(jax.vmap(bad.value))(samples.x, samples.u, t_idx))
+    state = pilqr.init_state(policy)
+    eps = 0.5
+    _, capped = pilqr.update(state, samples, bad, pilqr.PILQRConfig("pilqr", pi2_epsilon=eps))
+    _, literal = pilqr.update(
+        state, samples, bad, pilqr.PILQRConfig("pilqr", pi2_epsilon=eps, residual_kl_cap=False)
+    )
+    chex.assert_shape(capped["pi2_kl"], (lq.T,))
+    assert np.all(np.asarray(capped["pi2_kl"]) <= eps + 1e-3)
+    assert np.max(np.asarray(literal["pi2_kl"])) > eps + 0.05
+    # Where the cap is inactive the two variants agree.
+    lit, cap = np.asarray(literal["pi2_kl"]), np.asarray(capped["pi2_kl"])
+    np.testing.assert_allclose(cap[lit <= eps], lit[lit <= eps], atol=1e-9)
+
+
 def test_nan_costs_are_reported_with_iteration_and_condition(lq):
     policy, samples = _lq_samples(lq)
     samples = samples._replace(c=samples.c.at[0, 3].set(jnp.nan))
