@@ -53,7 +53,7 @@ from perceptjax.io import (  # noqa: E402
 from perceptjax.io.runtime import configure_jax  # noqa: E402
 from perceptjax.learning import baselines as bl  # noqa: E402
 
-TASKS = ("gripper_pusher", "reacher", "point_mass")
+TASKS = ("gripper_pusher", "reacher", "door_opening", "point_mass")
 
 
 @dataclass(frozen=True)
@@ -165,7 +165,7 @@ def build_iteration(env, cfg, algorithm, conditions):
 
         def one(k):
             x, _, _ = rollout.rollout_policy_fn(env, act, env.reset(k), T)
-            return env.distance(x[-1])
+            return env.episode_distance(x)
 
         return jnp.mean(jax.vmap(one)(test_keys))
 
@@ -204,7 +204,7 @@ def build_iteration(env, cfg, algorithm, conditions):
         new, met = jax.vmap(lambda s, smp, g, r: pilqr.update(s, smp, env.cost, conf, g, r))(
             states, samples, gmms, refs
         )
-        d_final = env.distance(samples.x[:, :, -1])
+        d_final = env.episode_distance(samples.x)
         met = {
             **met,
             "final_distance": jnp.mean(d_final, axis=1),

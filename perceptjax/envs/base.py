@@ -54,6 +54,11 @@ class ControlTask:
         (a, b), (c, d) = cls.distance_slices
         return jnp.linalg.norm(x[..., a:b] - x[..., c:d], axis=-1)
 
+    @classmethod
+    def episode_distance(cls, xs):
+        """The task metric of whole episodes ``xs`` [..., T, n] (default: at the last step)."""
+        return cls.distance(xs[..., -1, :])
+
     @staticmethod
     def policy_observation(x):
         """Network input as a function of the TVLG state (default: ``x`` itself)."""

@@ -48,6 +48,7 @@ _XML = """
           <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="0.4"/>
           <body name="wrist" pos="0.3 0 0">
             <body name="hand" pos="0 0 0">
+              <!-- MJCF's default angle unit is the degree: the pitch range is ±1°. -->
               <joint name="wrist_yaw" type="hinge" axis="0 0 1"/>
               <joint name="wrist_pitch" type="hinge" axis="0 1 0" range="-1 1" limited="true"
                      damping="2"/>

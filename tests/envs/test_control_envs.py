@@ -11,7 +11,7 @@ from perceptjax import envs
 
 
 def test_registry_names_and_unknown_name():
-    assert {"point_mass", "reacher", "gripper_pusher"} <= set(envs.registered())
+    assert {"point_mass", "reacher", "gripper_pusher", "door_opening"} <= set(envs.registered())
     with pytest.raises(ValueError, match="`name`"):
         envs.make("hockey")
 
@@ -75,3 +75,43 @@ def test_pusher_state_and_grasp_velocity():
     np.testing.assert_allclose(
         0.5 * (x1[11:14] + x2[11:14]), (x2[8:11] - x1[8:11]) / dt, rtol=0.2, atol=0.02
     )
+
+
+@jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
+def test_door_handle_points_and_hook_velocities():
+    """The cost's closed-form handle points ride on the door (MuJoCo's site positions at
+    any hinge angle), and the hook velocities in x match finite differences."""
+    env = envs.make("door_opening")
+    from perceptjax.envs import door
+
+    sites = [env.mj_model.site(n).id for n in ("in_handle", "above_handle")]
+    for theta in (0.0, -0.4, -1.1):
+        base = jnp.array([0.05, -0.08])
+        q = jnp.concatenate([jnp.asarray(door.ARM_Q0), jnp.array([theta])])
+        ps = env.pipeline_init(q, jnp.zeros(7), base)
+        np.testing.assert_allclose(
+            door.handle_points(jnp.asarray(theta)), ps.site_xpos[jnp.array(sites)], atol=1e-9
+        )
+
+    @jax.jit
+    def run():
+        s = env.reset_to(1)
+        xs = [env.tvlg_state(s)]
+        for a in (0.6, -0.4):
+            s = env.step(s, a * jnp.array([1.0, -1.0, 0.5, 0.3, -0.5, 0.2]))
+            xs.append(env.tvlg_state(s))
+        return jnp.stack(xs), s
+
+    xs, s = run()
+    assert xs.shape == (3, env.state_size)
+    np.testing.assert_allclose(xs[:, 26:28], np.broadcast_to(door.CORNERS[1], (3, 2)))
+    fd = (xs[2, 14:20] - xs[1, 14:20]) / (env.n_frames * env.sys.opt.timestep)
+    mid = 0.5 * (xs[2, 20:26] + xs[1, 20:26])
+    np.testing.assert_allclose(fd, mid, atol=0.05 * np.abs(mid).max() + 1e-3)
+    # Cost switches from the point above the handle to the point inside it after t = 25.
+    x0 = xs[0]
+    above, inside = door.handle_points(x0[12])
+    c_early = env.cost.value(x0, jnp.zeros(6), 10)
+    c_late = env.cost.value(x0.at[14:17].set(inside), jnp.zeros(6), 30)
+    assert float(c_early) > 0 and float(env.cost.value(x0.at[14:17].set(above), 0 * x0[:6], 10)) < float(c_early)
+    assert float(c_late) < float(env.cost.value(x0, jnp.zeros(6), 30))

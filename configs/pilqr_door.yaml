@@ -1,0 +1,13 @@
+# Door opening with TVLG policies (spec E2): PILQR vs LQR-FLM from the four corners of the
+# base square. CPU-sized default; paper budgets (20 x 20 episodes, 3 seeds, PI2 too):
+# --config-name pilqr_door_paper
+defaults:
+  - pilqr
+  - _self_
+task: door_opening
+algorithms: [pilqr, lqr_flm]
+conditions: null
+iterations: 12
+samples: 10
+sigma0: 0.2
+pi2_epsilon: 1.0

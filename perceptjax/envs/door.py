@@ -1,0 +1,255 @@
+"""Door opening (spec §6): a 6-DoF arm with an L-shaped hook pulls a hinged door open.
+
+MJCF built here, simulated with ``mujoco.mjx`` directly (like the gripper pusher). The arm
+hangs off a mocap base placed at reset anywhere in a 0.2 × 0.2 m square of the floor; its
+joints are shoulder yaw and pitch, elbow pitch, forearm roll, wrist pitch and wrist roll (links 0.35 / 0.3 m),
+all torque-driven with actions in [-1, 1]. The end effector is a rigid L of two capsules:
+a 0.12 m shaft and a 0.07 m prong pointing down, with sites at the prong's bottom and at
+the shaft's tip. The door is a 0.6 × 0.04 × 0.8 m panel on a vertical hinge, range
+[-1.6, 0] rad, damping 0.5, opening negative (towards the robot). Its handle is a
+horizontal bar held 6 cm off the panel by two posts; the hook's prong goes into that gap
+from above and pulls. Gravity is off [choice]: the hinge is vertical, so the door does
+not feel it, and a torque-limited 3-D arm under gravity would spend the episode holding
+itself up. Control period 0.05 s (10 substeps of 5 ms), T = 100.
+
+TVLG state (28): arm q (6), q̇ (6), door angle and angular velocity (2), hook bottom and
+tip positions (3 + 3) and velocities (3 + 3), base xy (2; constant within an episode, so
+one cost and one model serve every condition). Cost (A.1.3, with the spec's choices):
+``5 (t/T)² ℓ_{1,0}(θ + 1)`` plus, for ``t ≤ 25``, ``ℓ_{10,0.1}(hook bottom − point 5 cm
+above the handle)`` and after that ``ℓ_{10,0.1}(hook bottom − point inside the handle)``,
+plus ``½·10⁻³‖u‖²``. The handle points are closed-form functions of θ (they ride on the
+door), so the cost is a function of x.
+
+Conditions: the base at the four corners of the square (training); ``reset`` draws a
+uniform position in the square (testing).
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from perceptjax.control.cost import RobustCost, RobustTerm
+from perceptjax.envs.base import ControlTask, register
+
+# Door geometry (world frame). The hinge is a vertical axis at HINGE; the closed panel
+# extends from the hinge towards −y, its robot-side face at x = HINGE[0] − 0.02.
+HINGE = np.array([0.55, 0.30])
+PANEL_HALF = np.array([0.02, 0.30, 0.40])  # thickness, width, height (half sizes)
+HANDLE_Z = 0.45
+HANDLE_OFF = 0.06  # bar axis distance from the panel face
+HANDLE_Y = -0.40  # along the closed panel, relative to the hinge
+ABOVE = 0.05
+
+_XML = f"""
+<mujoco model="door_opening">
+  <compiler angle="radian"/>
+  <option timestep="0.005" gravity="0 0 0" integrator="implicitfast"/>
+  <default>
+    <joint damping="0.5" armature="0.02"/>
+    <geom contype="0" conaffinity="0" rgba="0.5 0.5 0.6 1"/>
+  </default>
+  <worldbody>
+    <geom name="floor" type="plane" size="2 2 0.1" rgba="0.9 0.9 0.9 1"/>
+    <body name="base" mocap="true" pos="0 0 0.45">
+      <geom type="cylinder" size="0.06 0.05" mass="1"/>
+      <body name="upper" pos="0 0 0">
+        <joint name="shoulder_yaw" type="hinge" axis="0 0 1" range="-1.5 1.5"/>
+        <joint name="shoulder_pitch" type="hinge" axis="0 1 0" range="-1.5 1.5"/>
+        <geom type="capsule" fromto="0 0 0 0.35 0 0" size="0.025" mass="1.0"/>
+        <body name="fore" pos="0.35 0 0">
+          <joint name="elbow_pitch" type="hinge" axis="0 1 0" range="-2.5 2.5"/>
+          <joint name="forearm_roll" type="hinge" axis="1 0 0" range="-1.5 1.5"/>
+          <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="0.6"/>
+          <body name="hand" pos="0.3 0 0">
+            <joint name="wrist_pitch" type="hinge" axis="0 1 0" range="-1.5 1.5"/>
+            <joint name="wrist_roll" type="hinge" axis="1 0 0" range="-1.5 1.5"/>
+            <geom name="shaft" type="capsule" fromto="0 0 0 0.12 0 0" size="0.01" mass="0.1"
+                  contype="1" conaffinity="1"/>
+            <geom name="prong" type="capsule" fromto="0.12 0 0 0.12 0 -0.07" size="0.008"
+                  mass="0.05" contype="1" conaffinity="1"/>
+            <site name="hook_bottom" pos="0.12 0 -0.07" size="0.01"/>
+            <site name="hook_tip" pos="0.12 0 0" size="0.01"/>
+          </body>
+        </body>
+      </body>
+    </body>
+    <body name="door" pos="{HINGE[0]} {HINGE[1]} 0">
+      <joint name="hinge" type="hinge" axis="0 0 1" range="-1.6 0" limited="true"
+             damping="0.5" armature="0"/>
+      <geom name="panel" type="box" pos="0 {-PANEL_HALF[1]} {PANEL_HALF[2]}"
+            size="{PANEL_HALF[0]} {PANEL_HALF[1]} {PANEL_HALF[2]}" mass="2"
+            contype="2" conaffinity="1" rgba="0.6 0.4 0.2 1"/>
+      <geom name="post_a" type="capsule" size="0.008" mass="0.02" contype="2" conaffinity="1"
+            fromto="{-PANEL_HALF[0]} {HANDLE_Y - 0.06} {HANDLE_Z}
+                    {-PANEL_HALF[0] - HANDLE_OFF} {HANDLE_Y - 0.06} {HANDLE_Z}"/>
+      <geom name="post_b" type="capsule" size="0.008" mass="0.02" contype="2" conaffinity="1"
+            fromto="{-PANEL_HALF[0]} {HANDLE_Y + 0.06} {HANDLE_Z}
+                    {-PANEL_HALF[0] - HANDLE_OFF} {HANDLE_Y + 0.06} {HANDLE_Z}"/>
+      <geom name="bar" type="capsule" size="0.01" mass="0.05" contype="2" conaffinity="1"
+            fromto="{-PANEL_HALF[0] - HANDLE_OFF} {HANDLE_Y - 0.06} {HANDLE_Z}
+                    {-PANEL_HALF[0] - HANDLE_OFF} {HANDLE_Y + 0.06} {HANDLE_Z}"
+            rgba="0.8 0.8 0.1 1"/>
+      <site name="in_handle" pos="{-PANEL_HALF[0] - HANDLE_OFF / 2} {HANDLE_Y} {HANDLE_Z}"
+            size="0.01"/>
+      <site name="above_handle"
+            pos="{-PANEL_HALF[0] - HANDLE_OFF / 2} {HANDLE_Y} {HANDLE_Z + ABOVE}" size="0.01"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor joint="shoulder_yaw" gear="6" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor joint="shoulder_pitch" gear="6" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor joint="elbow_pitch" gear="4" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor joint="forearm_roll" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor joint="wrist_pitch" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor joint="wrist_roll" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
+  </actuator>
+</mujoco>
+"""
+
+# Arm start (shoulder yaw, shoulder pitch, elbow, forearm roll, wrist pitch, wrist roll):
+# elbow folded, prong vertical, hook bottom 0.36 m in front of the base at handle height.
+ARM_Q0 = np.array([0.0, -1.2, 2.4, 0.0, -1.2, 0.0])
+SQUARE = 0.1  # half side of the base square, centred at the origin
+CORNERS = np.array([[-SQUARE, -SQUARE], [-SQUARE, SQUARE], [SQUARE, -SQUARE], [SQUARE, SQUARE]])
+TARGET_ANGLE = -1.0
+SUCCESS_ANGLE = -0.8
+SWITCH_STEP = 25
+
+
+def handle_points(theta):
+    """World xyz of the point inside the handle and the point 5 cm above it [2, 3] at door
+    angle ``theta`` (closed form, differentiable)."""
+    local = jnp.array([-PANEL_HALF[0] - HANDLE_OFF / 2, HANDLE_Y])
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    xy = jnp.asarray(HINGE) + jnp.stack([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+    inside = jnp.concatenate([xy, jnp.full((1,), HANDLE_Z)])
+    return jnp.stack([inside, inside + jnp.array([0.0, 0.0, ABOVE])])
+
+
+class DoorOpening(ControlTask, Env):
+    """Follows :mod:`perceptjax.envs.base`; physics by ``mujoco.mjx`` directly."""
+
+    state_size = 28
+    n_frames = 10
+
+    def __init__(self, horizon: int = 100, torque_weight: float = 1e-3):
+        self.mj_model = mujoco.MjModel.from_xml_string(_XML)
+        self.sys = mjx.put_model(self.mj_model)
+        self.horizon = int(horizon)
+        self.num_conditions = len(CORNERS)
+        self._corners = jnp.asarray(CORNERS)
+        self._sites = tuple(self.mj_model.site(n).id for n in ("hook_bottom", "hook_tip"))
+        self._hand = int(self.mj_model.body("hand").id)
+        T = self.horizon
+
+        def approach(x, u, t):
+            above, inside = handle_points(x[12])
+            return x[14:17] - jnp.where(t <= SWITCH_STEP, above, inside)
+
+        self.cost = RobustCost(
+            terms=(
+                RobustTerm(
+                    lambda x, u, t: jnp.sqrt(5.0) * (t / T) * (x[12:13] - TARGET_ANGLE),
+                    1.0,
+                    0.0,
+                    1.0,
+                    "door_angle",
+                ),
+                RobustTerm(approach, 10.0, 0.1, 1.0, "hook_handle"),
+            ),
+            torque_weight=torque_weight,
+        )
+
+    @property
+    def action_size(self) -> int:
+        return 6
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def observation_size(self) -> int:
+        return self.state_size
+
+    goal_radius = 0.2  # |θ − θ*| ≤ 0.2 rad, i.e. θ ≤ −0.8 (the spec's success)
+
+    @staticmethod
+    def distance(x):
+        """``max(θ − θ*, 0)`` (rad) for TVLG states [..., 28]: how far the door is from
+        open (θ* = −1)."""
+        return jnp.maximum(x[..., 12] - TARGET_ANGLE, 0.0)
+
+    @classmethod
+    def episode_distance(cls, xs):
+        """``max(min_t θ_t − θ*, 0)`` of episodes [..., T, 28]; success (min angle ≤ −0.8)
+        is a value ≤ ``goal_radius``."""
+        return jnp.maximum(jnp.min(xs[..., 12], axis=-1) - TARGET_ANGLE, 0.0)
+
+    def pipeline_init(self, q, qd, base):
+        data = mjx.make_data(self.sys)
+        mocap = data.mocap_pos.at[0, :2].set(base.astype(data.mocap_pos.dtype))
+        data = data.replace(
+            qpos=q.astype(data.qpos.dtype), qvel=qd.astype(data.qvel.dtype), mocap_pos=mocap
+        )
+        return mjx.forward(self.sys, data)
+
+    def pipeline_step(self, data, action):
+        data = data.replace(ctrl=action.astype(data.ctrl.dtype))
+
+        def body(d, _):
+            return mjx.step(self.sys, d), None
+
+        data, _ = jax.lax.scan(body, data, None, length=self.n_frames)
+        return data
+
+    def _start(self, base):
+        q = jnp.concatenate([jnp.asarray(ARM_Q0, base.dtype), jnp.zeros(1, base.dtype)])
+        ps = self.pipeline_init(q, jnp.zeros_like(q), base)
+        zero = jnp.zeros(())
+        info = {"t": jnp.zeros((), jnp.int32), "base": base, "min": zero}
+        metrics = {"angle": zero, "min_angle": zero}
+        return State(ps, self._tvlg(ps, base), zero, zero, metrics, info)
+
+    def reset_to(self, condition) -> State:
+        return self._start(self._corners[condition])
+
+    def reset(self, rng: jax.Array) -> State:
+        return self._start(jax.random.uniform(rng, (2,), minval=-SQUARE, maxval=SQUARE))
+
+    def _tvlg(self, ps, base):
+        pos, vel = [], []
+        for sid in self._sites:
+            p = ps.site_xpos[sid]
+            jacp, _ = mjx.jac(self.sys, ps, p, self._hand)
+            pos.append(p)
+            vel.append(jacp.T @ ps.qvel)
+        return jnp.concatenate(
+            [ps.qpos[:6], ps.qvel[:6], ps.qpos[6:7], ps.qvel[6:7], *pos, *vel, base]
+        )
+
+    def tvlg_state(self, state: State) -> jax.Array:
+        return self._tvlg(state.pipeline_state, state.info["base"])
+
+    def step(self, state: State, action: jax.Array) -> State:
+        t, x, action, reward = self._step_reward(state, action)
+        ps = self.pipeline_step(state.pipeline_state, action)
+        theta = ps.qpos[6]
+        # Minimum hinge angle so far; brax sums per-step metrics, so the episode minimum is
+        # reported on the last step only (as the reacher's final distance).
+        running = jnp.where(t == 0, theta, jnp.minimum(state.info["min"], theta))
+        last = t + 1 == self.horizon
+        metrics = {**state.metrics, "angle": theta, "min_angle": jnp.where(last, running, 0.0)}
+        return state.replace(
+            pipeline_state=ps,
+            obs=self._tvlg(ps, state.info["base"]),
+            reward=reward,
+            metrics=metrics,
+            info={**state.info, "t": t + 1, "min": running},
+        )
+
+
+register("door_opening", DoorOpening)
