@@ -6,6 +6,7 @@ from perceptjax.envs.base import make, register, registered
 __all__ = [
     "articulated",
     "base",
+    "door",
     "make",
     "point_mass",
     "pusher",

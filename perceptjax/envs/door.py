@@ -2,8 +2,9 @@
 
 MJCF built here, simulated with ``mujoco.mjx`` directly (like the gripper pusher). The arm
 hangs off a mocap base placed at reset anywhere in a 0.2 × 0.2 m square of the floor; its
-joints are shoulder yaw and pitch, elbow pitch, forearm roll, wrist pitch and wrist roll (links 0.35 / 0.3 m),
-all torque-driven with actions in [-1, 1]. The end effector is a rigid L of two capsules:
+joints are shoulder yaw and pitch, elbow pitch, forearm roll, wrist pitch and wrist roll
+(links 0.35 / 0.3 m), all torque-driven with actions in [-1, 1]. The end effector is a
+rigid L of two capsules:
 a 0.12 m shaft and a 0.07 m prong pointing down, with sites at the prong's bottom and at
 the shaft's tip. The door is a 0.6 × 0.04 × 0.8 m panel on a vertical hinge, range
 [-1.6, 0] rad, damping 0.5, opening negative (towards the robot). Its handle is a

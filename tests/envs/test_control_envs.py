@@ -113,5 +113,6 @@ def test_door_handle_points_and_hook_velocities():
     above, inside = door.handle_points(x0[12])
     c_early = env.cost.value(x0, jnp.zeros(6), 10)
     c_late = env.cost.value(x0.at[14:17].set(inside), jnp.zeros(6), 30)
-    assert float(c_early) > 0 and float(env.cost.value(x0.at[14:17].set(above), 0 * x0[:6], 10)) < float(c_early)
+    c_above = env.cost.value(x0.at[14:17].set(above), jnp.zeros(6), 10)
+    assert 0 < float(c_above) < float(c_early)
     assert float(c_late) < float(env.cost.value(x0, jnp.zeros(6), 30))
