@@ -15,12 +15,22 @@ from experiments.selfcal import parse_config
 CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
 
 
-@pytest.mark.parametrize("name", ["pilqr", "pilqr_paper", "pilqr_reacher", "pilqr_reacher_paper"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "pilqr",
+        "pilqr_paper",
+        "pilqr_reacher",
+        "pilqr_reacher_paper",
+        "pilqr_door",
+        "pilqr_door_paper",
+    ],
+)
 def test_shipped_configs_parse(name):
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
         raw = OmegaConf.to_container(compose(config_name=name), resolve=True)
     cfg = check_config(parse_config(raw, PILQRExperimentConfig))
-    assert cfg.task in ("gripper_pusher", "reacher")
+    assert cfg.task in ("gripper_pusher", "reacher", "door_opening")
 
 
 @pytest.mark.parametrize(
