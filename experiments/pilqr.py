@@ -7,8 +7,8 @@ over the condition's last ``prior_buffer`` trajectories (pooled over conditions 
 ``pool_prior``), and applies the algorithm's update (:mod:`perceptjax.control.pilqr`).
 All conditions are vmapped into one jitted iteration.
 
-Metrics per iteration and condition: the task's final distance at t = T (pusher:
-block–goal; reacher: fingertip–target), the mean episode cost, and for PILQR the
+Metrics per iteration and condition: the task's episode distance (pusher: block–goal and
+reacher: fingertip–target at t = T; door: ``max(min_t θ_t + 1, 0)``), the mean episode cost, and for PILQR the
 residual share ρ_t and the step multiplier μ_t over t (E5). Checks: E1's "PILQR below the
 goal radius on every condition" and "LQR-FLM and PI² at least 2× the radius on a hard
 condition".
@@ -18,6 +18,7 @@ Usage::
     python experiments/pilqr.py                           # default: pusher, small budget
     python experiments/pilqr.py --config-name pilqr_paper  # 20 × 20 episodes, 3 seeds
     python experiments/pilqr.py task=reacher samples=3 pool_prior=true
+    python experiments/pilqr.py --config-name pilqr_door   # door opening, 4 corners
 
 Writes ``results.json``, ``table.txt``, PNG plots and ``checkpoints/`` (orbax, after every
 iteration; re-running in the same folder resumes mid-run) into the Hydra run folder.
