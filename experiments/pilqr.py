@@ -9,9 +9,9 @@ All conditions are vmapped into one jitted iteration.
 
 Metrics per iteration and condition: the task's episode distance (pusher: block–goal and
 reacher: fingertip–target at t = T; door: ``max(min_t θ_t + 1, 0)``), the mean episode
-cost, and for PILQR the residual share ρ_t and the step multiplier μ_t over t (E5). Checks: E1's "PILQR below the
-goal radius on every condition" and "LQR-FLM and PI² at least 2× the radius on a hard
-condition".
+cost, and for PILQR the residual share ρ_t and the step multiplier μ_t over t (E5).
+Checks: E1's "PILQR below the goal radius on every condition" and "LQR-FLM and PI² at
+least 2× the radius on a hard condition".
 
 Usage::
 
