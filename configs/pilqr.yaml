@@ -12,6 +12,8 @@ pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
 # 0.053 / 0.182, LQR-FLM 0.099 / 0.149, PI2 0.131 / 0.431.
 sigma0: 0.2
 pi2_epsilon: 1.0            # PI2 KL bound (nats); must be < log(samples)
+pi2_residual_kl_cap: true   # PILQR: PI2 temperature keeps the residual step within epsilon
+replay_margin: null         # PILQR: clip the model replay to the samples' range +- margin x range
 prior_buffer: 20            # trajectories per condition in the GMM prior
 prior_max_clusters: 8       # spec: 20 (paper config); 8 keeps EM cheap on two CPU cores
 prior_em_iters: 30          # spec: 100 (paper config)

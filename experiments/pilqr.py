@@ -68,6 +68,7 @@ class PILQRExperimentConfig:
     sigma0: float = 0.5
     pi2_epsilon: float = 1.0
     pi2_residual_kl_cap: bool = True  # PILQR: keep the PI² step on S̃ within ε (see pilqr)
+    replay_margin: float | None = None  # PILQR: clip the model replay near the samples
     prior_buffer: int = 20
     prior_max_clusters: int = 20
     prior_em_iters: int = 100
@@ -149,6 +150,7 @@ def build_iteration(env, cfg, algorithm, conditions):
         algorithm=algorithm,
         pi2_epsilon=cfg.pi2_epsilon,
         residual_kl_cap=bool(cfg.pi2_residual_kl_cap),
+        replay_margin=None if cfg.replay_margin is None else float(cfg.replay_margin),
     )
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation

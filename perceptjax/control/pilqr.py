@@ -85,12 +85,19 @@ class PILQRConfig(NamedTuple):
     # Σ shrinks by orders of magnitude in one step). With the cap, η_t is the larger of the
     # two duals' solutions, so the PI² step stays within its ε also on S̃. [departure]
     residual_kl_cap: bool = True
+    # Clip the model replay to the samples' per-step range widened by this factor (None:
+    # unclipped, as in the spec). A fitted model that is unstable in some direction
+    # otherwise carries the open-loop replay far outside the data (ρ ≈ 1e3 seen on the
+    # pusher). [departure]
+    replay_margin: float | None = None
 
     def validate(self) -> "PILQRConfig":
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"`algorithm` must be one of {ALGORITHMS}; got {self.algorithm!r}.")
         if self.pi2_epsilon <= 0:
             raise ValueError(f"`pi2_epsilon` must be > 0; got {self.pi2_epsilon}.")
+        if self.replay_margin is not None and self.replay_margin < 0:
+            raise ValueError(f"`replay_margin` must be >= 0 or None; got {self.replay_margin}.")
         if self.covariance_damping < 0:
             raise ValueError(f"`covariance_damping` must be >= 0; got {self.covariance_damping}.")
         return self
@@ -147,27 +154,49 @@ def _ramp(a, b, T, dtype):
 
 
 def model_costs(
-    dyn: TVLGDynamics, cexp: CostExpansion, policy: TVLGPolicy, eps: jax.Array
+    dyn: TVLGDynamics,
+    cexp: CostExpansion,
+    policy: TVLGPolicy,
+    eps: jax.Array,
+    bounds: tuple[jax.Array, jax.Array] | None = None,
 ) -> jax.Array:
     """ĉ_{i,t} [N, T]: each sample's noise replayed through the fitted mean dynamics (§3.7).
 
     Arguments:
       dyn: fitted dynamics; cexp: quadratic cost; policy: the sampling policy p^old.
       eps: [N, T, m] stored noise.
+      bounds: optional ``(lo, hi)`` [T, n]; the replayed states are clipped to them, so an
+        unstable fitted model cannot carry the replay arbitrarily far from the data.
     """
     T = policy.K.shape[0]
     fxu, fc, _ = pad_dynamics(dyn)
+    n = dyn.x0_mean.shape[-1]
+    if bounds is None:
+        inf = jnp.full((T, n), jnp.inf, dyn.x0_mean.dtype)
+        bounds = (-inf, inf)
+    lo, hi = bounds
+    lo, hi = jnp.broadcast_to(lo, (T, n)), jnp.broadcast_to(hi, (T, n))
 
     def one(e):
         def step(x, inp):
-            t, e_t, F, f = inp
+            t, e_t, F, f, lo_t, hi_t = inp
+            x = jnp.clip(x, lo_t, hi_t)
             u = policy_action(policy, t, x, e_t)
             return F @ jnp.concatenate([x, u]) + f, (x, u)
 
-        _, (xs, us) = jax.lax.scan(step, dyn.x0_mean, (jnp.arange(T), e, fxu, fc))
+        _, (xs, us) = jax.lax.scan(step, dyn.x0_mean, (jnp.arange(T), e, fxu, fc, lo, hi))
         return eval_quadratic(cexp, xs, us)
 
     return jax.vmap(one)(eps)
+
+
+def replay_bounds(x: jax.Array, margin: float) -> tuple[jax.Array, jax.Array]:
+    """Per-step box around the samples ``x`` [N, T, n]: their range widened by ``margin``
+    times itself on each side (at least ``margin`` × 1e-3 of the state's overall scale)."""
+    lo, hi = jnp.min(x, 0), jnp.max(x, 0)
+    floor = 1e-3 * (jnp.max(x, (0, 1)) - jnp.min(x, (0, 1))) + 1e-9
+    pad = margin * jnp.maximum(hi - lo, floor[None])
+    return lo - pad, hi + pad
 
 
 def residual_ratio(c: jax.Array, c_tilde: jax.Array) -> jax.Array:
@@ -224,7 +253,8 @@ def update(
 
     dyn = fit_dynamics(x, u, gmm, strength=config.gmm_strength)
     cexp = quadratize(cost, x, u)
-    c_hat = model_costs(dyn, cexp, old, eps)
+    bounds = None if config.replay_margin is None else replay_bounds(x, config.replay_margin)
+    c_hat = model_costs(dyn, cexp, old, eps, bounds)
     c_tilde = c - c_hat
     rho = residual_ratio(c, c_tilde)
     S = cost_to_go(c)

@@ -92,6 +92,28 @@ def test_residual_pi2_step_stays_within_its_kl_bound(lq):
     np.testing.assert_allclose(cap[lit <= eps], lit[lit <= eps], atol=1e-9)
 
 
+def test_replay_clip_inactive_on_an_exact_model_and_bounds_an_unstable_one(lq):
+    policy, samples = _lq_samples(lq)
+    state = pilqr.init_state(policy)
+    clipped = pilqr.PILQRConfig("pilqr", replay_margin=0.5)
+    _, met = pilqr.update(state, samples, lq.cost, clipped)
+    # The replay reproduces the samples exactly, so the box never binds (A4 unchanged).
+    assert float(met["residual_fraction"]) < 1e-3
+    # An unstable model (eigenvalue 1.5 per step) blows the open-loop replay up; the box
+    # keeps the replayed cost within the samples' order of magnitude.
+    dyn = lq.dynamics()
+    dyn = dyn._replace(fxu=dyn.fxu.at[:, :, : lq.n].multiply(1.5))
+    cexp = pilqr.quadratize(lq.cost, samples.x, samples.u)
+    free = pilqr.model_costs(dyn, cexp, policy, samples.eps)
+    box = pilqr.model_costs(dyn, cexp, policy, samples.eps, pilqr.replay_bounds(samples.x, 0.5))
+    chex.assert_equal_shape((free, box, samples.c))
+    top = float(jnp.max(jnp.abs(samples.c)))
+    assert float(jnp.max(jnp.abs(free))) > 100 * top
+    assert float(jnp.max(jnp.abs(box))) < 10 * top
+    with pytest.raises(ValueError, match="`replay_margin`"):
+        pilqr.PILQRConfig(replay_margin=-1.0).validate()
+
+
 def test_nan_costs_are_reported_with_iteration_and_condition(lq):
     policy, samples = _lq_samples(lq)
     samples = samples._replace(c=samples.c.at[0, 3].set(jnp.nan))
