@@ -212,6 +212,7 @@ def build_iteration(env, cfg, algorithm, conditions):
             **met,
             "final_distance": jnp.mean(d_final, axis=1),
             "final_distance_std": jnp.std(d_final, axis=1),
+            "secondary": jnp.mean(env.secondary_metric(samples.x), axis=1),
         }
         if cfg.mdgps:
             gp, loss = mdgps.s_step(net, gp, obs_fn, samples.x, new.policy, k_sgd, gcfg)
@@ -238,6 +239,7 @@ HISTORY_KEYS = (
     "step_mult",
     "global_final_distance",
     "seconds",
+    "secondary",
 )
 
 
@@ -251,6 +253,7 @@ def _empty_history(iterations, M, T):
         "step_mult": np.full((iterations, M, T), np.nan),
         "global_final_distance": np.full(iterations, np.nan),
         "seconds": np.zeros(iterations),
+        "secondary": np.full((iterations, M), np.nan),  # the env's secondary metric
     }
 
 
@@ -271,7 +274,8 @@ def run_unit(env, cfg, algorithm, seed, conditions, ckpt_dir, prog):
         with np.load(hist_path) as old:
             start = min(int(step), cfg.iterations)
             for k in HISTORY_KEYS:
-                history[k][:start] = old[k][:start]
+                if k in old:
+                    history[k][:start] = old[k][:start]
         print(f"[pilqr] {algorithm} seed {seed}: resuming after iteration {start}")
         prog.update(start)
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), seed)
@@ -290,6 +294,7 @@ def run_unit(env, cfg, algorithm, seed, conditions, ckpt_dir, prog):
             "rho",
             "step_mult",
             "lqr_converged",
+            "secondary",
         ):
             history[k][it] = met[k]
         if cfg.mdgps:
@@ -477,6 +482,10 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
                 )
             ),
         }
+        if env.secondary_name:
+            sec = np.stack([r["secondary"][-1] for r in runs])  # [S, M]
+            summary[alg][f"{env.secondary_name}_mean"] = sec.mean(0)
+            summary[alg][f"{env.secondary_name}_std"] = sec.std(0)
         if cfg.mdgps:
             g = np.stack([r["global_final_distance"] for r in runs])  # [S, I]
             summary[alg]["global_final_distance_mean"] = float(g[:, -1].mean())

@@ -47,6 +47,12 @@ class ControlTask:
 
     goal_radius: float = 0.05
     distance_slices: tuple = ((0, 2), (2, 4))
+    secondary_name: str | None = None  # name of an optional second episode metric
+
+    @classmethod
+    def secondary_metric(cls, xs):
+        """Optional second metric of episodes ``xs`` [..., T, n] (NaN when the task has none)."""
+        return jnp.full(xs.shape[:-2], jnp.nan, xs.dtype)
 
     @classmethod
     def distance(cls, x):

@@ -190,6 +190,17 @@ class DoorOpening(ControlTask, Env):
         is a value ≤ ``goal_radius``."""
         return jnp.maximum(jnp.min(xs[..., 12], axis=-1) - TARGET_ANGLE, 0.0)
 
+    secondary_name = "hook_handle_distance"
+
+    @classmethod
+    def secondary_metric(cls, xs):
+        """Closest approach (m) of the hook bottom to the point inside the handle after the
+        cost's switch step, for episodes [..., T, 28] (spec E2: "within 3 cm")."""
+        late = xs[..., SWITCH_STEP + 1 :, :]
+        inside = jax.vmap(lambda th: handle_points(th)[0])(late[..., 12].reshape(-1))
+        inside = inside.reshape(*late.shape[:-1], 3)
+        return jnp.min(jnp.linalg.norm(late[..., 14:17] - inside, axis=-1), axis=-1)
+
     def pipeline_init(self, q, qd, base):
         data = mjx.make_data(self.sys)
         mocap = data.mocap_pos.at[0, :2].set(base.astype(data.mocap_pos.dtype))

@@ -110,9 +110,14 @@ def test_door_handle_points_and_hook_velocities():
     np.testing.assert_allclose(fd, mid, atol=0.05 * np.abs(mid).max() + 1e-3)
     # Cost switches from the point above the handle to the point inside it after t = 25.
     x0 = xs[0]
-    above, inside = door.handle_points(x0[12])
+    inside, above = door.handle_points(x0[12])
     c_early = env.cost.value(x0, jnp.zeros(6), 10)
     c_late = env.cost.value(x0.at[14:17].set(inside), jnp.zeros(6), 30)
     c_above = env.cost.value(x0.at[14:17].set(above), jnp.zeros(6), 10)
     assert 0 < float(c_above) < float(c_early)
     assert float(c_late) < float(env.cost.value(x0, jnp.zeros(6), 30))
+    # Secondary metric: closest approach to the handle after the switch step only.
+    xs = jnp.broadcast_to(x0, (env.horizon, env.state_size))
+    assert float(env.secondary_metric(xs.at[10, 14:17].set(inside))) > 0.05
+    assert float(env.secondary_metric(xs.at[30, 14:17].set(inside))) < 1e-9
+    np.testing.assert_allclose(env.episode_distance(xs.at[40, 12].set(-0.9)), 0.1, atol=1e-12)
