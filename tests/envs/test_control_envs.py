@@ -77,39 +77,30 @@ def test_pusher_state_and_grasp_velocity():
     )
 
 
+@pytest.fixture(scope="module")
+def door_env():
+    return envs.make("door_opening")
+
+
 @jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
-def test_door_handle_points_and_hook_velocities():
+def test_door_handle_points_cost_switch_and_metrics(door_env):
     """The cost's closed-form handle points ride on the door (MuJoCo's site positions at
-    any hinge angle), and the hook velocities in x match finite differences."""
-    env = envs.make("door_opening")
+    any hinge angle); the approach term switches targets after t = 25; the metrics."""
     from perceptjax.envs import door
 
-    sites = [env.mj_model.site(n).id for n in ("in_handle", "above_handle")]
+    env = door_env
+    sites = jnp.array([env.mj_model.site(n).id for n in ("in_handle", "above_handle")])
+    base = jnp.array([0.05, -0.08])
+    forward = jax.jit(lambda q: env.pipeline_init(q, jnp.zeros(7), base))
     for theta in (0.0, -0.4, -1.1):
-        base = jnp.array([0.05, -0.08])
         q = jnp.concatenate([jnp.asarray(door.ARM_Q0), jnp.array([theta])])
-        ps = env.pipeline_init(q, jnp.zeros(7), base)
+        ps = forward(q)
         np.testing.assert_allclose(
-            door.handle_points(jnp.asarray(theta)), ps.site_xpos[jnp.array(sites)], atol=1e-9
+            door.handle_points(jnp.asarray(theta)), ps.site_xpos[sites], atol=1e-9
         )
-
-    @jax.jit
-    def run():
-        s = env.reset_to(1)
-        xs = [env.tvlg_state(s)]
-        for a in (0.6, -0.4):
-            s = env.step(s, a * jnp.array([1.0, -1.0, 0.5, 0.3, -0.5, 0.2]))
-            xs.append(env.tvlg_state(s))
-        return jnp.stack(xs), s
-
-    xs, s = run()
-    assert xs.shape == (3, env.state_size)
-    np.testing.assert_allclose(xs[:, 26:28], np.broadcast_to(door.CORNERS[1], (3, 2)))
-    fd = (xs[2, 14:20] - xs[1, 14:20]) / (env.n_frames * env.sys.opt.timestep)
-    mid = 0.5 * (xs[2, 20:26] + xs[1, 20:26])
-    np.testing.assert_allclose(fd, mid, atol=0.05 * np.abs(mid).max() + 1e-3)
-    # Cost switches from the point above the handle to the point inside it after t = 25.
-    x0 = xs[0]
+    x0 = env._tvlg(forward(jnp.concatenate([jnp.asarray(door.ARM_Q0), jnp.zeros(1)])), base)
+    assert x0.shape == (env.state_size,)
+    np.testing.assert_allclose(x0[26:28], base)
     inside, above = door.handle_points(x0[12])
     c_early = env.cost.value(x0, jnp.zeros(6), 10)
     c_late = env.cost.value(x0.at[14:17].set(inside), jnp.zeros(6), 30)
@@ -121,3 +112,27 @@ def test_door_handle_points_and_hook_velocities():
     assert float(env.secondary_metric(xs.at[10, 14:17].set(inside))) > 0.05
     assert float(env.secondary_metric(xs.at[30, 14:17].set(inside))) < 1e-9
     np.testing.assert_allclose(env.episode_distance(xs.at[40, 12].set(-0.9)), 0.1, atol=1e-12)
+
+
+@pytest.mark.slow
+@jax.numpy_rank_promotion("allow")
+def test_door_hook_velocities_match_finite_differences(door_env):
+    from perceptjax.envs import door
+
+    env = door_env
+
+    @jax.jit
+    def run():
+        s = env.reset_to(1)
+        xs = [env.tvlg_state(s)]
+        for a in (0.6, -0.4):
+            s = env.step(s, a * jnp.array([1.0, -1.0, 0.5, 0.3, -0.5, 0.2]))
+            xs.append(env.tvlg_state(s))
+        return jnp.stack(xs)
+
+    xs = run()
+    assert xs.shape == (3, env.state_size)
+    np.testing.assert_allclose(xs[:, 26:28], np.broadcast_to(door.CORNERS[1], (3, 2)))
+    fd = (xs[2, 14:20] - xs[1, 14:20]) / (env.n_frames * env.sys.opt.timestep)
+    mid = 0.5 * (xs[2, 20:26] + xs[1, 20:26])
+    np.testing.assert_allclose(fd, mid, atol=0.05 * np.abs(mid).max() + 1e-3)
