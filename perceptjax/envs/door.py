@@ -27,13 +27,12 @@ uniform position in the square (testing).
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
-from brax.envs.base import Env, State
-from mujoco import mjx
+from brax.envs.base import State
 
 from perceptjax.control.cost import RobustCost, RobustTerm
-from perceptjax.envs.base import ControlTask, register
+from perceptjax.envs.base import register
+from perceptjax.envs.mjx_task import MJXTask
 
 # Door geometry (world frame). The hinge is a vertical axis at HINGE; the closed panel
 # extends from the hinge towards −y, its robot-side face at x = HINGE[0] − 0.02.
@@ -130,15 +129,13 @@ def handle_points(theta):
     return jnp.stack([inside, inside + jnp.array([0.0, 0.0, ABOVE])])
 
 
-class DoorOpening(ControlTask, Env):
+class DoorOpening(MJXTask):
     """Follows :mod:`perceptjax.envs.base`; physics by ``mujoco.mjx`` directly."""
 
     state_size = 28
-    n_frames = 10
 
     def __init__(self, horizon: int = 100, torque_weight: float = 1e-3):
-        self.mj_model = mujoco.MjModel.from_xml_string(_XML)
-        self.sys = mjx.put_model(self.mj_model)
+        super().__init__(_XML)
         self.horizon = int(horizon)
         self.num_conditions = len(CORNERS)
         self._corners = jnp.asarray(CORNERS)
@@ -163,18 +160,6 @@ class DoorOpening(ControlTask, Env):
             ),
             torque_weight=torque_weight,
         )
-
-    @property
-    def action_size(self) -> int:
-        return 6
-
-    @property
-    def backend(self) -> str:
-        return "mjx"
-
-    @property
-    def observation_size(self) -> int:
-        return self.state_size
 
     goal_radius = 0.2  # |θ − θ*| ≤ 0.2 rad, i.e. θ ≤ −0.8 (the spec's success)
 
@@ -201,23 +186,6 @@ class DoorOpening(ControlTask, Env):
         inside = inside.reshape(*late.shape[:-1], 3)
         return jnp.min(jnp.linalg.norm(late[..., 14:17] - inside, axis=-1), axis=-1)
 
-    def pipeline_init(self, q, qd, base):
-        data = mjx.make_data(self.sys)
-        mocap = data.mocap_pos.at[0, :2].set(base.astype(data.mocap_pos.dtype))
-        data = data.replace(
-            qpos=q.astype(data.qpos.dtype), qvel=qd.astype(data.qvel.dtype), mocap_pos=mocap
-        )
-        return mjx.forward(self.sys, data)
-
-    def pipeline_step(self, data, action):
-        data = data.replace(ctrl=action.astype(data.ctrl.dtype))
-
-        def body(d, _):
-            return mjx.step(self.sys, d), None
-
-        data, _ = jax.lax.scan(body, data, None, length=self.n_frames)
-        return data
-
     def _start(self, base):
         q = jnp.concatenate([jnp.asarray(ARM_Q0, base.dtype), jnp.zeros(1, base.dtype)])
         ps = self.pipeline_init(q, jnp.zeros_like(q), base)
@@ -233,12 +201,8 @@ class DoorOpening(ControlTask, Env):
         return self._start(jax.random.uniform(rng, (2,), minval=-SQUARE, maxval=SQUARE))
 
     def _tvlg(self, ps, base):
-        pos, vel = [], []
-        for sid in self._sites:
-            p = ps.site_xpos[sid]
-            jacp, _ = mjx.jac(self.sys, ps, p, self._hand)
-            pos.append(p)
-            vel.append(jacp.T @ ps.qvel)
+        pos = [ps.site_xpos[sid] for sid in self._sites]
+        vel = [self.site_velocity(ps, sid, self._hand) for sid in self._sites]
         return jnp.concatenate(
             [ps.qpos[:6], ps.qvel[:6], ps.qpos[6:7], ps.qvel[6:7], *pos, *vel, base]
         )

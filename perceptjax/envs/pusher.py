@@ -20,13 +20,12 @@ goal, two hard ones (top-left, bottom-right) with block–gripper and block–go
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
-from brax.envs.base import Env, State
-from mujoco import mjx
+from brax.envs.base import State
 
 from perceptjax.control.cost import RobustCost, RobustTerm
-from perceptjax.envs.base import ControlTask, register
+from perceptjax.envs.base import register
+from perceptjax.envs.mjx_task import MJXTask
 
 _XML = """
 <mujoco model="gripper_pusher">
@@ -97,15 +96,13 @@ CONDITIONS = np.array(
 HARD = (2, 3)
 
 
-class GripperPusher(ControlTask, Env):
+class GripperPusher(MJXTask):
     """Follows :mod:`perceptjax.envs.base`; physics by ``mujoco.mjx`` directly."""
 
     state_size = 22
-    n_frames = 10
 
     def __init__(self, horizon: int = 100, torque_weight: float = 1e-3):
-        self.mj_model = mujoco.MjModel.from_xml_string(_XML)
-        self.sys = mjx.put_model(self.mj_model)
+        super().__init__(_XML)
         self.horizon = int(horizon)
         self.num_conditions = len(CONDITIONS)
         self._conds = jnp.asarray(CONDITIONS)
@@ -119,28 +116,6 @@ class GripperPusher(ControlTask, Env):
             ),
             torque_weight=torque_weight,
         )
-
-    @property
-    def action_size(self) -> int:
-        return 4
-
-    @property
-    def backend(self) -> str:
-        return "mjx"
-
-    def pipeline_init(self, q, qd):
-        data = mjx.make_data(self.sys)
-        data = data.replace(qpos=q.astype(data.qpos.dtype), qvel=qd.astype(data.qvel.dtype))
-        return mjx.forward(self.sys, data)
-
-    def pipeline_step(self, data, action):
-        data = data.replace(ctrl=action.astype(data.ctrl.dtype))
-
-        def body(d, _):
-            return mjx.step(self.sys, d), None
-
-        data, _ = jax.lax.scan(body, data, None, length=self.n_frames)
-        return data
 
     def _wrap(self, ps, goal):
         zero = jnp.zeros(())
@@ -165,23 +140,13 @@ class GripperPusher(ControlTask, Env):
 
     def _tvlg(self, ps, goal):
         grasp = ps.site_xpos[self._grasp]
-        # Site velocity: finite difference is unavailable; use the Jacobian J_p q̇.
-        jacp = self._site_jacp(ps)
-        gvel = jacp @ ps.qvel
+        gvel = self.site_velocity(ps, self._grasp, self._grasp_body)
         return jnp.concatenate(
             [ps.qpos[:4], ps.qvel[:4], grasp, gvel, ps.qpos[4:7], ps.qvel[4:7], goal]
         )
 
-    def _site_jacp(self, ps):
-        jacp, _ = mjx.jac(self.sys, ps, ps.site_xpos[self._grasp], self._grasp_body)
-        return jacp.T
-
     def _obs(self, ps, goal):
         return self._tvlg(ps, goal)
-
-    @property
-    def observation_size(self) -> int:
-        return self.state_size
 
     def tvlg_state(self, state: State) -> jax.Array:
         return self._tvlg(state.pipeline_state, state.info["goal"])
