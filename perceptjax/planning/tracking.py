@@ -231,8 +231,10 @@ def sampling_planner(
     cost: TrackingCost = TrackingCost(),
     kappa: float = 10.0,
     u_max: float = 1.0,
+    margin: float = 0.0,
 ) -> Planner:
-    """Sampling baselines with the same occlusion-aware cost.
+    """Sampling baselines with the same occlusion-aware cost (and the same ``margin`` as
+    :func:`mpc_planner`).
 
     ``kind="random"``: ``num_samples`` control sequences with i.i.d. ``U[−u_max, u_max]``
     entries (Charrow et al. 2014). ``kind="lattice"``: per quadrotor and step one of the
@@ -259,7 +261,9 @@ def sampling_planner(
 
     def plan(state, belief, key):
         cands = sample(key)
-        costs = jax.vmap(lambda c: planning_cost(c, belief, scene, cost, kappa, True))(cands)
+        costs = jax.vmap(
+            lambda c: planning_cost(c, belief, scene, cost, kappa, True, None, margin)
+        )(cands)
         costs = jnp.where(jnp.isfinite(costs), costs, jnp.inf)
         best = jnp.argmin(costs)
         info = {"iterations": jnp.asarray(num_samples, jnp.int32), "cost": costs[best]}
@@ -309,6 +313,7 @@ def level_planner(
     switch_steps: int = 3,
     max_iter: int = 20,
     initial_levels: tuple | None = None,
+    margin: float = 0.0,
 ) -> Planner:
     """Level-based 2-D optimisation (Hausman et al. 2014/2015; spec §7 item 18).
 
@@ -354,7 +359,7 @@ def level_planner(
         mask = level_rule(levels, n).astype(mean.dtype)
 
         def avail(x):
-            return mask * mr.availability(x, scene, kappa, occlusions=False)
+            return mask * mr.availability(x, scene, kappa, occlusions=False, margin=margin)
 
         return planning_cost(
             controls, GaussianBelief(mean, belief.cov), scene, cost, kappa, False, avail

@@ -158,6 +158,23 @@ def test_sampling_planner_picks_cheapest(kind):
     assert float(info["cost"]) <= float(tr.planning_cost(jnp.zeros((2, 9)), b, SCENE)) + 5.0
 
 
+def test_baselines_plan_with_the_margin():
+    """``margin`` reaches the sampling and level planners' cost: the same candidates
+    (same key) cost strictly more when the visible region shrinks by 5 cm."""
+    b = _belief(target=(0.4, 0.3, 0.2, 0.0))
+    key = jax.random.PRNGKey(3)
+    costs = []
+    for margin in (0.0, 0.05):
+        planner = tr.sampling_planner(SCENE, 16, horizon=2, kind="random", margin=margin)
+        costs.append(float(jax.jit(planner.plan)(planner.init(), b, key)[2]["cost"]))
+    assert costs[1] > costs[0]
+    level = []
+    for margin in (0.0, 0.05):
+        planner = tr.level_planner(SCENE, margin=margin)
+        level.append(float(jax.jit(planner.plan)(planner.init(), b, None)[2]["cost"]))
+    assert level[1] > level[0]
+
+
 def test_level_rule_chain_topology():
     # levels 0, 1, 2: global -> robot 0 -> robot 1 -> robot 2 -> target
     allowed = np.asarray(tr.level_rule(jnp.asarray([0, 1, 2]), 3))
