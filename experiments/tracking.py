@@ -79,6 +79,8 @@ class TrackingConfig:
     ground_clearance: float = 0.0
     margin: float = 0.0
     near_plane_margin: float = 0.0
+    altitude_floor: float = 0.0  # m; 0 = none
+    continuation: bool = False  # ours: also start from the frustum-only solution
     max_iter: int = 20
     ftol: float = 1e-5
     samples: int = 0  # N_s for random/lattice; 0 = match ours' time per optimisation
@@ -103,7 +105,7 @@ def check_config(cfg: TrackingConfig) -> TrackingConfig:
     for key in ("runs", "num_robots", "horizon", "max_iter", "timing_steps"):
         if int(getattr(cfg, key)) < 1:
             raise ValueError(f"config key `{key}` must be >= 1; got {getattr(cfg, key)}")
-    for key in ("margin", "near_plane_margin"):
+    for key in ("margin", "near_plane_margin", "altitude_floor"):
         if not np.isfinite(getattr(cfg, key)) or getattr(cfg, key) < 0:
             raise ValueError(f"config key `{key}` must be a finite number >= 0; got {getattr(cfg, key)}")
     if cfg.kappa <= 0:
@@ -117,13 +119,16 @@ def make_planner(cfg, method, scene, horizon, samples):
     scene = scene._replace(s_min=scene.s_min + cfg.near_plane_margin)
     cost = tr.TrackingCost(cfg.alpha, cfg.beta, cfg.gamma, cfg.d_max, cfg.ground_clearance)
     common = dict(horizon=horizon, cost=cost, kappa=cfg.kappa)
-    opt = dict(max_iter=cfg.max_iter, ftol=cfg.ftol, margin=cfg.margin)
+    z_min = cfg.altitude_floor if cfg.altitude_floor > 0 else None
+    opt = dict(max_iter=cfg.max_iter, ftol=cfg.ftol, margin=cfg.margin, z_min=z_min)
     if method == "ours":
-        return tr.mpc_planner(scene, **opt, **common)
+        return tr.mpc_planner(scene, continuation=cfg.continuation, **opt, **common)
     if method == "no_occ":
         return tr.mpc_planner(scene, occlusions=False, **opt, **common)
     if method in ("random", "lattice"):
-        return tr.sampling_planner(scene, samples, kind=method, margin=cfg.margin, **common)
+        return tr.sampling_planner(
+            scene, samples, kind=method, margin=cfg.margin, z_min=z_min, **common
+        )
     if method == "level":
         return tr.level_planner(scene, max_iter=cfg.max_iter, margin=cfg.margin, **common)
     raise ValueError(f"unknown method {method!r}")
@@ -438,6 +443,8 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
             "ground_clearance_m": cfg.ground_clearance,
             "visibility_margin_m": cfg.margin,
             "planning_near_plane_margin_m": cfg.near_plane_margin,
+            "altitude_floor_m": cfg.altitude_floor,
+            "continuation_from_frustum_only_solution": cfg.continuation,
             "noise": "std 0.02 (d/1 m)^2 m; filter at the estimate, simulator at the truth",
             "motion_noise": "velocity noise 0.1 m/s over 0.1 s",
             "target_process_noise": "white acceleration 1 m/s^2",

@@ -162,10 +162,41 @@ def shift_controls(controls: jax.Array) -> jax.Array:
     return jnp.concatenate([controls[1:], controls[-1:]])
 
 
-def _check_common(horizon, u_max):
+def _check_common(horizon, u_max, z_min=None):
     if not isinstance(horizon, int) or horizon < 1:
         raise ValueError(f"`horizon` must be an integer >= 1; got {horizon!r}.")
     check_positive("u_max", u_max)
+    if z_min is not None and not (np.isfinite(z_min) and z_min >= 0):
+        raise ValueError(f"`z_min` must be None or a finite altitude >= 0 (m); got {z_min!r}.")
+
+
+def control_bounds(
+    mean: jax.Array, scene: mr.TrackingScene, horizon: int, u_max: float, z_min=None
+) -> tuple[jax.Array, jax.Array]:
+    """Per-entry bounds ``(lower, upper)`` [h, 3n] on a control sequence.
+
+    ``|u| <= u_max`` per axis and, with ``z_min`` (m), an altitude floor for the planned
+    quadrotors: every vertical control is at least ``(z_min − ẑ) / (h Δt)`` with ``ẑ``
+    the estimated altitude in ``mean`` [d], which keeps all ``h`` predicted altitudes
+    ``≥ z_min`` (and climbs back at up to ``u_max`` from below it). A box, so the
+    projected Newton solver and the samplers keep it exactly.
+    """
+    n = scene.num_robots
+    lower = jnp.full((horizon, n, 3), -u_max, mean.dtype)
+    upper = jnp.full((horizon, n, 3), u_max, mean.dtype)
+    if z_min is not None:
+        z = mr.robot_positions(mean, n)[:, 2]
+        floor = jnp.clip((z_min - z) / (horizon * scene.dt), -u_max, u_max)
+        lower = lower.at[:, :, 2].set(jnp.broadcast_to(floor, (horizon, n)))
+    return lower.reshape(horizon, 3 * n), upper.reshape(horizon, 3 * n)
+
+
+class MPCState(NamedTuple):
+    """Warm starts of :func:`mpc_planner`: ``controls`` [h, 3n], the last solution, and
+    ``smooth`` [h, 3n], the last solution of the frustum-only problem (continuation)."""
+
+    controls: jax.Array
+    smooth: jax.Array
 
 
 def mpc_planner(
@@ -179,40 +210,77 @@ def mpc_planner(
     tol: float = 1e-6,
     ftol: float = 1e-5,
     margin: float = 0.0,
+    z_min: float | None = None,
+    continuation: bool = False,
 ) -> Planner:
     """Ours: receding-horizon projected Newton over ``horizon`` × 3n bounded velocities.
 
     ``occlusions=False`` plans with the frustum-only signed distance (the ablation);
-    the simulated world keeps its occlusions either way.
+    the simulated world keeps its occlusions either way. ``z_min`` adds an altitude
+    floor to the control box (:func:`control_bounds`).
+
+    ``continuation`` (occlusion-aware only): the shadows make the objective much more
+    multi-modal than the frustum-only one, so besides the shifted warm start the solver
+    also starts from the solution of the frustum-only problem (itself warm-started from
+    its previous solution) and keeps whichever ends cheaper under the full objective.
+    The result is never worse under the occlusion-aware cost than either start; one
+    MPC step costs three solves instead of one. ``info["continuation"]`` is 1 where the
+    frustum-only start won.
     """
-    _check_common(horizon, u_max)
+    _check_common(horizon, u_max, z_min)
     check_positive("kappa", kappa)
     n = scene.num_robots
     m = 3 * n
+    continuation = bool(continuation and occlusions)
 
-    def objective(flat, belief):
-        return planning_cost(
-            flat.reshape(horizon, m), belief, scene, cost, kappa, occlusions, None, margin
-        )
+    def make_objective(occ):
+        def objective(flat, belief):
+            return planning_cost(
+                flat.reshape(horizon, m), belief, scene, cost, kappa, occ, None, margin
+            )
+
+        return objective
+
+    objective = make_objective(occlusions)
+    smooth_objective = make_objective(False)
 
     def init():
-        return jnp.zeros((horizon, m), jnp.float64)
+        zeros = jnp.zeros((horizon, m), jnp.float64)
+        return MPCState(zeros, zeros)
 
     def plan(state, belief, key=None):
         del key
-        res = projected_newton(
-            objective,
-            shift_controls(state).reshape(-1),
-            -u_max,
-            u_max,
-            belief,
-            max_iter=max_iter,
-            tol=tol,
-            ftol=ftol,
-        )
-        us = res.x.reshape(horizon, m)
+        lower, upper = control_bounds(belief.mean, scene, horizon, u_max, z_min)
+        lower, upper = lower.reshape(-1), upper.reshape(-1)
+
+        def solve(fun, start):
+            return projected_newton(
+                fun,
+                shift_controls(start).reshape(-1) if start.ndim == 2 else start,
+                lower,
+                upper,
+                belief,
+                max_iter=max_iter,
+                tol=tol,
+                ftol=ftol,
+            )
+
+        res = solve(objective, state.controls)
+        smooth = state.smooth
         info = {"iterations": res.iterations, "cost": res.value}
-        return us[0], us, info
+        if continuation:
+            res_s = solve(smooth_objective, state.smooth)
+            res_c = solve(objective, res_s.x)
+            won = res_c.value < res.value
+            res = jax.tree.map(lambda a, b: jnp.where(won, a, b), res_c, res)
+            smooth = res_s.x.reshape(horizon, m)
+            info = {
+                "iterations": res.iterations,
+                "cost": res.value,
+                "continuation": won.astype(jnp.int32),
+            }
+        us = res.x.reshape(horizon, m)
+        return us[0], MPCState(us, smooth), info
 
     return Planner(init, plan)
 
@@ -232,16 +300,18 @@ def sampling_planner(
     kappa: float = 10.0,
     u_max: float = 1.0,
     margin: float = 0.0,
+    z_min: float | None = None,
 ) -> Planner:
-    """Sampling baselines with the same occlusion-aware cost (and the same ``margin`` as
-    :func:`mpc_planner`).
+    """Sampling baselines with the same occlusion-aware cost (and the same ``margin`` and
+    altitude floor ``z_min`` as :func:`mpc_planner`; samples are clipped into the box of
+    :func:`control_bounds`).
 
     ``kind="random"``: ``num_samples`` control sequences with i.i.d. ``U[−u_max, u_max]``
     entries (Charrow et al. 2014). ``kind="lattice"``: per quadrotor and step one of the
     26 normalised 3×3×3 grid directions at speed ``u_max`` (a sphere of maximal effort;
     Likhachev & Ferguson 2009). The cheapest sequence's first control is executed.
     """
-    _check_common(horizon, u_max)
+    _check_common(horizon, u_max, z_min)
     if kind not in ("random", "lattice"):
         raise ValueError(f"`kind` must be 'random' or 'lattice'; got {kind!r}.")
     if not isinstance(num_samples, int) or num_samples < 1:
@@ -261,6 +331,9 @@ def sampling_planner(
 
     def plan(state, belief, key):
         cands = sample(key)
+        if z_min is not None:
+            lower, upper = control_bounds(belief.mean, scene, horizon, u_max, z_min)
+            cands = jnp.clip(cands, lower, upper)
         costs = jax.vmap(
             lambda c: planning_cost(c, belief, scene, cost, kappa, True, None, margin)
         )(cands)

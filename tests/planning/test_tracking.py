@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from perceptjax.core.belief import GaussianBelief
 from perceptjax.core.optimize import projected_newton
 from perceptjax.estimation import availability_update
 from perceptjax.planning import tracking as tr
@@ -137,11 +138,30 @@ def test_mpc_planner_improves_on_warm_start_and_respects_bounds():
     planner = tr.mpc_planner(SCENE, horizon=2)
     u, state, info = jax.jit(planner.plan)(planner.init(), b, None)
     chex.assert_shape(u, (9,))
-    chex.assert_shape(state, (2, 9))
-    assert np.all(np.abs(np.asarray(state)) <= 1.0)
+    chex.assert_shape(state.controls, (2, 9))
+    assert np.all(np.abs(np.asarray(state.controls)) <= 1.0)
     c0 = tr.planning_cost(jnp.zeros((2, 9)), b, SCENE)
     assert float(info["cost"]) < float(c0)
-    np.testing.assert_allclose(info["cost"], tr.planning_cost(state, b, SCENE), rtol=1e-12)
+    np.testing.assert_allclose(info["cost"], tr.planning_cost(state.controls, b, SCENE), rtol=1e-12)
+
+
+def test_continuation_never_worse_than_either_start():
+    """With ``continuation`` the plan is no costlier (full objective) than the plain warm
+    start's or the frustum-only solution refined, and equals the cheaper of the two."""
+    b = _belief(target=(0.3, -0.2, 0.2, 0.0))
+    plain = tr.mpc_planner(SCENE, horizon=2, kappa=20.0)
+    cont = tr.mpc_planner(SCENE, horizon=2, kappa=20.0, continuation=True)
+    noocc = tr.mpc_planner(SCENE, horizon=2, kappa=20.0, occlusions=False)
+    _, s_p, i_p = jax.jit(plain.plan)(plain.init(), b, None)
+    _, s_c, i_c = jax.jit(cont.plan)(cont.init(), b, None)
+    _, s_n, _ = jax.jit(noocc.plan)(noocc.init(), b, None)
+    np.testing.assert_allclose(s_c.smooth, s_n.controls, atol=1e-12)
+    assert float(i_c["cost"]) <= float(i_p["cost"]) + 1e-9
+    assert float(i_c["cost"]) <= float(tr.planning_cost(s_n.controls, b, SCENE, kappa=20.0)) + 1e-9
+    np.testing.assert_allclose(
+        i_c["cost"], tr.planning_cost(s_c.controls, b, SCENE, kappa=20.0), rtol=1e-12
+    )
+    assert int(i_c["continuation"]) in (0, 1)
 
 
 @pytest.mark.parametrize("kind", ["random", "lattice"])
@@ -156,6 +176,32 @@ def test_sampling_planner_picks_cheapest(kind):
     else:
         assert np.all(np.abs(np.asarray(u)) <= 1.0)
     assert float(info["cost"]) <= float(tr.planning_cost(jnp.zeros((2, 9)), b, SCENE)) + 5.0
+
+
+def test_altitude_floor_box(rng):
+    """Every control sequence in the box keeps all predicted altitudes above ``z_min``; a
+    quadrotor below the floor is made to climb."""
+    b = _belief()
+    # robot 1 at 0.55 m (the floor binds: at most 5 cm of descent in 3 steps), robot 2 at
+    # 0.2 m, below a 0.5 m floor
+    mean = b.mean.at[5].set(0.55).at[8].set(0.2)
+    lower, upper = tr.control_bounds(mean, SCENE, 3, 1.0, z_min=0.5)
+    chex.assert_shape((lower, upper), ((3, 9), (3, 9)))
+    assert np.all(np.asarray(lower) <= np.asarray(upper))
+    np.testing.assert_allclose(np.asarray(lower)[:, 8], 1.0)  # climbs at u_max
+    for _ in range(20):
+        u = jnp.asarray(rng.uniform(np.asarray(lower), np.asarray(upper)))
+        xs, _ = tr.belief_rollout(GaussianBelief(mean, b.cov), u, SCENE)
+        z = np.asarray(xs[1:, :9]).reshape(3, 3, 3)[:, :2, 2]  # robots 0 and 1
+        assert np.all(z >= 0.5 - 1e-12)
+    lo0, up0 = tr.control_bounds(mean, SCENE, 3, 1.0)
+    np.testing.assert_array_equal(np.asarray(lo0), -1.0)
+    np.testing.assert_array_equal(np.asarray(up0), 1.0)
+    planner = tr.mpc_planner(SCENE, z_min=0.5, max_iter=3)
+    u, _, _ = jax.jit(planner.plan)(planner.init(), GaussianBelief(mean, b.cov), None)
+    assert float(u[8]) >= 1.0 - 1e-12
+    with pytest.raises(ValueError, match="`z_min`"):
+        tr.mpc_planner(SCENE, z_min=-1.0)
 
 
 def test_baselines_plan_with_the_margin():
