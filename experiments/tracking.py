@@ -106,8 +106,9 @@ def check_config(cfg: TrackingConfig) -> TrackingConfig:
         if int(getattr(cfg, key)) < 1:
             raise ValueError(f"config key `{key}` must be >= 1; got {getattr(cfg, key)}")
     for key in ("margin", "near_plane_margin", "altitude_floor"):
-        if not np.isfinite(getattr(cfg, key)) or getattr(cfg, key) < 0:
-            raise ValueError(f"config key `{key}` must be a finite number >= 0; got {getattr(cfg, key)}")
+        value = getattr(cfg, key)
+        if not np.isfinite(value) or value < 0:
+            raise ValueError(f"config key `{key}` must be a finite number >= 0; got {value}")
     if cfg.kappa <= 0:
         raise ValueError(f"config key `kappa` must be > 0; got {cfg.kappa}")
     return cfg
