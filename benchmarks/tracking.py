@@ -27,11 +27,17 @@ from perceptjax.io import format_table  # noqa: E402
 from perceptjax.planning import tracking as tr  # noqa: E402
 from perceptjax.systems import multirobot as mr  # noqa: E402
 
+# the experiment's defaults (configs/tracking.yaml)
+ALTITUDE_FLOOR = 0.5
+CONTINUATION = True
 
-def measure(robots, horizon, kappa, batch, steps, use_vmap=True):
+
+def measure(robots, horizon, kappa, z_min, continuation, batch, steps, use_vmap=True):
     """Median seconds for ``steps`` closed-loop steps of ``batch`` scenarios (compiled)."""
     scene = mr.TrackingScene(num_robots=robots)
-    planner = tr.mpc_planner(scene, horizon=horizon, kappa=kappa)
+    planner = tr.mpc_planner(
+        scene, horizon=horizon, kappa=kappa, z_min=z_min, continuation=continuation
+    )
     traj = jnp.asarray(mr.target_trajectory("figure_eight", steps))
     r0 = jnp.asarray(mr.initial_robot_positions(robots))
     one = lambda k: tr.simulate(k, planner, scene, traj, r0).error_sq  # noqa: E731
@@ -56,13 +62,23 @@ def main(argv=None):
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--horizon", type=int, default=2)
     ap.add_argument("--kappa", type=float, default=20.0)
+    ap.add_argument(
+        "--altitude-floor", type=float, default=ALTITUDE_FLOOR, help="m; 0 = none (experiment key)"
+    )
+    ap.add_argument(
+        "--continuation",
+        action=argparse.BooleanOptionalAction,
+        default=CONTINUATION,
+        help="start also from the frustum-only solution (experiment key)",
+    )
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 64])
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--timeout", type=float, default=600.0, help="per vmapped batch [s]")
     ap.add_argument("--only-batch", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
-    common = (args.robots, args.horizon, args.kappa)
+    z_min = args.altitude_floor if args.altitude_floor > 0 else None
+    common = (args.robots, args.horizon, args.kappa, z_min, args.continuation)
     if args.only_batch is not None:  # child process: one vmapped batch
         print(f"SECONDS {measure(*common, args.only_batch, args.steps):.9g}")
         return
@@ -70,7 +86,8 @@ def main(argv=None):
     t1 = measure(*common, 1, args.steps, use_vmap=False)
     print(
         f"[bench] one scenario, no vmap: {t1 / args.steps:.4g} s per MPC step "
-        f"(filter + optimisation, {args.robots} robots, horizon {args.horizon}); "
+        f"(filter + optimisation, {args.robots} robots, horizon {args.horizon}, "
+        f"altitude floor {args.altitude_floor} m, continuation {args.continuation}); "
         f"dissertation 0.156 s -> {0.156 / (t1 / args.steps):.2f}x"
     )
     # vmapped batches run in child processes with a timeout: on XLA's CPU runtime
@@ -81,6 +98,8 @@ def main(argv=None):
         cmd = [sys.executable, os.path.abspath(__file__), "--only-batch", str(b)]
         cmd += ["--robots", str(args.robots), "--horizon", str(args.horizon)]
         cmd += ["--kappa", str(args.kappa), "--steps", str(args.steps)]
+        cmd += ["--altitude-floor", str(args.altitude_floor)]
+        cmd += ["--continuation" if args.continuation else "--no-continuation"]
         try:
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
             line = [x for x in out.stdout.splitlines() if x.startswith("SECONDS")]

@@ -79,8 +79,9 @@ class TrackingConfig:
     ground_clearance: float = 0.0
     margin: float = 0.0
     near_plane_margin: float = 0.0
-    altitude_floor: float = 0.0  # m; 0 = none
-    continuation: bool = False  # ours: also start from the frustum-only solution
+    altitude_floor: float = 0.5  # m; 0 = none
+    continuation: bool = True  # ours: also start from the frustum-only solution
+    information: str = "gain"  # planner's use of the availability: gain (Eq. 3.5) | expected
     max_iter: int = 20
     ftol: float = 1e-5
     samples: int = 0  # N_s for random/lattice; 0 = match ours' time per optimisation
@@ -109,6 +110,10 @@ def check_config(cfg: TrackingConfig) -> TrackingConfig:
         value = getattr(cfg, key)
         if not np.isfinite(value) or value < 0:
             raise ValueError(f"config key `{key}` must be a finite number >= 0; got {value}")
+    if cfg.information not in ("gain", "expected"):
+        raise ValueError(
+            f"config key `information` must be 'gain' or 'expected'; got {cfg.information!r}"
+        )
     if cfg.kappa <= 0:
         raise ValueError(f"config key `kappa` must be > 0; got {cfg.kappa}")
     return cfg
@@ -118,7 +123,9 @@ def make_planner(cfg, method, scene, horizon, samples):
     # the planners' model of the sensor: the near plane raised by `near_plane_margin`
     # (the simulated world and the filter keep `scene`)
     scene = scene._replace(s_min=scene.s_min + cfg.near_plane_margin)
-    cost = tr.TrackingCost(cfg.alpha, cfg.beta, cfg.gamma, cfg.d_max, cfg.ground_clearance)
+    cost = tr.TrackingCost(
+        cfg.alpha, cfg.beta, cfg.gamma, cfg.d_max, cfg.ground_clearance, cfg.information
+    )
     common = dict(horizon=horizon, cost=cost, kappa=cfg.kappa)
     z_min = cfg.altitude_floor if cfg.altitude_floor > 0 else None
     opt = dict(max_iter=cfg.max_iter, ftol=cfg.ftol, margin=cfg.margin, z_min=z_min)

@@ -46,13 +46,20 @@ class TrackingCost(NamedTuple):
 
     ``ground`` (m, default 0 = off, as in the dissertation, which has no altitude bounds)
     adds the ground as one more obstacle under the same weight ``beta``:
-    ``Σ_i max(ground − z_i, 0)²``."""
+    ``Σ_i max(ground − z_i, 0)²``.
+
+    ``information`` is how the planner's belief update uses the availability δ̃:
+    ``"gain"`` (Eq. 3.5, the spec) scales the rows, ``Δ H`` with ``R``, so a measurement
+    contributes ``δ̃² Hᵀ R⁻¹ H``; ``"expected"`` reads δ̃ as the probability that the
+    binary measurement arrives and contributes the expected information
+    ``δ̃ Hᵀ R⁻¹ H`` (equal for δ̃ ∈ {0, 1}; at δ̃ = 0.5 twice the gain form's)."""
 
     alpha: float = 1e3
     beta: float = 10.0
     gamma: float = 1e-2
     d_max: float = 0.5
     ground: float = 0.0
+    information: str = "gain"
 
 
 class Planner(NamedTuple):
@@ -102,12 +109,17 @@ def belief_rollout(
     occlusions: bool = True,
     availability_fn: Callable | None = None,
     margin: float = 0.0,
+    information: str = "gain",
 ):
     """Maximum-likelihood belief rollout over ``controls`` [h, 3n].
+
+    ``information``: ``"gain"`` (Eq. 3.5) or ``"expected"``, see :class:`TrackingCost`.
 
     Returns ``(means [h + 1, d], covs [h + 1, d, d])`` including the initial belief.
     ``availability_fn(x) -> [B]`` overrides the sigmoid availability (used by the
     level-based baseline)."""
+    if information not in ("gain", "expected"):
+        raise ValueError(f"`information` must be 'gain' or 'expected'; got {information!r}.")
     n = scene.num_robots
     d = mr.state_dim(n)
     check_shape("controls", controls, (None, 3 * n))
@@ -126,6 +138,8 @@ def belief_rollout(
         x = mr.motion(x, u, scene)
         p = a @ p @ a.T + q
         delta = jnp.repeat(availability_fn(x), 3)
+        if information == "expected":  # covariance_update weighs rows by δ²
+            delta = jnp.sqrt(jnp.maximum(delta, 1e-300))
         p = covariance_update(p, h, delta, jnp.repeat(mr.block_noise_std(x, scene), 3))
         return (x, p), (x, p)
 
@@ -148,7 +162,9 @@ def planning_cost(
 ) -> jax.Array:
     """Eq. 3.6 under maximum-likelihood observations: scalar cost of ``controls`` [h, 3n]."""
     n = scene.num_robots
-    xs, ps = belief_rollout(belief, controls, scene, kappa, occlusions, availability_fn, margin)
+    xs, ps = belief_rollout(
+        belief, controls, scene, kappa, occlusions, availability_fn, margin, cost.information
+    )
     ts = mr.target_slice(n)
     tr = jnp.trace(ps[:, ts, ts], axis1=1, axis2=2)
     coll = jax.vmap(lambda x: collision_cost(x, n, cost.d_max))(xs)

@@ -178,6 +178,29 @@ def test_sampling_planner_picks_cheapest(kind):
     assert float(info["cost"]) <= float(tr.planning_cost(jnp.zeros((2, 9)), b, SCENE)) + 5.0
 
 
+def test_expected_information_form():
+    """``information="expected"`` weighs each measurement by δ̃ instead of δ̃²: equal to the
+    gain form (Eq. 3.5) for binary δ, more informative in between, and equal to the gain
+    form evaluated at √δ̃."""
+    b = _belief()
+    u = jnp.zeros((2, 9))
+    binary = jnp.asarray(np.tile([1.0, 0.0, 1.0], 5)[:13])
+    half = jnp.full((13,), 0.5)
+
+    def roll(avail, information):
+        return tr.belief_rollout(
+            b, u, SCENE, availability_fn=lambda x: avail, information=information
+        )[1]
+
+    np.testing.assert_allclose(roll(binary, "expected"), roll(binary, "gain"), atol=1e-15)
+    p_exp, p_gain = roll(half, "expected"), roll(half, "gain")
+    gap = np.linalg.eigvalsh(np.asarray(p_gain[-1] - p_exp[-1]))
+    assert gap.min() > -1e-15 and gap.max() > 1e-6
+    np.testing.assert_allclose(p_exp, roll(jnp.sqrt(half), "gain"), atol=1e-15)
+    with pytest.raises(ValueError, match="`information`"):
+        roll(half, "mean")
+
+
 def test_altitude_floor_box(rng):
     """Every control sequence in the box keeps all predicted altitudes above ``z_min``; a
     quadrotor below the floor is made to climb."""
