@@ -269,10 +269,10 @@ def mpc_planner(
         lower, upper = control_bounds(belief.mean, scene, horizon, u_max, z_min)
         lower, upper = lower.reshape(-1), upper.reshape(-1)
 
-        def solve(fun, start):
+        def solve(fun, x0):  # x0: [h · 3n]
             return projected_newton(
                 fun,
-                shift_controls(start).reshape(-1) if start.ndim == 2 else start,
+                x0,
                 lower,
                 upper,
                 belief,
@@ -281,11 +281,11 @@ def mpc_planner(
                 ftol=ftol,
             )
 
-        res = solve(objective, state.controls)
+        res = solve(objective, shift_controls(state.controls).reshape(-1))
         smooth = state.smooth
         info = {"iterations": res.iterations, "cost": res.value}
         if continuation:
-            res_s = solve(smooth_objective, state.smooth)
+            res_s = solve(smooth_objective, shift_controls(state.smooth).reshape(-1))
             res_c = solve(objective, res_s.x)
             won = res_c.value < res.value
             res = jax.tree.map(lambda a, b: jnp.where(won, a, b), res_c, res)
