@@ -20,6 +20,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from omegaconf import OmegaConf
 
 sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
 
@@ -27,9 +28,11 @@ from perceptjax.io import format_table  # noqa: E402
 from perceptjax.planning import tracking as tr  # noqa: E402
 from perceptjax.systems import multirobot as mr  # noqa: E402
 
-# the experiment's defaults (configs/tracking.yaml)
-ALTITUDE_FLOOR = 0.5
-CONTINUATION = True
+# the planner settings default to the experiment's (one source: configs/tracking.yaml)
+_CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "tracking.yaml")
+_DEFAULTS = OmegaConf.load(_CONFIG)
+ALTITUDE_FLOOR = float(_DEFAULTS.altitude_floor)
+CONTINUATION = bool(_DEFAULTS.continuation)
 
 
 def measure(robots, horizon, kappa, z_min, continuation, batch, steps, use_vmap=True):

@@ -110,9 +110,10 @@ def check_config(cfg: TrackingConfig) -> TrackingConfig:
         value = getattr(cfg, key)
         if not np.isfinite(value) or value < 0:
             raise ValueError(f"config key `{key}` must be a finite number >= 0; got {value}")
-    if cfg.information not in ("gain", "expected"):
+    if cfg.information not in tr.INFORMATION_FORMS:
         raise ValueError(
-            f"config key `information` must be 'gain' or 'expected'; got {cfg.information!r}"
+            f"config key `information` must be one of {tr.INFORMATION_FORMS}; "
+            f"got {cfg.information!r}"
         )
     if cfg.kappa <= 0:
         raise ValueError(f"config key `kappa` must be > 0; got {cfg.kappa}")

@@ -38,6 +38,8 @@ from perceptjax.core.optimize import projected_newton
 from perceptjax.estimation.ekf import availability_update
 from perceptjax.systems import multirobot as mr
 
+INFORMATION_FORMS = ("gain", "expected")
+
 
 class TrackingCost(NamedTuple):
     """Weights of Eq. 3.6 ([C] values of the spec): ``alpha`` on the trace of the target's
@@ -83,7 +85,9 @@ def ground_cost(x: jax.Array, num_robots: int, clearance: float) -> jax.Array:
     return jnp.sum(jnp.maximum(clearance - z, 0.0) ** 2)
 
 
-def covariance_update(cov: jax.Array, h: jax.Array, delta: jax.Array, std: jax.Array):
+def covariance_update(
+    cov: jax.Array, h: jax.Array, delta: jax.Array, std: jax.Array, information: str = "gain"
+):
     """Zero-innovation availability update of Eq. 3.5 in information form: [d, d] -> [d, d].
 
     With diagonal noise ``R = diag(std²)`` the availability update (standard update with
@@ -94,10 +98,13 @@ def covariance_update(cov: jax.Array, h: jax.Array, delta: jax.Array, std: jax.A
 
     Arguments:
       cov: [d, d] prior covariance; h: [m, d] measurement matrix; delta: [m] row
-      availabilities in [0, 1]; std: [m] row noise standard deviations.
+      availabilities in [0, 1]; std: [m] row noise standard deviations; information:
+      ``"gain"`` weighs row i by ``δ_i²`` (the above), ``"expected"`` by ``δ_i`` (see
+      :class:`TrackingCost`).
     """
     eye = jnp.eye(cov.shape[0], dtype=cov.dtype)
-    info = psd_solve(cov, eye) + h.T @ (((delta / std) ** 2)[:, None] * h)
+    weight = (delta / std) ** 2 if information == "gain" else delta / std**2
+    info = psd_solve(cov, eye) + h.T @ (weight[:, None] * h)
     return symmetrize(psd_solve(info, eye))
 
 
@@ -118,8 +125,8 @@ def belief_rollout(
     Returns ``(means [h + 1, d], covs [h + 1, d, d])`` including the initial belief.
     ``availability_fn(x) -> [B]`` overrides the sigmoid availability (used by the
     level-based baseline)."""
-    if information not in ("gain", "expected"):
-        raise ValueError(f"`information` must be 'gain' or 'expected'; got {information!r}.")
+    if information not in INFORMATION_FORMS:
+        raise ValueError(f"`information` must be one of {INFORMATION_FORMS}; got {information!r}.")
     n = scene.num_robots
     d = mr.state_dim(n)
     check_shape("controls", controls, (None, 3 * n))
@@ -138,9 +145,8 @@ def belief_rollout(
         x = mr.motion(x, u, scene)
         p = a @ p @ a.T + q
         delta = jnp.repeat(availability_fn(x), 3)
-        if information == "expected":  # covariance_update weighs rows by δ²
-            delta = jnp.sqrt(jnp.maximum(delta, 1e-300))
-        p = covariance_update(p, h, delta, jnp.repeat(mr.block_noise_std(x, scene), 3))
+        std = jnp.repeat(mr.block_noise_std(x, scene), 3)
+        p = covariance_update(p, h, delta, std, information)
         return (x, p), (x, p)
 
     _, (xs, ps) = jax.lax.scan(step, (belief.mean, belief.cov), controls)
@@ -258,7 +264,6 @@ def mpc_planner(
         return objective
 
     objective = make_objective(occlusions)
-    smooth_objective = make_objective(False)
 
     def init():
         zeros = jnp.zeros((horizon, m), jnp.float64)
@@ -282,20 +287,15 @@ def mpc_planner(
             )
 
         res = solve(objective, shift_controls(state.controls).reshape(-1))
-        smooth = state.smooth
-        info = {"iterations": res.iterations, "cost": res.value}
+        smooth, extra = state.smooth, {}
         if continuation:
-            res_s = solve(smooth_objective, shift_controls(state.smooth).reshape(-1))
+            res_s = solve(make_objective(False), shift_controls(state.smooth).reshape(-1))
             res_c = solve(objective, res_s.x)
             won = res_c.value < res.value
             res = jax.tree.map(lambda a, b: jnp.where(won, a, b), res_c, res)
-            smooth = res_s.x.reshape(horizon, m)
-            info = {
-                "iterations": res.iterations,
-                "cost": res.value,
-                "continuation": won.astype(jnp.int32),
-            }
+            smooth, extra = res_s.x.reshape(horizon, m), {"continuation": won.astype(jnp.int32)}
         us = res.x.reshape(horizon, m)
+        info = {"iterations": res.iterations, "cost": res.value, **extra}
         return us[0], MPCState(us, smooth), info
 
     return Planner(init, plan)
