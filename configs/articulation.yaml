@@ -21,5 +21,9 @@ scenario_runs: 5
 scenario_mode: physics       # MuJoCo compliant pull, success = >= 7.5 cm along the action
 scenario_strategy: kl
 passive_iterations: 300      # R4 baseline: BIC over refined MLESAC fits (rigid/prismatic/rotational); 0 = skip
+# E6: ML gamma of exp(-gamma*phi) for the simulated controller, from physics outcomes at
+# 0..90 deg to the true tangent ([] = skip)
+gamma_calibration: [drawer, door, stapler]
+gamma_calibration_step_deg: 5.0
 compilation_cache: true
 progress: true

@@ -75,6 +75,10 @@ class ArticulationConfig:
     scenario_mode: str = "physics"
     scenario_strategy: str = "kl"
     passive_iterations: int = 300
+    # E6: calibrate γ against the simulated controller (physics outcomes at 0..90° to the
+    # true tangent, every `gamma_calibration_step_deg`, tilting towards each world axis)
+    gamma_calibration: tuple = ("drawer", "door", "stapler")
+    gamma_calibration_step_deg: float = 5.0
     compilation_cache: bool = True
     progress: bool = True
 
@@ -96,7 +100,62 @@ def check_config(cfg: ArticulationConfig) -> ArticulationConfig:
         raise ValueError(f"config key `likelihood` must be one of {ar.LIKELIHOODS}.")
     if cfg.particles <= 0 or cfg.particles % 4:
         raise ValueError("config key `particles` must be a positive multiple of 4.")
+    for s in cfg.gamma_calibration:
+        if s not in CALIBRATION_SCENARIOS:
+            raise ValueError(
+                f"config key `gamma_calibration`: {s!r} has no joint; "
+                f"expected values in {CALIBRATION_SCENARIOS}"
+            )
+    if not 0 < cfg.gamma_calibration_step_deg <= 45:
+        raise ValueError("config key `gamma_calibration_step_deg` must lie in (0, 45].")
     return cfg
+
+
+CALIBRATION_SCENARIOS = ("drawer", "door", "stapler")
+
+
+def calibrate_gamma(cfg: ArticulationConfig) -> dict:
+    """E6: the maximum-likelihood γ of (4.6) for the simulated compliant controller.
+
+    Per scenario and tilt direction (each world axis not parallel to the tangent), the
+    physics outcomes of actions at a grid of angles to the true tangent; γ is fitted with
+    the grid weighted by the density sin φ̄ of the angle to a random line. Returns per
+    scenario the angles, outcomes, displacements and γ, plus the γ pooled over all.
+    """
+    if not cfg.gamma_calibration:
+        return {}
+    angles = np.arange(0.0, 90.0 + 1e-9, cfg.gamma_calibration_step_deg)
+    if angles[-1] < 90.0:
+        angles = np.append(angles, 90.0)
+    w = ar.angle_density_weights(np.radians(angles))
+    out, phis, zs, ws = {}, [], [], []
+    for s in cfg.gamma_calibration:
+        rows = []
+        for axis in np.eye(3):
+            try:
+                z, disp = env.outcome_curve(s, angles, axis, seed=cfg.seed)
+            except ValueError:  # the tilt axis is the tangent itself
+                continue
+            rows.append(
+                {
+                    "tilt_axis": axis.tolist(),
+                    "outcomes": z,
+                    "displacement": disp,
+                    "gamma": ar.fit_gamma(np.radians(angles), z, w),
+                }
+            )
+            phis.append(np.radians(angles)), zs.append(z), ws.append(w)
+        out[s] = {
+            "curves": rows,
+            "gamma": ar.fit_gamma(
+                np.tile(np.radians(angles), len(rows)),
+                np.concatenate([r["outcomes"] for r in rows]),
+                np.tile(w, len(rows)),
+            ),
+        }
+    out["angles_deg"] = angles
+    out["pooled_gamma"] = ar.fit_gamma(np.concatenate(phis), np.concatenate(zs), np.concatenate(ws))
+    return out
 
 
 def sensor_for(cfg, scenario):
@@ -439,6 +498,13 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
             passive_fit(cfg, "eraser", cfg.seed * 1000 + i) for i in range(cfg.scenario_runs)
         ]
     checks = evaluate(comparison, scenarios, passive, float(np.deg2rad(cfg.sigma_r_deg)))
+    calibration = calibrate_gamma(cfg)
+    if calibration:
+        checks["E6_gamma_calibration"] = {
+            "configured_gamma": cfg.gamma,
+            "ml_gamma_pooled": calibration["pooled_gamma"],
+            **{f"ml_gamma_{s}": calibration[s]["gamma"] for s in cfg.gamma_calibration},
+        }
     rows = []
     for s, v in comparison.items():
         for t in range(v["h_type"].shape[1]):
@@ -493,6 +559,7 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
         "comparison": comparison,
         "scenarios": scenarios,
         "passive_bic": passive,
+        "gamma_calibration": calibration,
         "checks": checks,
         "plots": plots,
         "wall_time_s": time.perf_counter() - t_start,

@@ -449,3 +449,51 @@ class ArticulatedObject:
         outcome = int(displacement >= SUCCESS_FRACTION * ACTION_LENGTH)
         self.last_displacement = displacement
         return outcome, self._stack(poses)
+
+
+def outcome_curve(
+    scenario: str,
+    angles_deg,
+    perpendicular=(1.0, 0.0, 0.0),
+    mode: str = "physics",
+    seed: int = 0,
+):
+    """Outcomes of actions at controlled angles to the true tangent (γ calibration).
+
+    For each angle a fresh scene (the joint at its initial configuration) executes one
+    action ``u = cos φ t + sin φ p``, with ``t`` the marker path's true unit tangent and
+    ``p`` the unit component of ``perpendicular`` (reference frame) orthogonal to it.
+    Pass the result to :func:`perceptjax.systems.articulation.fit_gamma` to calibrate the
+    manipulation model (4.6) against this controller.
+
+    Arguments:
+      scenario: a scenario with a joint (``door``, ``drawer``, ``stapler``).
+      angles_deg: [K] angles in [0, 90] degrees.
+      perpendicular: [3] the direction the action tilts towards.
+
+    Returns:
+      ``(outcomes [K] int, displacements [K] m along the executed direction)``.
+    """
+    if scenario not in ("door", "drawer", "stapler"):
+        raise ValueError(f"`scenario` must have a joint (door, drawer, stapler); got {scenario!r}.")
+    angles = np.asarray(angles_deg, float)
+    if angles.ndim != 1 or np.any(angles < 0) or np.any(angles > 90):
+        raise ValueError("`angles_deg` must be a 1-D array of angles in [0, 90] degrees.")
+    rng = np.random.default_rng(seed)
+    outcomes, displacements = [], []
+    for deg in angles:
+        obj = ArticulatedObject(scenario, mode=mode)
+        t, _ = obj._true_tangent()
+        p = np.asarray(perpendicular, float)
+        p = p - (p @ t) * t
+        if np.linalg.norm(p) < 1e-9:
+            raise ValueError("`perpendicular` must not be parallel to the joint's tangent.")
+        p /= np.linalg.norm(p)
+        a = np.radians(deg)
+        z, _ = obj.execute(np.cos(a) * t + np.sin(a) * p, rng)
+        outcomes.append(z)
+        if mode == "physics":
+            displacements.append(obj.last_displacement)
+        else:
+            displacements.append(np.nan)
+    return np.asarray(outcomes, int), np.asarray(displacements)

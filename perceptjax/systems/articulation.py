@@ -318,6 +318,54 @@ def manipulation_log_likelihood(pi: jax.Array, outcome, floor: float = 1e-12) ->
     return jnp.log(jnp.clip(lik, floor, 1.0))
 
 
+def angle_density_weights(phi) -> np.ndarray:
+    """Weights [K] of folded angles ``phi`` [K] (sorted, in [0, π/2]) under the density
+    ``sin φ̄`` of the angle between a fixed line and a uniformly random one: a trapezoid
+    quadrature of that density on the grid, normalised to sum to 1."""
+    phi = np.asarray(phi, float)
+    if phi.ndim != 1 or phi.size < 2 or np.any(np.diff(phi) <= 0):
+        raise ValueError(f"`phi` must be a strictly increasing 1-D grid; got {phi!r}.")
+    if phi[0] < 0 or phi[-1] > np.pi / 2 + 1e-12:
+        raise ValueError("`phi` must lie in [0, π/2] (folded angles, radians).")
+    edges = np.concatenate([[phi[0]], 0.5 * (phi[1:] + phi[:-1]), [phi[-1]]])
+    w = np.cos(edges[:-1]) - np.cos(edges[1:])  # ∫ sin over each grid point's cell
+    return w / w.sum()
+
+
+def fit_gamma(phi, outcome, weights=None, bounds=(1e-3, 50.0), floor: float = 1e-12) -> float:
+    """Maximum-likelihood ``γ`` of the manipulation model ``p(z^a = 1) = e^{−γφ̄}`` (4.6).
+
+    Calibrates the weighting factor the dissertation ties to the arm controller's
+    stiffness from executed actions: ``phi`` [K] folded angles (rad) between the action
+    and the true tangent, ``outcome`` [K] their 0/1 outcomes, ``weights`` [K] optional
+    non-negative weights (e.g. :func:`angle_density_weights` for a grid of angles). The
+    weighted log-likelihood ``Σ w [z (−γφ̄) + (1 − z) log(1 − e^{−γφ̄})]`` is concave in
+    ``γ``; it is maximised on ``bounds`` (likelihoods clipped at ``floor`` as in the
+    filter). Returns ``γ`` [1/rad].
+    """
+    from scipy.optimize import minimize_scalar
+
+    phi = np.asarray(phi, float)
+    z = np.asarray(outcome)
+    if phi.ndim != 1 or phi.size == 0:
+        raise ValueError(f"`phi` must be a non-empty 1-D array of angles; got shape {phi.shape}.")
+    if z.shape != phi.shape or not np.all(np.isin(z, (0, 1))):
+        raise ValueError(f"`outcome` must be 0/1 values shaped like `phi` {phi.shape}.")
+    w = np.ones_like(phi) if weights is None else np.asarray(weights, float)
+    if w.shape != phi.shape or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError("`weights` must be non-negative, shaped like `phi`, not all zero.")
+    if not 0 < bounds[0] < bounds[1]:
+        raise ValueError(f"`bounds` must satisfy 0 < low < high; got {bounds}.")
+
+    def nll(g):
+        p = np.exp(-g * phi)
+        lik = np.where(z > 0, p, 1.0 - p)
+        return -np.sum(w * np.log(np.clip(lik, floor, 1.0)))
+
+    res = minimize_scalar(nll, bounds=bounds, method="bounded", options={"xatol": 1e-6})
+    return float(res.x)
+
+
 # --------------------------------------------------------------------------- canonical form
 def canonical_vectors(particles: Articulation, weights: jax.Array, p_ref: jax.Array) -> jax.Array:
     """Canonical parameter vectors ϑ [N, 9] (spec §2.2), zero-padded past each type's

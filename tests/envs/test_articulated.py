@@ -103,6 +103,27 @@ def test_drawer_physics_follows_the_30_degree_rule():
         assert z == expected, (deg, obj.last_displacement)
 
 
+def test_outcome_curve_is_a_step_and_calibrates_gamma():
+    """Physics outcomes fall from 1 to 0 once, between 20° and 35° from the tangent,
+    and the ML γ of (4.6) for that curve lies near the 30° rule's value (≈ 3)."""
+    angles = np.arange(0.0, 91.0, 5.0)
+    w = ar.angle_density_weights(np.radians(angles))
+    for scenario in ("drawer", "door"):
+        z, disp = env.outcome_curve(scenario, angles, (1.0, 0.0, 0.0))
+        assert z[0] == 1 and z[-1] == 0
+        assert np.all(np.diff(z) <= 0)  # one switch
+        switch = angles[np.argmin(z)]
+        assert 20.0 <= switch <= 35.0
+        assert np.all(np.diff(disp) < 1e-3)  # less progress the further off the tangent
+        assert 2.0 < ar.fit_gamma(np.radians(angles), z, w) < 6.0
+    with pytest.raises(ValueError, match="scenario"):
+        env.outcome_curve("eraser", angles)
+    with pytest.raises(ValueError, match="angles_deg"):
+        env.outcome_curve("door", [100.0])
+    with pytest.raises(ValueError, match="perpendicular"):
+        env.outcome_curve("drawer", [0.0], (0.0, 0.0, 1.0))
+
+
 def test_executed_sign_and_bad_input():
     obj = env.ArticulatedObject("door", "threshold")
     np.testing.assert_allclose(obj.executed_direction(np.array([0, 0, -2.0])), [0, 0, 1.0])

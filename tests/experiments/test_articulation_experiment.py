@@ -32,6 +32,8 @@ def test_shipped_configs_parse(name):
         ({"particles": 30}, "particles"),
         ({"scenario_mode": "magic"}, "scenario_mode"),
         ({"visual_poses": "some"}, "visual_poses"),
+        ({"gamma_calibration": ["eraser"]}, "gamma_calibration"),
+        ({"gamma_calibration_step_deg": 0.0}, "gamma_calibration_step_deg"),
     ],
 )
 def test_bad_config_is_named(raw, match):
@@ -50,6 +52,8 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
         scenario_runs=1,
         scenario_mode="threshold",
         passive_iterations=0,
+        gamma_calibration=("drawer",),
+        gamma_calibration_step_deg=15.0,
         compilation_cache=False,
         progress=False,
     )
@@ -57,7 +61,11 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
     res = run(cfg, out)
     with open(os.path.join(out, "results.json")) as fh:
         saved = json.load(fh)
-    assert set(saved["checks"]) >= {"E2"}
+    assert set(saved["checks"]) >= {"E2", "E6_gamma_calibration"}
+    cal = saved["gamma_calibration"]
+    assert cal["angles_deg"] == [0, 15, 30, 45, 60, 75, 90]
+    assert len(cal["drawer"]["curves"]) == 2  # the slide axis itself is skipped
+    assert cal["drawer"]["curves"][0]["outcomes"][0] == 1
     f = saved["scenarios"]["door"]["fractions"]
     assert len(f) == 1 and len(f[0]) == 2  # 1 run, before + after one action
     assert abs(sum(f[0][1]) - 1.0) < 1e-9

@@ -270,3 +270,54 @@ def test_bad_input():
             jnp.ones(3),
             ar.SensorParams(likelihood="linear"),
         )
+
+
+def test_fit_gamma_recovers_the_generating_value():
+    rng = np.random.default_rng(0)
+    phi = rng.uniform(0.0, np.pi / 2, 4000)
+    for gamma in (1.0, 3.0, 5.0):
+        z = (rng.uniform(size=phi.size) < np.exp(-gamma * phi)).astype(int)
+        assert ar.fit_gamma(phi, z) == pytest.approx(gamma, rel=0.1)
+    # weights act as repeat counts: a duplicated sample equals weight 2
+    phi_s, z_s = phi[:50], (rng.uniform(size=50) < np.exp(-2.0 * phi[:50])).astype(int)
+    doubled = ar.fit_gamma(np.concatenate([phi_s, phi_s[:10]]), np.concatenate([z_s, z_s[:10]]))
+    weighted = ar.fit_gamma(phi_s, z_s, np.r_[np.full(10, 2.0), np.ones(40)])
+    assert weighted == pytest.approx(doubled, rel=1e-4)
+
+
+def test_fit_gamma_of_the_30_degree_rule():
+    """The threshold rule z = 1[φ̄ < 30°] over random lines: the ML γ is where the
+    derivative of the expected log-likelihood vanishes, found here by a dense scan."""
+    phi = np.linspace(0.0, np.pi / 2, 721)
+    w = ar.angle_density_weights(phi)
+    np.testing.assert_allclose(w.sum(), 1.0)
+    # the weights integrate sin: the mass below 30° is 1 − cos 30°
+    assert w[phi < np.radians(30) - 1e-9].sum() == pytest.approx(
+        1 - np.cos(np.radians(30)), abs=3e-3
+    )
+    z = (phi < np.radians(30)).astype(int)
+    g = ar.fit_gamma(phi, z, w)
+    grid = np.linspace(0.5, 10, 2000)
+    p = np.exp(-grid[:, None] * phi)
+    ll = np.sum(
+        w * np.where(z > 0, np.log(np.clip(p, 1e-12, 1)), np.log(np.clip(1 - p, 1e-12, 1))), 1
+    )
+    assert g == pytest.approx(grid[np.argmax(ll)], abs=0.01)
+    assert 2.5 < g < 3.5  # the spec's default γ = 3 is this rule's ML value
+
+
+def test_fit_gamma_bad_input():
+    with pytest.raises(ValueError, match="`outcome`"):
+        ar.fit_gamma([0.1, 0.2], [1, 2])
+    with pytest.raises(ValueError, match="`outcome`"):
+        ar.fit_gamma([0.1, 0.2], [1])
+    with pytest.raises(ValueError, match="`weights`"):
+        ar.fit_gamma([0.1, 0.2], [1, 0], [-1.0, 1.0])
+    with pytest.raises(ValueError, match="`phi`"):
+        ar.fit_gamma([], [])
+    with pytest.raises(ValueError, match="`bounds`"):
+        ar.fit_gamma([0.1], [1], bounds=(0.0, 1.0))
+    with pytest.raises(ValueError, match="`phi`"):
+        ar.angle_density_weights([0.3, 0.2])
+    with pytest.raises(ValueError, match="`phi`"):
+        ar.angle_density_weights([0.0, 2.0])
