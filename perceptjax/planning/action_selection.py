@@ -219,9 +219,11 @@ def model_fractions(belief: ArticulationBelief) -> jax.Array:
 
 
 def type_entropy_bits(fractions: jax.Array) -> jax.Array:
-    """Entropy over model types ``−Σ m_M log₂ m_M`` [] in bits, in [0, 2]."""
+    """Entropy over model types ``−Σ m_M log₂ m_M`` [] in bits, in [0, 2] (floored at 0:
+    fractions that sum to 1 + ulp would otherwise give −0.000 for a settled belief)."""
     f = jnp.asarray(fractions)
-    return -jnp.sum(jnp.where(f > 0, f * jnp.log2(jnp.where(f > 0, f, 1.0)), 0.0))
+    h = -jnp.sum(jnp.where(f > 0, f * jnp.log2(jnp.where(f > 0, f, 1.0)), 0.0))
+    return jnp.maximum(h, 0.0)
 
 
 def parameter_spread(belief: ArticulationBelief, model: int, p_ref: jax.Array) -> jax.Array:
