@@ -127,34 +127,33 @@ def calibrate_gamma(cfg: ArticulationConfig) -> dict:
     angles = np.arange(0.0, 90.0 + 1e-9, cfg.gamma_calibration_step_deg)
     if angles[-1] < 90.0:
         angles = np.append(angles, 90.0)
-    w = ar.angle_density_weights(np.radians(angles))
-    out, phis, zs, ws = {}, [], [], []
+    phi = np.radians(angles)
+    w = ar.angle_density_weights(phi)
+
+    def fit(curves):  # pooled ML γ over several curves on the same grid
+        z = np.concatenate([c["outcomes"] for c in curves])
+        return ar.fit_gamma(np.tile(phi, len(curves)), z, np.tile(w, len(curves)))
+
+    out, everything = {}, []
     for s in cfg.gamma_calibration:
-        rows = []
+        curves = []
         for axis in np.eye(3):
             try:
                 z, disp = env.outcome_curve(s, angles, axis, seed=cfg.seed)
-            except ValueError:  # the tilt axis is the tangent itself
+            except ValueError:  # this axis is the tangent itself: no tilt towards it
                 continue
-            rows.append(
+            curves.append(
                 {
                     "tilt_axis": axis.tolist(),
                     "outcomes": z,
                     "displacement": disp,
-                    "gamma": ar.fit_gamma(np.radians(angles), z, w),
+                    "gamma": fit([{"outcomes": z}]),
                 }
             )
-            phis.append(np.radians(angles)), zs.append(z), ws.append(w)
-        out[s] = {
-            "curves": rows,
-            "gamma": ar.fit_gamma(
-                np.tile(np.radians(angles), len(rows)),
-                np.concatenate([r["outcomes"] for r in rows]),
-                np.tile(w, len(rows)),
-            ),
-        }
+        out[s] = {"curves": curves, "gamma": fit(curves)}
+        everything += curves
     out["angles_deg"] = angles
-    out["pooled_gamma"] = ar.fit_gamma(np.concatenate(phis), np.concatenate(zs), np.concatenate(ws))
+    out["pooled_gamma"] = fit(everything)
     return out
 
 
