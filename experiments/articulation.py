@@ -8,6 +8,8 @@ Protocol (spec §2.8, §5, §7):
 2. Scenarios (Figs. 4.8–4.10, E2–E5): KL selection on the door, eraser, locked drawer and
    stapler, ``scenario_mode`` outcomes (default: MuJoCo physics).
 3. Passive baseline (R4): BIC over the best MLESAC fit of each type on the demonstration.
+4. γ calibration (E6): physics outcomes of actions at a grid of angles to the true
+   tangent (``gamma_calibration`` scenes) and the maximum-likelihood γ of (4.6) for them.
 
 Per action: model-type fractions, entropy over types (bits), probability of the true
 type, weighted std of the true type's canonical parameters, the chosen direction and its

@@ -3,7 +3,8 @@
 Implements the rigid, prismatic, rotational and free-body models in the parameterisation of
 Sturm, Stachniss and Burgard (2011), forward and inverse kinematics and the projection of a
 pose onto a model (4.2)–(4.3), the pose distance (4.4), the visual likelihood (4.5), the
-model tangent (4.7) and the manipulation likelihood (4.6)–(4.12), the canonical parameter
+model tangent (4.7) and the manipulation likelihood (4.6)–(4.12) with a maximum-likelihood
+calibration of its γ from executed actions (:func:`fit_gamma`), the canonical parameter
 vectors used by the entropy estimator, and the MLESAC initialisation of a particle set from
 a demonstration track.
 
@@ -320,8 +321,9 @@ def manipulation_log_likelihood(pi: jax.Array, outcome, floor: float = 1e-12) ->
 
 def angle_density_weights(phi) -> np.ndarray:
     """Weights [K] of folded angles ``phi`` [K] (sorted, in [0, π/2]) under the density
-    ``sin φ̄`` of the angle between a fixed line and a uniformly random one: a trapezoid
-    quadrature of that density on the grid, normalised to sum to 1."""
+    ``sin φ̄`` of the angle between a fixed line and a uniformly random one: the exact
+    integral of ``sin`` over each point's cell (bounded by the midpoints to its
+    neighbours and by the grid's ends), normalised to sum to 1."""
     phi = np.asarray(phi, float)
     if phi.ndim != 1 or phi.size < 2 or np.any(np.diff(phi) <= 0):
         raise ValueError(f"`phi` must be a strictly increasing 1-D grid; got {phi!r}.")
