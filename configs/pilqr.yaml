@@ -14,6 +14,7 @@ sigma0: 0.2
 pi2_epsilon: 1.0            # PI2 KL bound (nats); must be < log(samples)
 pi2_residual_kl_cap: true   # PILQR: PI2 temperature keeps the residual step within epsilon
 replay_margin: null         # PILQR: clip the model replay to the samples' range +- margin x range
+replay: single              # PILQR: S-hat from one model replay per sample (single) or one from every real state (restart)
 prior_buffer: 20            # trajectories per condition in the GMM prior
 prior_max_clusters: 8       # spec: 20 (paper config); 8 keeps EM cheap on two CPU cores
 prior_em_iters: 30          # spec: 100 (paper config)

@@ -69,6 +69,7 @@ class PILQRExperimentConfig:
     pi2_epsilon: float = 1.0
     pi2_residual_kl_cap: bool = True  # PILQR: keep the PI² step on S̃ within ε (see pilqr)
     replay_margin: float | None = None  # PILQR: clip the model replay near the samples
+    replay: str = "single"  # PILQR: Ŝ from one replay per sample, or "restart" at every x_t
     prior_buffer: int = 20
     prior_max_clusters: int = 20
     prior_em_iters: int = 100
@@ -111,6 +112,8 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
             raise ValueError(f"config key `{key}` must be >= 1; got {getattr(cfg, key)}")
     if cfg.samples < 2:
         raise ValueError(f"config key `samples` must be >= 2; got {cfg.samples}")
+    if cfg.replay not in pilqr.REPLAYS:
+        raise ValueError(f"config key `replay` must be one of {pilqr.REPLAYS}; got {cfg.replay!r}")
     for b in cfg.baselines:
         if b not in bl.ALGORITHMS:
             raise ValueError(
@@ -151,6 +154,7 @@ def build_iteration(env, cfg, algorithm, conditions):
         pi2_epsilon=cfg.pi2_epsilon,
         residual_kl_cap=bool(cfg.pi2_residual_kl_cap),
         replay_margin=None if cfg.replay_margin is None else float(cfg.replay_margin),
+        replay=cfg.replay,
     )
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation

@@ -64,6 +64,9 @@ class Samples(NamedTuple):
     c: jax.Array
 
 
+REPLAYS = ("single", "restart")
+
+
 class PILQRConfig(NamedTuple):
     """Hyperparameters (spec §3.5–§3.8 defaults)."""
 
@@ -90,12 +93,19 @@ class PILQRConfig(NamedTuple):
     # otherwise carries the open-loop replay far outside the data (ρ ≈ 1e3 seen on the
     # pusher). [departure]
     replay_margin: float | None = None
+    # How Ŝ is simulated (spec §3.7): "single" replays each sample once from μ_{x,1} (public
+    # GPS); "restart" starts a model replay at every real state x_{i,t} (the dissertation's
+    # description, T replays per sample), so Ŝ_{i,t} carries no drift from before t and ρ_t
+    # measures the model's error from t on. [choice: both allowed by the spec]
+    replay: str = "single"
 
     def validate(self) -> "PILQRConfig":
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"`algorithm` must be one of {ALGORITHMS}; got {self.algorithm!r}.")
         if self.pi2_epsilon <= 0:
             raise ValueError(f"`pi2_epsilon` must be > 0; got {self.pi2_epsilon}.")
+        if self.replay not in REPLAYS:
+            raise ValueError(f"`replay` must be one of {REPLAYS}; got {self.replay!r}.")
         if self.replay_margin is not None and self.replay_margin < 0:
             raise ValueError(f"`replay_margin` must be >= 0 or None; got {self.replay_margin}.")
         if self.covariance_damping < 0:
@@ -190,6 +200,59 @@ def model_costs(
     return jax.vmap(one)(eps)
 
 
+def restart_costs_to_go(
+    dyn: TVLGDynamics,
+    cexp: CostExpansion,
+    policy: TVLGPolicy,
+    x: jax.Array,
+    eps: jax.Array,
+    c: jax.Array,
+    bounds: tuple[jax.Array, jax.Array] | None = None,
+) -> tuple[jax.Array, jax.Array]:
+    """Model costs-to-go with a replay restarted at every real state (spec §3.7 alternative).
+
+    For each sample ``i`` and start ``t`` the sampling policy, with the sample's stored
+    noise, is simulated through the fitted mean dynamics from ``x̂ = x_{i,t}``; ``ĉ^{(t)}``
+    is the quadratic cost along that replay.
+
+    Arguments:
+      x: [N, T, n] real states; eps: [N, T, m] stored noise; c: [N, T] real costs;
+      dyn, cexp, policy, bounds: as in :func:`model_costs`.
+
+    Returns:
+      ``(S_hat, A)`` [N, T]: ``Ŝ_{i,t} = Σ_{j≥t} ĉ^{(t)}_{i,j}`` and
+      ``A_{i,t} = Σ_{j≥t} |c_{i,j} − ĉ^{(t)}_{i,j}|`` (the numerator of ρ_t).
+    """
+    T = policy.K.shape[0]
+    fxu, fc, _ = pad_dynamics(dyn)
+    n = x.shape[-1]
+    if bounds is None:
+        inf = jnp.full((T, n), jnp.inf, x.dtype)
+        bounds = (-inf, inf)
+    lo, hi = (jnp.broadcast_to(b, (T, n)) for b in bounds)
+    steps = jnp.arange(T)
+
+    def from_start(xi, ei, ci, s):
+        def step(carry, inp):
+            xh, S, A = carry
+            j, e_j, F, f, lo_j, hi_j, c_j = inp
+            xh = jnp.clip(jnp.where(j == s, xi[s], xh), lo_j, hi_j)
+            u = policy_action(policy, j, xh, e_j)
+            y = jnp.concatenate([xh, u])
+            ch = 0.5 * y @ cexp.C[j] @ y + y @ cexp.c[j] + cexp.cc[j]
+            on = j >= s
+            S = S + jnp.where(on, ch, 0.0)
+            A = A + jnp.where(on, jnp.abs(c_j - ch), 0.0)
+            return (F @ y + f, S, A), None
+
+        zero = jnp.zeros((), x.dtype)
+        (_, S, A), _ = jax.lax.scan(step, (xi[0], zero, zero), (steps, ei, fxu, fc, lo, hi, ci))
+        return S, A
+
+    per_sample = jax.vmap(from_start, in_axes=(None, None, None, 0))
+    return jax.vmap(lambda xi, ei, ci: per_sample(xi, ei, ci, steps))(x, eps, c)
+
+
 def replay_bounds(x: jax.Array, margin: float) -> tuple[jax.Array, jax.Array]:
     """Per-step box around the samples ``x`` [N, T, n]: their range widened by ``margin``
     times itself on each side (at least ``margin`` × 1e-3 of the state's overall scale)."""
@@ -254,11 +317,18 @@ def update(
     dyn = fit_dynamics(x, u, gmm, strength=config.gmm_strength)
     cexp = quadratize(cost, x, u)
     bounds = None if config.replay_margin is None else replay_bounds(x, config.replay_margin)
-    c_hat = model_costs(dyn, cexp, old, eps, bounds)
-    c_tilde = c - c_hat
-    rho = residual_ratio(c, c_tilde)
     S = cost_to_go(c)
-    S_tilde = cost_to_go(c_tilde)
+    if config.replay == "restart":
+        S_hat, abs_res = restart_costs_to_go(dyn, cexp, old, x, eps, c, bounds)
+        S_tilde = S - S_hat
+        rho = jnp.mean(abs_res, 0) / jnp.maximum(jnp.mean(cost_to_go(jnp.abs(c)), 0), 1e-12)
+        # the one-step residual at each real point (the replay's first step)
+        c_tilde = c - jax.vmap(lambda xi, ui: eval_quadratic(cexp, xi, ui))(x, u)
+    else:
+        c_hat = model_costs(dyn, cexp, old, eps, bounds)
+        c_tilde = c - c_hat
+        rho = residual_ratio(c, c_tilde)
+        S_tilde = cost_to_go(c_tilde)
     base = _ramp(*config.step_base, T, dt)
 
     if config.algorithm == "pilqr":

@@ -114,6 +114,45 @@ def test_replay_clip_inactive_on_an_exact_model_and_bounds_an_unstable_one(lq):
         pilqr.PILQRConfig(replay_margin=-1.0).validate()
 
 
+def test_restart_replay_is_exact_on_an_exact_model_and_removes_start_drift(lq):
+    """Restarting the model replay at every real state (spec §3.7's alternative): on the
+    exact LTI model Ŝ equals the real cost-to-go, also when the samples start away from
+    μ_{x,1}, where the single replay from μ_{x,1} leaves a residual at every step."""
+    policy, samples = _lq_samples(lq)
+    dyn, cexp = lq.dynamics(), pilqr.quadratize(lq.cost, samples.x, samples.u)
+    S_hat, A = pilqr.restart_costs_to_go(dyn, cexp, policy, samples.x, samples.eps, samples.c)
+    chex.assert_shape((S_hat, A), samples.c.shape)
+    S = pilqr.cost_to_go(samples.c)
+    np.testing.assert_allclose(S_hat, S, rtol=1e-9, atol=1e-9)
+    assert float(jnp.max(A)) < 1e-9 * float(jnp.max(S))
+    # Shift every sample's initial state: rerun the LTI system from x0 + δ_i.
+    deltas = 0.3 * jax.random.normal(jax.random.PRNGKey(7), (samples.x.shape[0], lq.n))
+
+    def roll(d, e):
+        def step(x, inp):
+            t, e_t = inp
+            u = tvlg.policy_action(policy, t, x, e_t)
+            return lq.step(x, u), (x, u, lq.cost.value(x, u, t))
+
+        return jax.lax.scan(step, jnp.asarray(lq.x0) + d, (jnp.arange(lq.T), e))[1]
+
+    x, u, c = jax.vmap(roll)(deltas, samples.eps)
+    shifted = samples._replace(x=x, u=u, c=c)
+    cexp = pilqr.quadratize(lq.cost, x, u)
+    S_hat, A = pilqr.restart_costs_to_go(dyn, cexp, policy, x, samples.eps, c)
+    np.testing.assert_allclose(S_hat, pilqr.cost_to_go(c), rtol=1e-9, atol=1e-9)
+    single = pilqr.model_costs(dyn, cexp, policy, samples.eps)
+    assert float(jnp.max(jnp.abs(c - single))) > 1e-3 * float(jnp.max(jnp.abs(c)))
+    state = pilqr.init_state(policy)
+    _, met_r = pilqr.update(state, shifted, lq.cost, pilqr.PILQRConfig("pilqr", replay="restart"))
+    _, met_s = pilqr.update(state, shifted, lq.cost, pilqr.PILQRConfig("pilqr"))
+    # (update() fits the dynamics from the samples, so ρ is not exactly 0)
+    assert np.all(np.asarray(met_r["rho"]) < 1e-4)
+    assert np.max(np.asarray(met_s["rho"])) > 1e-3
+    with pytest.raises(ValueError, match="`replay`"):
+        pilqr.PILQRConfig(replay="twice").validate()
+
+
 def test_nan_costs_are_reported_with_iteration_and_condition(lq):
     policy, samples = _lq_samples(lq)
     samples = samples._replace(c=samples.c.at[0, 3].set(jnp.nan))

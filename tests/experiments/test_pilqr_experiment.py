@@ -42,6 +42,7 @@ def test_shipped_configs_parse(name):
         ({"samples": 1}, "samples"),
         ({"sigma0": 0.0}, "sigma0"),
         ({"samples": 3, "pi2_epsilon": 1.2}, "pi2_epsilon"),
+        ({"replay": "twice"}, "replay"),
     ],
 )
 def test_bad_config_is_named(raw, match):
