@@ -21,6 +21,16 @@ prior_em_iters: 30          # spec: 100 (paper config)
 pool_prior: false           # pool the prior over conditions (reacher, N = 3)
 seeds: 1
 seed: 0
+mdgps: false                # train a global network policy with MDGPS (reacher, door)
+network_hidden: [32, 32]    # MDGPS network (spec: reacher 2x32, door 2x100)
+sgd_steps: 2000             # S-step Adam steps per iteration
+test_episodes: 300          # network evaluation on random conditions (spec: reacher 300, door 100)
+baselines: []               # with mdgps: ppo, sac (brax.training; substitutes for TRPO, DDPG)
+ppo_episodes: 72000
+sac_episodes: 12000
+baseline_learning_rates: [3e-4]
+baseline_batch_sizes: [64]
+baseline_seeds: 1
 horizon: null               # null = task default (pusher 100, reacher 50)
 compilation_cache: true
 progress: true
