@@ -24,6 +24,8 @@ folder; re-running in the same folder (``hydra.run.dir=<folder>``) resumes from 
 completed episode batches.
 """
 
+import hashlib
+import json
 import os
 import sys
 import time
@@ -118,6 +120,32 @@ def check_config(cfg: TrackingConfig) -> TrackingConfig:
     if cfg.kappa <= 0:
         raise ValueError(f"config key `kappa` must be > 0; got {cfg.kappa}")
     return cfg
+
+
+UNIT_FIELDS = (
+    "targets",
+    "steps",
+    "methods",
+    "horizons",
+    "team_sizes",
+    "num_robots",
+    "horizon",
+    "samples",
+    "timing_steps",
+    "compilation_cache",
+    "progress",
+)
+
+
+def unit_key(cfg: TrackingConfig, target, method, n, h, steps, samples) -> str:
+    """Checkpoint key of one batch of episodes: the unit's own settings plus a hash of every
+    other setting an episode depends on, so a re-run in the same folder with other planner
+    or scene settings recomputes instead of restoring stale units (and a run that adds a
+    target or method resumes the others)."""
+    rest = {k: v for k, v in cfg.__dict__.items() if k not in UNIT_FIELDS}
+    fp = hashlib.sha1(json.dumps(rest, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    ns = f"/Ns{samples}" if method in ("random", "lattice") else ""
+    return f"{target}/{method}/n{n}/h{h}/T{steps}{ns}/{fp}"
 
 
 def make_planner(cfg, method, scene, horizon, samples):
@@ -328,7 +356,7 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
         key = f"{t}/{m}/n{cfg.num_robots}/h{cfg.horizon}"
         t0 = time.perf_counter()
         batches[key] = store.get_or_run(
-            key,
+            unit_key(cfg, t, m, cfg.num_robots, cfg.horizon, steps[t], samples),
             lambda m=m, t=t: episode_batch(
                 cfg, m, t, steps[t], cfg.num_robots, cfg.horizon, samples, cfg.seed
             ),
@@ -340,7 +368,8 @@ def run(cfg: TrackingConfig, outdir: str) -> dict:
         h = v if kind == "h" else cfg.horizon
         key = f"{fig8}/ours/n{n}/h{h}"
         batches[key] = store.get_or_run(
-            key, lambda n=n, h=h: episode_batch(cfg, "ours", fig8, steps[fig8], n, h, 0, cfg.seed)
+            unit_key(cfg, fig8, "ours", n, h, steps[fig8], 0),
+            lambda n=n, h=h: episode_batch(cfg, "ours", fig8, steps[fig8], n, h, 0, cfg.seed),
         )
         prog.update(message=f"{key}: avg err {np.asarray(batches[key]['error_sq']).mean():.3g}")
 
