@@ -25,6 +25,8 @@ Writes ``results.json``, ``table.txt``, PNG plots and ``checkpoints/`` (orbax, o
 per run; re-running in the same folder resumes) into the Hydra run folder.
 """
 
+import hashlib
+import json
 import os
 import sys
 import time
@@ -114,6 +116,28 @@ def check_config(cfg: ArticulationConfig) -> ArticulationConfig:
 
 
 CALIBRATION_SCENARIOS = ("drawer", "door", "stapler")
+
+# Settings that choose which units run (not what a unit computes); left out of checkpoint
+# keys so that adding a strategy or scenario resumes the others.
+UNIT_FIELDS = (
+    "comparison_strategies",
+    "comparison_runs",
+    "scenarios",
+    "scenario_actions",
+    "scenario_runs",
+    "passive_iterations",
+    "gamma_calibration",
+    "gamma_calibration_step_deg",
+    "compilation_cache",
+    "progress",
+)
+
+
+def settings_fingerprint(cfg: ArticulationConfig) -> str:
+    """Hash of every setting a run depends on, for its checkpoint key: a re-run in the same
+    folder with other settings recomputes instead of restoring stale runs."""
+    rest = {k: v for k, v in cfg.__dict__.items() if k not in UNIT_FIELDS}
+    return hashlib.sha1(json.dumps(rest, sort_keys=True, default=str).encode()).hexdigest()[:10]
 
 
 def calibrate_gamma(cfg: ArticulationConfig) -> dict:
@@ -465,6 +489,7 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
     units = [("cmp", s, i) for s in cfg.comparison_strategies for i in range(cfg.comparison_runs)]
     units += [("scn", s, i) for s in cfg.scenarios for i in range(cfg.scenario_runs)]
     prog = Progress("articulation", len(units), enabled=cfg.progress)
+    fp = settings_fingerprint(cfg)
     kernels = {}
 
     def kern(scenario):
@@ -484,7 +509,9 @@ def run(cfg: ArticulationConfig, outdir: str) -> dict:
         else:
             n_act = cfg.scenario_actions[cfg.scenarios.index(name)]
             key, args = f"scn/{name}/{i}", (name, cfg.scenario_mode, cfg.scenario_strategy, n_act)
-        r = store.get_or_run(key, lambda a=args, s=seed: run_episode(cfg, kern(a[0]), *a, s))
+        r = store.get_or_run(
+            f"{key}/a{args[3]}/{fp}", lambda a=args, s=seed: run_episode(cfg, kern(a[0]), *a, s)
+        )
         (comparison if kind == "cmp" else scenarios).setdefault(name, []).append(r)
         prog.update(
             message=f"{key}: H_type {np.asarray(r['h_type'])[-1]:.2f} bit, "

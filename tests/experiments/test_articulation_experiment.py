@@ -1,6 +1,7 @@
 """Chapter-4 experiment: shipped configs parse, bad keys are named, a tiny run writes its
 results and resumes from its checkpoint."""
 
+import dataclasses
 import json
 import os
 
@@ -10,6 +11,7 @@ from omegaconf import OmegaConf
 
 from experiments.articulation import ArticulationConfig, check_config, passive_fit, run
 from experiments.selfcal import parse_config
+from perceptjax.io import ResultStore
 
 CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
 
@@ -74,6 +76,12 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     run(cfg, out)  # same folder: restored from the orbax checkpoint, not recomputed
     assert "resuming: 2 completed units restored" in capsys.readouterr().out
+    # other settings in the same folder: recomputed, never restored from the stale runs
+    run(dataclasses.replace(cfg, gamma=2.0), out)
+    capsys.readouterr()
+    store = ResultStore(os.path.join(out, "checkpoints"), "check")
+    assert len(store.data) == 4  # two units per setting, none shared
+    store.close()
 
 
 def test_passive_bic_fits_prismatic_to_the_erasers_line():
