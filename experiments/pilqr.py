@@ -385,7 +385,11 @@ def run_baseline(env, cfg, name, outdir, prog_log=print):
                     hidden=tuple(cfg.network_hidden),
                     seed=cfg.seed + s,
                 )
-                key = f"{name}_lr{lr}_bs{bs}_s{s}"
+                hidden = "x".join(str(h) for h in cfg.network_hidden)
+                key = (
+                    f"{name}_lr{lr}_bs{bs}_s{cfg.seed + s}_e{episodes}_h{hidden}"
+                    f"_{cfg.task}_T{env.horizon}"
+                )
                 runs.append(
                     store.get_or_run(
                         key,
