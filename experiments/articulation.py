@@ -25,8 +25,6 @@ Writes ``results.json``, ``table.txt``, PNG plots and ``checkpoints/`` (orbax, o
 per run; re-running in the same folder resumes) into the Hydra run folder.
 """
 
-import hashlib
-import json
 import os
 import sys
 import time
@@ -48,6 +46,7 @@ from perceptjax.io import (  # noqa: E402
     configure_jax,
     format_table,
     save_figure,
+    settings_hash,
     write_outputs,
 )
 from perceptjax.planning import action_selection as asel  # noqa: E402
@@ -136,8 +135,7 @@ UNIT_FIELDS = (
 def settings_fingerprint(cfg: ArticulationConfig) -> str:
     """Hash of every setting a run depends on, for its checkpoint key: a re-run in the same
     folder with other settings recomputes instead of restoring stale runs."""
-    rest = {k: v for k, v in cfg.__dict__.items() if k not in UNIT_FIELDS}
-    return hashlib.sha1(json.dumps(rest, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    return settings_hash(cfg, UNIT_FIELDS)
 
 
 def calibrate_gamma(cfg: ArticulationConfig) -> dict:

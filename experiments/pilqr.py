@@ -24,8 +24,6 @@ Writes ``results.json``, ``table.txt``, PNG plots and ``checkpoints/`` (orbax, a
 iteration; re-running in the same folder resumes mid-run) into the Hydra run folder.
 """
 
-import hashlib
-import json
 import os
 import sys
 import time
@@ -49,6 +47,7 @@ from perceptjax.io import (  # noqa: E402
     ResultStore,
     format_table,
     save_figure,
+    settings_hash,
     write_outputs,
 )
 from perceptjax.io.runtime import configure_jax  # noqa: E402
@@ -411,12 +410,9 @@ def run_baseline(env, cfg, name, outdir, prog_log=print):
 def run_fingerprint(cfg: PILQRExperimentConfig) -> str:
     """Hash of the settings a learning run depends on (not ``iterations``, so a finished
     run can be extended); checkpoints of other settings in the same folder are not reused."""
-    keep = {
-        k: v
-        for k, v in cfg.__dict__.items()
-        if k not in ("iterations", "progress", "compilation_cache", "algorithms", "seeds")
-    }
-    return hashlib.sha1(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    return settings_hash(
+        cfg, ("iterations", "progress", "compilation_cache", "algorithms", "seeds")
+    )
 
 
 def _global_plot(outdir, cfg, results, baselines, num_conditions):

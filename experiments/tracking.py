@@ -24,8 +24,6 @@ folder; re-running in the same folder (``hydra.run.dir=<folder>``) resumes from 
 completed episode batches.
 """
 
-import hashlib
-import json
 import os
 import sys
 import time
@@ -46,6 +44,7 @@ from perceptjax.io import (  # noqa: E402
     configure_jax,
     format_table,
     save_figure,
+    settings_hash,
     write_outputs,
 )
 from perceptjax.planning import tracking as tr  # noqa: E402
@@ -142,8 +141,7 @@ def unit_key(cfg: TrackingConfig, target, method, n, h, steps, samples) -> str:
     other setting an episode depends on, so a re-run in the same folder with other planner
     or scene settings recomputes instead of restoring stale units (and a run that adds a
     target or method resumes the others)."""
-    rest = {k: v for k, v in cfg.__dict__.items() if k not in UNIT_FIELDS}
-    fp = hashlib.sha1(json.dumps(rest, sort_keys=True, default=str).encode()).hexdigest()[:10]
+    fp = settings_hash(cfg, UNIT_FIELDS)
     ns = f"/Ns{samples}" if method in ("random", "lattice") else ""
     return f"{target}/{method}/n{n}/h{h}/T{steps}{ns}/{fp}"
 

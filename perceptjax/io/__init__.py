@@ -5,6 +5,7 @@ from perceptjax.io.checkpoint import (
     ResultStore,
     restore_latest,
     save_checkpoint,
+    settings_hash,
 )
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
@@ -20,6 +21,7 @@ __all__ = [
     "format_table",
     "restore_latest",
     "save_checkpoint",
+    "settings_hash",
     "save_figure",
     "scatter_xy",
     "time_series_band",

@@ -5,6 +5,8 @@ needs an example pytree of the same structure (``abstract``) so leaves come back
 the right shapes and dtypes.
 """
 
+import hashlib
+import json
 import os
 
 import jax
@@ -51,6 +53,14 @@ class CheckpointManager:
 
     def close(self) -> None:
         self._mgr.close()
+
+
+def settings_hash(settings, exclude=()) -> str:
+    """Short stable hash of a config's fields (a dataclass or dict) except ``exclude``: the
+    part of a checkpoint key that keeps results of other settings from being restored."""
+    items = settings if isinstance(settings, dict) else settings.__dict__
+    keep = {k: v for k, v in items.items() if k not in exclude}
+    return hashlib.sha1(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:10]
 
 
 class ResultStore:
