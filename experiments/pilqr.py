@@ -167,13 +167,16 @@ def build_iteration(env, cfg, algorithm, conditions):
     test_keys = jax.random.split(jax.random.PRNGKey(10_000 + cfg.seed), cfg.test_episodes)
 
     def evaluate_global(gp):
+        """Mean final distance and success fraction (distance <= goal radius) of the
+        deterministic network policy on the ``test_episodes`` random starts."""
         act = lambda o, x, t: net.apply(gp.params, obs_fn(x))
 
         def one(k):
             x, _, _ = rollout.rollout_policy_fn(env, act, env.reset(k), T)
             return env.episode_distance(x)
 
-        return jnp.mean(jax.vmap(one)(test_keys))
+        d = jax.vmap(one)(test_keys)
+        return jnp.mean(d), jnp.mean(d <= env.goal_radius)
 
     def iterate(carry, key):
         states, buffer, gp = carry
@@ -215,11 +218,12 @@ def build_iteration(env, cfg, algorithm, conditions):
             **met,
             "final_distance": jnp.mean(d_final, axis=1),
             "final_distance_std": jnp.std(d_final, axis=1),
+            "success": jnp.mean(d_final <= env.goal_radius, axis=1),
             "secondary": jnp.mean(env.secondary_metric(samples.x), axis=1),
         }
         if cfg.mdgps:
             gp, loss = mdgps.s_step(net, gp, obs_fn, samples.x, new.policy, k_sgd, gcfg)
-            met["global_final_distance"] = evaluate_global(gp)
+            met["global_final_distance"], met["global_success"] = evaluate_global(gp)
             met["s_step_loss"] = loss
         return (new, (bx, bu, count), gp), met
 
@@ -241,6 +245,8 @@ HISTORY_KEYS = (
     "rho",
     "step_mult",
     "global_final_distance",
+    "global_success",
+    "success",
     "seconds",
     "secondary",
 )
@@ -255,6 +261,8 @@ def _empty_history(iterations, M, T):
         "rho": np.full((iterations, M, T), np.nan),
         "step_mult": np.full((iterations, M, T), np.nan),
         "global_final_distance": np.full(iterations, np.nan),
+        "global_success": np.full(iterations, np.nan),  # fraction of test episodes <= radius
+        "success": np.full((iterations, M), np.nan),  # fraction of samples <= goal radius
         "seconds": np.zeros(iterations),
         "secondary": np.full((iterations, M), np.nan),  # the env's secondary metric
     }
@@ -297,11 +305,13 @@ def run_unit(env, cfg, algorithm, seed, conditions, ckpt_dir, prog):
             "rho",
             "step_mult",
             "lqr_converged",
+            "success",
             "secondary",
         ):
             history[k][it] = met[k]
         if cfg.mdgps:
             history["global_final_distance"][it] = met["global_final_distance"]
+            history["global_success"][it] = met["global_success"]
         history["seconds"][it] = time.perf_counter() - t0
         mgr.save(it + 1, carry)
         tmp = hist_path + ".tmp.npz"
@@ -310,7 +320,10 @@ def run_unit(env, cfg, algorithm, seed, conditions, ckpt_dir, prog):
         d = ", ".join(f"{v:.3f}" for v in met["final_distance"][:6])
         msg = f"{algorithm} seed {seed} it {it + 1}: final distance [{d}{', …' if M > 6 else ''}]"
         if cfg.mdgps:
-            msg += f" global {float(met['global_final_distance']):.4f}"
+            msg += (
+                f" global {float(met['global_final_distance']):.4f}"
+                f" (success {float(met['global_success']):.0%})"
+            )
         prog.update(message=msg)
     mgr.close()
     history["episodes_per_condition"] = N * np.arange(1, cfg.iterations + 1)
@@ -472,9 +485,11 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
     summary, rows = {}, []
     for alg, runs in results.items():
         final = np.stack([r["final_distance"][-1] for r in runs])  # [S, M]
+        succ = np.stack([r["success"][-1] for r in runs])  # [S, M]
         summary[alg] = {
             "final_distance_mean": final.mean(0),
             "final_distance_std": final.std(0),
+            "success_mean": succ.mean(0),  # fraction of the last iteration's samples
             "episodes_per_condition": int(runs[0]["episodes_per_condition"][-1]),
             "total_episodes": int(runs[0]["episodes_per_condition"][-1]) * len(conditions),
             "seconds_per_iteration": float(
@@ -494,12 +509,15 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
             g = np.stack([r["global_final_distance"] for r in runs])  # [S, I]
             summary[alg]["global_final_distance_mean"] = float(g[:, -1].mean())
             summary[alg]["global_final_distance_std"] = float(g[:, -1].std())
+            gs = np.stack([r["global_success"] for r in runs])  # [S, I]
+            summary[alg]["global_success_mean"] = float(gs[:, -1].mean())
             rows.append(
                 {
                     "algorithm": f"mdgps-{alg} (network, {cfg.test_episodes} test episodes)",
                     "condition": "random",
                     "episodes": summary[alg]["total_episodes"],
                     "final distance": f"{g[:, -1].mean():.4f} ± {g[:, -1].std():.4f}",
+                    "success": f"{gs[:, -1].mean():.0%}",
                 }
             )
         for j, c in enumerate(conditions):
@@ -509,6 +527,7 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
                     "condition": c,
                     "episodes": summary[alg]["episodes_per_condition"],
                     "final distance": f"{final[:, j].mean():.4f} ± {final[:, j].std():.4f}",
+                    "success": f"{succ[:, j].mean():.0%}",
                 }
             )
     hard = [j for j, c in enumerate(conditions) if c in getattr(envs.pusher, "HARD", ())]
@@ -522,6 +541,9 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
             checks[f"{alg}_fails_a_hard_condition"] = bool(
                 np.any(summary[alg]["final_distance_mean"][hard] >= 2 * radius)
             )
+    if cfg.mdgps:
+        for alg in summary:
+            checks[f"mdgps_{alg}_network_success"] = summary[alg]["global_success_mean"]
     if "pilqr" in results:
         rho = np.stack([r["rho"] for r in results["pilqr"]])
         checks["pilqr_mean_rho_by_iteration"] = rho.mean(axis=(0, 2, 3))
@@ -563,7 +585,7 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
         "plots": plots,
         "seconds": time.perf_counter() - t_start,
     }
-    table = format_table(rows, ["algorithm", "condition", "episodes", "final distance"])
+    table = format_table(rows, ["algorithm", "condition", "episodes", "final distance", "success"])
     write_outputs(outdir, "pilqr", out, table)
     return out
 

@@ -102,6 +102,10 @@ def test_mdgps_network_learns_point_mass_from_random_starts(tmp_path):
     g = out["history"]["pilqr"][0]["global_final_distance"]
     assert g[0] > 0.2
     assert g[-1] < 0.06
+    gs = out["history"]["pilqr"][0]["global_success"]
+    assert gs[0] == 0.0 and gs[-1] > 0.5
+    assert out["checks"]["mdgps_pilqr_network_success"] == gs[-1]
+    assert out["history"]["pilqr"][0]["success"].shape == (7, 4)
     assert out["summary"]["pilqr"]["total_episodes"] == 4 * 8 * 7
     assert os.path.exists(os.path.join(tmp_path, "network_policies.png"))
 
