@@ -219,6 +219,7 @@ def build_iteration(env, cfg, algorithm, conditions):
             "final_distance": jnp.mean(d_final, axis=1),
             "final_distance_std": jnp.std(d_final, axis=1),
             "success": jnp.mean(d_final <= env.goal_radius, axis=1),
+            "first_contact": jnp.nanmedian(env.first_contact_step(samples.x), axis=1),
             "secondary": jnp.mean(env.secondary_metric(samples.x), axis=1),
         }
         if cfg.mdgps:
@@ -247,6 +248,7 @@ HISTORY_KEYS = (
     "global_final_distance",
     "global_success",
     "success",
+    "first_contact",
     "seconds",
     "secondary",
 )
@@ -263,6 +265,7 @@ def _empty_history(iterations, M, T):
         "global_final_distance": np.full(iterations, np.nan),
         "global_success": np.full(iterations, np.nan),  # fraction of test episodes <= radius
         "success": np.full((iterations, M), np.nan),  # fraction of samples <= goal radius
+        "first_contact": np.full((iterations, M), np.nan),  # median first-contact step
         "seconds": np.zeros(iterations),
         "secondary": np.full((iterations, M), np.nan),  # the env's secondary metric
     }
@@ -306,6 +309,7 @@ def run_unit(env, cfg, algorithm, seed, conditions, ckpt_dir, prog):
             "step_mult",
             "lqr_converged",
             "success",
+            "first_contact",
             "secondary",
         ):
             history[k][it] = met[k]
@@ -365,6 +369,10 @@ def _plots(outdir, task, conditions, results, horizon, radius):
                 col = plt.cm.viridis(it / max(1, h["rho"].shape[0] - 1))
                 axes[0, j].plot(t, h["rho"][it, j], color=col, lw=1)
                 axes[1, j].plot(t, h["step_mult"][it, j], color=col, lw=1)
+            c_last = h["first_contact"][-1, j] if "first_contact" in h else np.nan
+            if np.isfinite(c_last):
+                for ax in axes[:, j]:
+                    ax.axvline(c_last + 1, color="r", ls="--", lw=1, label="first contact")
             axes[0, j].set_title(f"condition {conditions[j]}: ρ_t")
             axes[1, j].set_title("step multiplier μ_t")
             axes[1, j].set_yscale("log")
@@ -375,6 +383,57 @@ def _plots(outdir, task, conditions, results, horizon, radius):
 
 
 SUBSTITUTES = {"ppo": "TRPO", "sac": "DDPG"}
+
+
+def step_rule_at_contact(rho, mult, contact, window=3, gap=5):
+    """Spec E5: does ρ_t peak, and the step multiplier μ_t dip, around first contact?
+
+    ``rho``, ``mult`` [S, I, M, T] (seeds, iterations, conditions, time) and ``contact``
+    [S, I, M] (median first-contact step of each iteration's samples, NaN where the object
+    never moved). For every (seed, iteration, condition) whose contact step c satisfies
+    ``gap + 1 <= c <= T - window - 1``, the contact window is t in [c − window, c + window]
+    and the free-space segment t < c − gap. Returns the number of such cases, the fraction
+    in which the window's mean ρ exceeds the free segment's (and μ is below it), the means
+    of both, and the median offset of argmax_t ρ_t from c.
+    """
+    rho, mult, contact = np.asarray(rho), np.asarray(mult), np.asarray(contact)
+    if rho.ndim != 4 or mult.shape != rho.shape or contact.shape != rho.shape[:3]:
+        raise ValueError(
+            f"rho and mult must be [S, I, M, T] and contact [S, I, M]; got rho {rho.shape}, "
+            f"mult {mult.shape}, contact {contact.shape}"
+        )
+    T = rho.shape[-1]
+    r_win, r_free, m_win, m_free, offsets = [], [], [], [], []
+    for idx in np.ndindex(contact.shape):
+        c = contact[idx]
+        if not np.isfinite(c) or c < gap + 1 or c > T - window - 1:
+            continue
+        c = int(round(c))
+        win = slice(c - window, c + window + 1)
+        free = slice(0, c - gap)
+        r, m = rho[idx], mult[idx]
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(m))):
+            continue
+        r_win.append(r[win].mean())
+        r_free.append(r[free].mean())
+        m_win.append(m[win].mean())
+        m_free.append(m[free].mean())
+        offsets.append(int(np.argmax(r)) - c)
+    n = len(r_win)
+    if n == 0:
+        return {"cases": 0}
+    r_win, r_free, m_win, m_free = map(np.asarray, (r_win, r_free, m_win, m_free))
+    return {
+        "cases": n,
+        "rho_higher_at_contact": float(np.mean(r_win > r_free)),
+        "mult_lower_at_contact": float(np.mean(m_win < m_free)),
+        "rho_contact_mean": float(r_win.mean()),
+        "rho_free_mean": float(r_free.mean()),
+        "mult_contact_mean": float(m_win.mean()),
+        "mult_free_mean": float(m_free.mean()),
+        "rho_argmax_offset_median": float(np.median(offsets)),
+        "median_contact_step": float(np.nanmedian(contact)),
+    }
 
 
 def run_baseline(env, cfg, name, outdir, prog_log=print):
@@ -547,6 +606,12 @@ def run(cfg: PILQRExperimentConfig, outdir: str) -> dict:
     if "pilqr" in results:
         rho = np.stack([r["rho"] for r in results["pilqr"]])
         checks["pilqr_mean_rho_by_iteration"] = rho.mean(axis=(0, 2, 3))
+        if env.contact_slice is not None:
+            checks["pilqr_step_rule_at_contact"] = step_rule_at_contact(
+                rho,
+                np.stack([r["step_mult"] for r in results["pilqr"]]),
+                np.stack([r["first_contact"] for r in results["pilqr"]]),
+            )
     baselines = {}
     for name in cfg.baselines:
         baselines[name] = run_baseline(env, cfg, name, outdir, prog_log=print)

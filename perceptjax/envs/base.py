@@ -48,6 +48,24 @@ class ControlTask:
     goal_radius: float = 0.05
     distance_slices: tuple = ((0, 2), (2, 4))
     secondary_name: str | None = None  # name of an optional second episode metric
+    # TVLG-state coordinates of the manipulated object and how far (m or rad) they must
+    # move from their initial values to count as first contact (None: no such object).
+    contact_slice: tuple | None = None
+    contact_tol: float = 0.0
+
+    @classmethod
+    def first_contact_step(cls, xs):
+        """First time index at which the manipulated object has moved more than
+        ``contact_tol`` from its initial state, for episodes ``xs`` [..., T, n] -> [...]
+        (float; NaN where it never moves or the task names no object). A state-based
+        proxy for the first robot–object contact: the object only moves when touched."""
+        if cls.contact_slice is None:
+            return jnp.full(xs.shape[:-2], jnp.nan, xs.dtype)
+        a, b = cls.contact_slice
+        obj = xs[..., a:b]
+        moved = jnp.linalg.norm(obj - obj[..., :1, :], axis=-1) > cls.contact_tol  # [..., T]
+        first = jnp.argmax(moved, axis=-1).astype(xs.dtype)
+        return jnp.where(jnp.any(moved, axis=-1), first, jnp.nan)
 
     @classmethod
     def secondary_metric(cls, xs):

@@ -162,6 +162,8 @@ class DoorOpening(MJXTask):
         )
 
     goal_radius = 0.2  # |θ − θ*| ≤ 0.2 rad, i.e. θ ≤ −0.8 (the spec's success)
+    contact_slice = (12, 13)  # the hinge angle: first contact when the door has moved 0.01 rad
+    contact_tol = 0.01
 
     @staticmethod
     def distance(x):

@@ -153,6 +153,8 @@ class GripperPusher(MJXTask):
 
     goal_radius = 0.05
     distance_slices = ((14, 16), (20, 22))  # block–goal (m); network input: x itself
+    contact_slice = (14, 16)  # the block's xy: first contact when it has moved 2 mm
+    contact_tol = 0.002
 
     def step(self, state: State, action: jax.Array) -> State:
         t, x, action, reward = self._step_reward(state, action)

@@ -66,6 +66,14 @@ def test_pusher_state_and_grasp_velocity():
     np.testing.assert_allclose(block, [0.32, 0.34])
     np.testing.assert_allclose(goal, [0.25, 0.55])
     np.testing.assert_allclose(env.distance(x), np.linalg.norm(block - goal))
+    # First contact: the first step the block has moved more than 2 mm from its start.
+    xs = jnp.broadcast_to(x, (3, 20, env.state_size))
+    xs = xs.at[0, 5:, 14].add(0.001).at[0, 9:, 15].add(0.003)  # 1 mm at t=5, 3.2 mm at t=9
+    xs = xs.at[1, 12:, 14:16].add(-0.01)
+    fc = np.asarray(env.first_contact_step(xs))
+    assert fc.shape == (3,)
+    np.testing.assert_array_equal(fc[:2], [9.0, 12.0])
+    assert np.isnan(fc[2])  # the block never moves
     # Grasp-point velocity (site Jacobian) matches a finite difference.
     step = jax.jit(env.step)
     s1 = step(s, jnp.array([0.5, 0.0, 0.0, 0.0]))
@@ -112,6 +120,11 @@ def test_door_handle_points_cost_switch_and_metrics(door_env):
     assert float(env.secondary_metric(xs.at[10, 14:17].set(inside))) > 0.05
     assert float(env.secondary_metric(xs.at[30, 14:17].set(inside))) < 1e-9
     np.testing.assert_allclose(env.episode_distance(xs.at[40, 12].set(-0.9)), 0.1, atol=1e-12)
+    # First contact: the door has turned by more than 0.01 rad.
+    assert float(env.first_contact_step(xs.at[40:, 12].set(-0.05).at[30:, 12].add(-0.005))) == 40
+    assert np.isnan(float(env.first_contact_step(xs)))
+    pm = envs.make("point_mass")
+    assert np.isnan(float(pm.first_contact_step(jnp.zeros((5, pm.state_size)))))
 
 
 @pytest.mark.slow

@@ -9,7 +9,13 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from experiments.pilqr import PILQRExperimentConfig, check_config, run, run_fingerprint
+from experiments.pilqr import (
+    PILQRExperimentConfig,
+    check_config,
+    run,
+    run_fingerprint,
+    step_rule_at_contact,
+)
 from experiments.selfcal import parse_config
 
 CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
@@ -113,3 +119,27 @@ def test_mdgps_network_learns_point_mass_from_random_starts(tmp_path):
 def test_baselines_need_mdgps():
     with pytest.raises(ValueError, match="mdgps"):
         check_config(PILQRExperimentConfig(task="reacher", baselines=("ppo",)))
+
+
+def test_step_rule_at_contact_finds_a_peak_and_a_dip():
+    """E5's summary: ρ peaks and μ dips in a window around the contact step (synthetic
+    profiles with a known answer); cases without contact or too early are skipped."""
+    S, I, M, T = 2, 3, 2, 40
+    rho = np.full((S, I, M, T), 0.1)
+    mult = np.ones((S, I, M, T))
+    contact = np.full((S, I, M), 20.0)
+    rho[..., 19:23] = 0.9
+    mult[..., 18:24] = 0.2
+    contact[0, 0, 0] = np.nan  # never touched
+    contact[0, 0, 1] = 3.0  # too early for a free-space segment
+    rho[1, 2, 1] = 0.1  # one case without a peak or a dip
+    mult[1, 2, 1] = 1.0
+    out = step_rule_at_contact(rho, mult, contact)
+    assert out["cases"] == S * I * M - 2
+    np.testing.assert_allclose(out["rho_higher_at_contact"], 9 / 10)
+    np.testing.assert_allclose(out["mult_lower_at_contact"], 9 / 10)
+    assert out["rho_contact_mean"] > out["rho_free_mean"]
+    assert out["rho_argmax_offset_median"] == -1.0
+    assert step_rule_at_contact(rho, mult, np.full((S, I, M), np.nan)) == {"cases": 0}
+    with pytest.raises(ValueError, match="contact"):
+        step_rule_at_contact(rho, mult, contact[0])
