@@ -31,6 +31,7 @@ sac_episodes: 12000
 baseline_learning_rates: [3e-4]
 baseline_batch_sizes: [64]
 baseline_seeds: 1
+sac_grad_updates: null      # SAC gradient steps per step of its 64 envs; null = 64 (one per transition)
 horizon: null               # null = task default (pusher 100, reacher 50)
 compilation_cache: true
 progress: true

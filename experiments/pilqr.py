@@ -86,6 +86,7 @@ class PILQRExperimentConfig:
     baseline_learning_rates: tuple = (3e-4,)
     baseline_batch_sizes: tuple = (64,)
     baseline_seeds: int = 1
+    sac_grad_updates: int | None = None  # per env step of the 64-env batch; None = 64 (UTD 1)
     compilation_cache: bool = True
     progress: bool = True
 
@@ -127,6 +128,10 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
         )
     if cfg.sigma0 <= 0:
         raise ValueError(f"config key `sigma0` must be > 0; got {cfg.sigma0}")
+    if cfg.sac_grad_updates is not None and int(cfg.sac_grad_updates) < 1:
+        raise ValueError(
+            f"config key `sac_grad_updates` must be null or >= 1; got {cfg.sac_grad_updates}"
+        )
     return cfg
 
 
@@ -454,6 +459,7 @@ def run_baseline(env, cfg, name, outdir, prog_log=print):
                     learning_rate=float(lr),
                     batch_size=int(bs),
                     hidden=tuple(cfg.network_hidden),
+                    grad_updates_per_step=cfg.sac_grad_updates,
                     seed=cfg.seed + s,
                 )
                 hidden = "x".join(str(h) for h in cfg.network_hidden)
@@ -461,6 +467,8 @@ def run_baseline(env, cfg, name, outdir, prog_log=print):
                     f"{name}_lr{lr}_bs{bs}_s{cfg.seed + s}_e{episodes}_h{hidden}"
                     f"_{cfg.task}_T{env.horizon}"
                 )
+                if name == "sac":
+                    key += f"_g{bcfg.sac_updates_per_step}"
                 runs.append(
                     store.get_or_run(
                         key,

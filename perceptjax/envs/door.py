@@ -193,7 +193,7 @@ class DoorOpening(MJXTask):
         ps = self.pipeline_init(q, jnp.zeros_like(q), base)
         zero = jnp.zeros(())
         info = {"t": jnp.zeros((), jnp.int32), "base": base, "min": zero}
-        metrics = {"angle": zero, "min_angle": zero}
+        metrics = {"angle": zero, "min_angle": zero, "final_distance": zero}
         return State(ps, self._tvlg(ps, base), zero, zero, metrics, info)
 
     def reset_to(self, condition) -> State:
@@ -220,7 +220,13 @@ class DoorOpening(MJXTask):
         # reported on the last step only (as the reacher's final distance).
         running = jnp.where(t == 0, theta, jnp.minimum(state.info["min"], theta))
         last = t + 1 == self.horizon
-        metrics = {**state.metrics, "angle": theta, "min_angle": jnp.where(last, running, 0.0)}
+        metrics = {
+            **state.metrics,
+            "angle": theta,
+            "min_angle": jnp.where(last, running, 0.0),
+            # The task metric max(min θ − θ*, 0) (``episode_distance``), on the last step.
+            "final_distance": jnp.where(last, jnp.maximum(running - TARGET_ANGLE, 0.0), 0.0),
+        }
         return state.replace(
             pipeline_state=ps,
             obs=self._tvlg(ps, state.info["base"]),

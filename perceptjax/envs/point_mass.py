@@ -56,7 +56,7 @@ class PointMass(ControlTask, Env):
             obs=x,
             reward=zero,
             done=zero,
-            metrics={},
+            metrics={"final_distance": zero},
             info={"t": jnp.zeros((), jnp.int32)},
         )
 
@@ -80,10 +80,13 @@ class PointMass(ControlTask, Env):
         v = v + DT * (self.gain * u - self.damping * v)
         p = p + DT * v
         nxt = jnp.concatenate([p, v, g])
+        # Non-zero only on the last step, so brax's per-episode metric sums give d(T).
+        final = jnp.where(t + 1 == self.horizon, jnp.linalg.norm(p - g), 0.0).astype(x.dtype)
         return state.replace(
             pipeline_state=nxt,
             obs=nxt,
             reward=reward.astype(x.dtype),
+            metrics={**state.metrics, "final_distance": final},
             info={**state.info, "t": t + 1},
         )
 

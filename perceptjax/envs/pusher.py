@@ -121,7 +121,7 @@ class GripperPusher(MJXTask):
         zero = jnp.zeros(())
         info = {"t": jnp.zeros((), jnp.int32), "goal": goal}
         obs = self._obs(ps, goal)
-        return State(ps, obs, zero, zero, {"distance": zero}, info)
+        return State(ps, obs, zero, zero, {"distance": zero, "final_distance": zero}, info)
 
     def _start(self, block, goal):
         q = jnp.concatenate([jnp.asarray(ARM_Q0, block.dtype), block, jnp.zeros(1, block.dtype)])
@@ -161,11 +161,13 @@ class GripperPusher(MJXTask):
         ps = self.pipeline_step(state.pipeline_state, action)
         goal = state.info["goal"]
         dist = jnp.linalg.norm(ps.qpos[4:6] - goal)
+        # Non-zero only on the last step, so brax's per-episode metric sums give d(T).
+        final = jnp.where(t + 1 == self.horizon, dist, 0.0)
         return state.replace(
             pipeline_state=ps,
             obs=self._obs(ps, goal),
             reward=reward,
-            metrics={**state.metrics, "distance": dist},
+            metrics={**state.metrics, "distance": dist, "final_distance": final},
             info={**state.info, "t": t + 1},
         )
 

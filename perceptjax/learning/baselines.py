@@ -48,6 +48,10 @@ class BaselineConfig:
     hidden: tuple = (32, 32)
     num_evals: int = 8
     discounting: float = 0.97
+    # SAC: gradient steps per environment step of the ``num_envs`` batch. None = num_envs,
+    # one gradient step per collected transition (the SAC paper's ratio); brax's default
+    # of 1 would give 1/num_envs and leaves SAC far under-trained at these budgets.
+    grad_updates_per_step: int | None = None
     seed: int = 0
 
     def validate(self) -> "BaselineConfig":
@@ -57,7 +61,16 @@ class BaselineConfig:
             raise ValueError(
                 f"`episodes` and `num_evals` must be >= 1; got {self.episodes}, {self.num_evals}."
             )
+        if self.grad_updates_per_step is not None and self.grad_updates_per_step < 1:
+            raise ValueError(
+                f"`grad_updates_per_step` must be None or >= 1; got {self.grad_updates_per_step}."
+            )
         return self
+
+    @property
+    def sac_updates_per_step(self) -> int:
+        g = self.grad_updates_per_step
+        return int(self.num_envs if g is None else g)
 
 
 def train_baseline(env, cfg: BaselineConfig, log=None) -> dict:
@@ -122,7 +135,7 @@ def train_baseline(env, cfg: BaselineConfig, log=None) -> dict:
             normalize_observations=True,
             min_replay_size=min(10 * cfg.horizon * cfg.num_envs, steps // 4),
             max_replay_size=max(steps, 1000),
-            grad_updates_per_step=1,
+            grad_updates_per_step=cfg.sac_updates_per_step,
             deterministic_eval=True,
             seed=cfg.seed,
             progress_fn=progress,

@@ -49,6 +49,7 @@ def test_shipped_configs_parse(name):
         ({"sigma0": 0.0}, "sigma0"),
         ({"samples": 3, "pi2_epsilon": 1.2}, "pi2_epsilon"),
         ({"replay": "twice"}, "replay"),
+        ({"sac_grad_updates": 0}, "sac_grad_updates"),
     ],
 )
 def test_bad_config_is_named(raw, match):

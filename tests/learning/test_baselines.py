@@ -1,0 +1,48 @@
+"""brax.training baselines (PPO, SAC) on the point mass: bad settings are named, and SAC
+at one gradient step per transition learns to reach the goal from random starts."""
+
+import jax
+import numpy as np
+import pytest
+
+from perceptjax import envs
+from perceptjax.learning import baselines as bl
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"algorithm": "ddpg"}, "algorithm"),
+        ({"episodes": 0}, "episodes"),
+        ({"grad_updates_per_step": 0}, "grad_updates_per_step"),
+    ],
+)
+def test_bad_baseline_config_is_named(kw, match):
+    with pytest.raises(ValueError, match=match):
+        bl.BaselineConfig(**kw).validate()
+
+
+def test_sac_update_ratio_defaults_to_one_per_transition():
+    assert bl.BaselineConfig(num_envs=16).sac_updates_per_step == 16
+    assert bl.BaselineConfig(num_envs=16, grad_updates_per_step=2).sac_updates_per_step == 2
+
+
+@jax.numpy_rank_promotion("allow")  # brax.training broadcasts implicitly
+def test_sac_learns_point_mass():
+    env = envs.make("point_mass")
+    cfg = bl.BaselineConfig(
+        algorithm="sac",
+        episodes=400,
+        horizon=env.horizon,
+        num_envs=16,
+        hidden=(32, 32),
+        num_evals=4,
+        seed=0,
+    )
+    curve = bl.train_baseline(env, cfg)
+    d = curve["final_distance"]
+    assert curve["episodes"].shape == d.shape and d.shape[0] >= 2
+    assert np.all(np.isfinite(d))
+    assert d[-1] < 0.5 * d[0], d
+    assert bl.episodes_to_reach(curve, d[0]) == curve["episodes"][0]
+    assert bl.episodes_to_reach(curve, -1.0) == float("inf")
