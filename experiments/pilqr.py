@@ -396,10 +396,12 @@ def step_rule_at_contact(rho, mult, contact, window=3, gap=5):
     ``rho``, ``mult`` [S, I, M, T] (seeds, iterations, conditions, time) and ``contact``
     [S, I, M] (median first-contact step of each iteration's samples, NaN where the object
     never moved). For every (seed, iteration, condition) whose contact step c satisfies
-    ``gap + 1 <= c <= T - window - 1``, the contact window is t in [c − window, c + window]
-    and the free-space segment t < c − gap. Returns the number of such cases, the fraction
-    in which the window's mean ρ exceeds the free segment's (and μ is below it), the means
-    of both, and the median offset of argmax_t ρ_t from c.
+    ``gap + 1 <= c <= T - window - 1``, the contact window is t in [c − window, c + window],
+    the free-space segment t < c − gap and the later segment t > c + gap. Returns the number
+    of such cases, the fraction in which the window's mean ρ exceeds the free segment's (and
+    μ is below it), the fraction in which it is a peak (above both the free and the later
+    segment; a ρ_t that merely grows with t passes the first test, not this one), the means,
+    and the median offset of argmax_t ρ_t from c.
     """
     rho, mult, contact = np.asarray(rho), np.asarray(mult), np.asarray(contact)
     if rho.ndim != 4 or mult.shape != rho.shape or contact.shape != rho.shape[:3]:
@@ -408,7 +410,7 @@ def step_rule_at_contact(rho, mult, contact, window=3, gap=5):
             f"mult {mult.shape}, contact {contact.shape}"
         )
     T = rho.shape[-1]
-    r_win, r_free, m_win, m_free, offsets = [], [], [], [], []
+    r_win, r_free, m_win, m_free, offsets, peak = [], [], [], [], [], []
     for idx in np.ndindex(contact.shape):
         c = contact[idx]
         if not np.isfinite(c) or c < gap + 1 or c > T - window - 1:
@@ -424,6 +426,8 @@ def step_rule_at_contact(rho, mult, contact, window=3, gap=5):
         m_win.append(m[win].mean())
         m_free.append(m[free].mean())
         offsets.append(int(np.argmax(r)) - c)
+        later = r[c + gap + 1 :]
+        peak.append(r_win[-1] > r_free[-1] and (later.size == 0 or r_win[-1] > later.mean()))
     n = len(r_win)
     if n == 0:
         return {"cases": 0}
@@ -431,6 +435,7 @@ def step_rule_at_contact(rho, mult, contact, window=3, gap=5):
     return {
         "cases": n,
         "rho_higher_at_contact": float(np.mean(r_win > r_free)),
+        "rho_peak_at_contact": float(np.mean(peak)),
         "mult_lower_at_contact": float(np.mean(m_win < m_free)),
         "rho_contact_mean": float(r_win.mean()),
         "rho_free_mean": float(r_free.mean()),

@@ -139,8 +139,13 @@ def test_step_rule_at_contact_finds_a_peak_and_a_dip():
     assert out["cases"] == S * I * M - 2
     np.testing.assert_allclose(out["rho_higher_at_contact"], 9 / 10)
     np.testing.assert_allclose(out["mult_lower_at_contact"], 9 / 10)
+    np.testing.assert_allclose(out["rho_peak_at_contact"], 9 / 10)
     assert out["rho_contact_mean"] > out["rho_free_mean"]
     assert out["rho_argmax_offset_median"] == -1.0
     assert step_rule_at_contact(rho, mult, np.full((S, I, M), np.nan)) == {"cases": 0}
+    # A ρ_t that only grows with t is higher at contact than before it, but not a peak.
+    ramp = np.broadcast_to(np.linspace(0.0, 1.0, T), rho.shape)
+    grow = step_rule_at_contact(ramp, mult, np.full((S, I, M), 20.0))
+    assert grow["rho_higher_at_contact"] == 1.0 and grow["rho_peak_at_contact"] == 0.0
     with pytest.raises(ValueError, match="contact"):
         step_rule_at_contact(rho, mult, contact[0])
