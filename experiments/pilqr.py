@@ -8,10 +8,14 @@ over the condition's last ``prior_buffer`` trajectories (pooled over conditions 
 All conditions are vmapped into one jitted iteration.
 
 Metrics per iteration and condition: the task's episode distance (pusher: block–goal and
-reacher: fingertip–target at t = T; door: ``max(min_t θ_t + 1, 0)``), the mean episode
-cost, and for PILQR the residual share ρ_t and the step multiplier μ_t over t (E5).
+reacher: fingertip–target at t = T; door: ``max(min_t θ_t + 1, 0)``), the fraction of
+samples within the goal radius, the median first-contact step (the first step the
+manipulated object moved), the mean episode cost, and for PILQR the residual share ρ_t
+and the step multiplier μ_t over t (E5). With ``mdgps`` also the network's mean distance
+and success fraction on ``test_episodes`` random starts.
 Checks: E1's "PILQR below the goal radius on every condition" and "LQR-FLM and PI² at
-least 2× the radius on a hard condition".
+least 2× the radius on a hard condition"; E5's ρ_t and μ_t at first contact against free
+space (:func:`step_rule_at_contact`); the network's success fraction.
 
 Usage::
 
@@ -377,7 +381,7 @@ def _plots(outdir, task, conditions, results, horizon, radius):
             c_last = h["first_contact"][-1, j] if "first_contact" in h else np.nan
             if np.isfinite(c_last):
                 for ax in axes[:, j]:
-                    ax.axvline(c_last + 1, color="r", ls="--", lw=1, label="first contact")
+                    ax.axvline(c_last + 1, color="r", ls="--", lw=1)  # first contact
             axes[0, j].set_title(f"condition {conditions[j]}: ρ_t")
             axes[1, j].set_title("step multiplier μ_t")
             axes[1, j].set_yscale("log")
