@@ -471,13 +471,9 @@ def run_baseline(env, cfg, name, outdir, prog_log=print):
                     grad_updates_per_step=cfg.sac_grad_updates,
                     seed=cfg.seed + s,
                 )
-                hidden = "x".join(str(h) for h in cfg.network_hidden)
-                key = (
-                    f"{name}_lr{lr}_bs{bs}_s{cfg.seed + s}_e{episodes}_h{hidden}"
-                    f"_{cfg.task}_T{env.horizon}"
-                )
-                if name == "sac":
-                    key += f"_g{bcfg.sac_updates_per_step}"
+                # Every setting of the run (budget, network, update ratio, ...) is in the
+                # hash, so a re-run with other settings never restores a stale curve.
+                key = f"{name}_lr{lr}_bs{bs}_s{cfg.seed + s}_{cfg.task}_{settings_hash(bcfg)}"
                 runs.append(
                     store.get_or_run(
                         key,

@@ -53,6 +53,12 @@ class ControlTask:
     contact_slice: tuple | None = None
     contact_tol: float = 0.0
 
+    def last_step_metric(self, t, value):
+        """``value`` on an episode's last step (``t + 1 == horizon``) and 0 before it, so
+        that brax's per-episode sums of a metric (its evaluator's ``episode_*``) report the
+        value at the end of the episode, e.g. the final distance d(T)."""
+        return jnp.where(t + 1 == self.horizon, value, jnp.zeros_like(value))
+
     @classmethod
     def first_contact_step(cls, xs):
         """First time index at which the manipulated object has moved more than

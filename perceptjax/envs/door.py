@@ -219,13 +219,12 @@ class DoorOpening(MJXTask):
         # Minimum hinge angle so far; brax sums per-step metrics, so the episode minimum is
         # reported on the last step only (as the reacher's final distance).
         running = jnp.where(t == 0, theta, jnp.minimum(state.info["min"], theta))
-        last = t + 1 == self.horizon
         metrics = {
             **state.metrics,
             "angle": theta,
-            "min_angle": jnp.where(last, running, 0.0),
-            # The task metric max(min θ − θ*, 0) (``episode_distance``), on the last step.
-            "final_distance": jnp.where(last, jnp.maximum(running - TARGET_ANGLE, 0.0), 0.0),
+            "min_angle": self.last_step_metric(t, running),
+            # The task metric max(min θ − θ*, 0) (``episode_distance``).
+            "final_distance": self.last_step_metric(t, jnp.maximum(running - TARGET_ANGLE, 0.0)),
         }
         return state.replace(
             pipeline_state=ps,

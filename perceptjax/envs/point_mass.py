@@ -80,8 +80,7 @@ class PointMass(ControlTask, Env):
         v = v + DT * (self.gain * u - self.damping * v)
         p = p + DT * v
         nxt = jnp.concatenate([p, v, g])
-        # Non-zero only on the last step, so brax's per-episode metric sums give d(T).
-        final = jnp.where(t + 1 == self.horizon, jnp.linalg.norm(p - g), 0.0).astype(x.dtype)
+        final = self.last_step_metric(t, jnp.linalg.norm(p - g))
         return state.replace(
             pipeline_state=nxt,
             obs=nxt,

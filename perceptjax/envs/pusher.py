@@ -161,8 +161,7 @@ class GripperPusher(MJXTask):
         ps = self.pipeline_step(state.pipeline_state, action)
         goal = state.info["goal"]
         dist = jnp.linalg.norm(ps.qpos[4:6] - goal)
-        # Non-zero only on the last step, so brax's per-episode metric sums give d(T).
-        final = jnp.where(t + 1 == self.horizon, dist, 0.0)
+        final = self.last_step_metric(t, dist)
         return state.replace(
             pipeline_state=ps,
             obs=self._obs(ps, goal),

@@ -91,8 +91,7 @@ class Reacher(ControlTask, BraxReacher):
         ps = self.pipeline_step(state.pipeline_state, action)
         nxt = state.replace(pipeline_state=ps, obs=self._get_obs(ps), reward=reward)
         dist = jnp.linalg.norm(self.tvlg_state(nxt)[4:6] - x[8:10])
-        # Non-zero only on the last step, so brax's per-episode metric sums give d(T).
-        final = jnp.where(t + 1 == self.horizon, dist, 0.0)
+        final = self.last_step_metric(t, dist)
         metrics = {**state.metrics, "distance": dist, "final_distance": final}
         return nxt.replace(metrics=metrics, info={**state.info, "t": t + 1})
 

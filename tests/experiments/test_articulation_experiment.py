@@ -6,20 +6,15 @@ import json
 import os
 
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from experiments.articulation import ArticulationConfig, check_config, passive_fit, run
 from experiments.selfcal import parse_config
 from perceptjax.io import ResultStore
 
-CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
-
 
 @pytest.mark.parametrize("name", ["articulation", "articulation_paper"])
-def test_shipped_configs_parse(name):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-        raw = OmegaConf.to_container(compose(config_name=name), resolve=True)
+def test_shipped_configs_parse(name, shipped_config):
+    raw = shipped_config(name)
     cfg = check_config(parse_config(raw, ArticulationConfig))
     assert cfg.particles == 500 and cfg.comparison_actions == 7
 

@@ -6,8 +6,6 @@ import os
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from experiments.pilqr import (
     PILQRExperimentConfig,
@@ -17,8 +15,6 @@ from experiments.pilqr import (
     step_rule_at_contact,
 )
 from experiments.selfcal import parse_config
-
-CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
 
 
 @pytest.mark.parametrize(
@@ -32,9 +28,8 @@ CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
         "pilqr_door_paper",
     ],
 )
-def test_shipped_configs_parse(name):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-        raw = OmegaConf.to_container(compose(config_name=name), resolve=True)
+def test_shipped_configs_parse(name, shipped_config):
+    raw = shipped_config(name)
     cfg = check_config(parse_config(raw, PILQRExperimentConfig))
     assert cfg.task in ("gripper_pusher", "reacher", "door_opening")
 

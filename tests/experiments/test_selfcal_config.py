@@ -1,18 +1,13 @@
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from experiments.selfcal import SelfCalConfig, Store, parse_config
 from perceptjax.planning.selfcal import OptimizationResult
 
-CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
-
 
 @pytest.mark.parametrize("name", ["selfcal", "selfcal_paper"])
-def test_shipped_configs_parse(name):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-        raw = OmegaConf.to_container(compose(config_name=name), resolve=True)
+def test_shipped_configs_parse(name, shipped_config):
+    raw = shipped_config(name)
     cfg = parse_config(raw)
     assert isinstance(cfg, SelfCalConfig)
     assert cfg.max_thrust_to_weight == 1.5

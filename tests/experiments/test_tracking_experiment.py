@@ -5,19 +5,14 @@ episodes, one that only adds targets or methods resumes the rest)."""
 import dataclasses
 
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from experiments.selfcal import parse_config
 from experiments.tracking import TrackingConfig, check_config, unit_key
 
-CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
-
 
 @pytest.mark.parametrize("name", ["tracking", "tracking_paper"])
-def test_shipped_configs_parse(name):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-        raw = OmegaConf.to_container(compose(config_name=name), resolve=True)
+def test_shipped_configs_parse(name, shipped_config):
+    raw = shipped_config(name)
     cfg = check_config(parse_config(raw, TrackingConfig))
     assert len(cfg.steps) == len(cfg.targets) and cfg.num_robots == 3
 
