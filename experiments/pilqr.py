@@ -58,6 +58,7 @@ from perceptjax.io.runtime import configure_jax  # noqa: E402
 from perceptjax.learning import baselines as bl  # noqa: E402
 
 TASKS = ("gripper_pusher", "reacher", "door_opening", "point_mass")
+GOAL_RAMPS = ("none", "quadratic")
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,9 @@ class PILQRExperimentConfig:
     seeds: int = 1
     seed: int = 0
     horizon: int | None = None
+    goal_ramp: str = "none"  # gripper pusher: block–goal weight constant, or 4 (t/T)^2
+    step_base: tuple = (0.4, 0.2)  # PILQR / LQR-FLM KL step ε^base at t = 1 and t = T
+    covariance_damping: float = 2.0  # PI² covariance damping exponent d
     mdgps: bool = False  # train a global network policy (MDGPS) with the local optimiser
     network_hidden: tuple = (32, 32)
     sgd_steps: int = 2000
@@ -130,6 +134,24 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
             f"config key `pi2_epsilon` must lie in (0, log samples) = (0, "
             f"{np.log(cfg.samples):.3g}); got {cfg.pi2_epsilon}"
         )
+    if cfg.goal_ramp not in GOAL_RAMPS:
+        raise ValueError(
+            f"config key `goal_ramp` must be one of {GOAL_RAMPS}; got {cfg.goal_ramp!r}"
+        )
+    if cfg.goal_ramp != "none" and cfg.task != "gripper_pusher":
+        raise ValueError(
+            f"config key `goal_ramp` applies to the gripper pusher only; got {cfg.goal_ramp!r} "
+            f"with task {cfg.task!r}"
+        )
+    if len(cfg.step_base) != 2 or min(cfg.step_base) <= 0:
+        raise ValueError(
+            f"config key `step_base` must be two positive numbers [at t = 1, at t = T]; "
+            f"got {list(cfg.step_base)}"
+        )
+    if cfg.covariance_damping < 0:
+        raise ValueError(
+            f"config key `covariance_damping` must be >= 0; got {cfg.covariance_damping}"
+        )
     if cfg.sigma0 <= 0:
         raise ValueError(f"config key `sigma0` must be > 0; got {cfg.sigma0}")
     if cfg.sac_grad_updates is not None and int(cfg.sac_grad_updates) < 1:
@@ -141,6 +163,8 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
 
 def make_env(cfg: PILQRExperimentConfig):
     kw = {} if cfg.horizon is None else {"horizon": int(cfg.horizon)}
+    if cfg.goal_ramp != "none":
+        kw["goal_ramp"] = cfg.goal_ramp
     return envs.make(cfg.task, **kw)
 
 
@@ -163,6 +187,8 @@ def build_iteration(env, cfg, algorithm, conditions):
         residual_kl_cap=bool(cfg.pi2_residual_kl_cap),
         replay_margin=None if cfg.replay_margin is None else float(cfg.replay_margin),
         replay=cfg.replay,
+        step_base=tuple(float(e) for e in cfg.step_base),
+        covariance_damping=float(cfg.covariance_damping),
     )
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation

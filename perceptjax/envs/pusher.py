@@ -11,7 +11,8 @@ the block joints [choice; contacts are only gripper–block]. Control period 0.0
 
 TVLG state (22): arm q (4), q̇ (4), grasp point position and velocity (3 + 3), block
 ``[x, y, yaw]`` and velocities (3 + 3), goal xy (2). Cost (A.1.3):
-``4·ℓ_{10,0.1}(block − goal) + ℓ_{10,0.1}(grasp − block) + ℓ_{10,0}(q₄) + ½ w_u ‖u‖²``.
+``4·ℓ_{10,0.1}(block − goal) + ℓ_{10,0.1}(grasp − block) + ℓ_{10,0}(q₄) + ½ w_u ‖u‖²``;
+with ``goal_ramp="quadratic"`` the first weight is ``4 (t/T)²``.
 
 Four conditions (block, goal): two easy ones with the block roughly between gripper and
 goal, two hard ones (top-left, bottom-right) with block–gripper and block–goal distances
@@ -94,6 +95,10 @@ CONDITIONS = np.array(
     ]
 )
 HARD = (2, 3)
+# Time profile of the block–goal weight: "none" is the spec's constant 4; "quadratic" is
+# 4 (t/T)² (t = 0 … T−1), the ramp of the public GPS gripper-pusher configuration, which
+# leaves the block's path free and asks for it to be at the goal at the end. [choice]
+GOAL_RAMPS = ("none", "quadratic")
 
 
 class GripperPusher(MJXTask):
@@ -101,16 +106,23 @@ class GripperPusher(MJXTask):
 
     state_size = 22
 
-    def __init__(self, horizon: int = 100, torque_weight: float = 1e-3):
+    def __init__(self, horizon: int = 100, torque_weight: float = 1e-3, goal_ramp: str = "none"):
+        if goal_ramp not in GOAL_RAMPS:
+            raise ValueError(f"`goal_ramp` must be one of {GOAL_RAMPS}; got {goal_ramp!r}.")
         super().__init__(_XML)
         self.horizon = int(horizon)
+        self.goal_ramp = goal_ramp
+        T = float(self.horizon)
+        goal_weight = 4.0 if goal_ramp == "none" else (lambda t: 4.0 * (t / T) ** 2)
         self.num_conditions = len(CONDITIONS)
         self._conds = jnp.asarray(CONDITIONS)
         self._grasp = self.mj_model.site("grasp").id
         self._grasp_body = int(self.mj_model.site_bodyid[self._grasp])
         self.cost = RobustCost(
             terms=(
-                RobustTerm(lambda x, u, t: x[14:16] - x[20:22], 10.0, 0.1, 4.0, "block_goal"),
+                RobustTerm(
+                    lambda x, u, t: x[14:16] - x[20:22], 10.0, 0.1, goal_weight, "block_goal"
+                ),
                 RobustTerm(lambda x, u, t: x[8:10] - x[14:16], 10.0, 0.1, 1.0, "grasp_block"),
                 RobustTerm(lambda x, u, t: x[3:4], 10.0, 0.0, 1.0, "wrist_pitch"),
             ),

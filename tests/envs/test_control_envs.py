@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from perceptjax import envs
+from perceptjax.control.cost import robust_loss
 
 
 def test_registry_names_and_unknown_name():
@@ -83,6 +84,20 @@ def test_pusher_state_and_grasp_velocity():
     np.testing.assert_allclose(
         0.5 * (x1[11:14] + x2[11:14]), (x2[8:11] - x1[8:11]) / dt, rtol=0.2, atol=0.02
     )
+
+
+def test_pusher_goal_ramp_scales_only_the_block_goal_term():
+    flat, ramp = envs.make("gripper_pusher"), envs.make("gripper_pusher", goal_ramp="quadratic")
+    x = jnp.asarray(np.random.default_rng(0).normal(size=flat.state_size))
+    u = jnp.full((4,), 0.3)
+    T = flat.horizon
+    (goal_term,) = [t for t in flat.cost.terms if t.name == "block_goal"]
+    goal_cost = float(goal_term.w(0) * robust_loss(goal_term.z_fn(x, u, 0), 10.0, 0.1))
+    for t, share in ((0, 0.0), (T // 2, 0.25), (T - 1, ((T - 1) / T) ** 2)):
+        diff = float(flat.cost.value(x, u, t) - ramp.cost.value(x, u, t))
+        np.testing.assert_allclose(diff, (1.0 - share) * goal_cost, rtol=1e-6)
+    with pytest.raises(ValueError, match="goal_ramp"):
+        envs.make("gripper_pusher", goal_ramp="cubic")
 
 
 @pytest.fixture(scope="module")

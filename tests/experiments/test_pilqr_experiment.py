@@ -45,6 +45,11 @@ def test_shipped_configs_parse(name, shipped_config):
         ({"samples": 3, "pi2_epsilon": 1.2}, "pi2_epsilon"),
         ({"replay": "twice"}, "replay"),
         ({"sac_grad_updates": 0}, "sac_grad_updates"),
+        ({"goal_ramp": "cubic"}, "goal_ramp"),
+        ({"task": "reacher", "goal_ramp": "quadratic"}, "goal_ramp"),
+        ({"step_base": [0.4]}, "step_base"),
+        ({"step_base": [0.4, 0.0]}, "step_base"),
+        ({"covariance_damping": -1.0}, "covariance_damping"),
     ],
 )
 def test_bad_config_is_named(raw, match):
