@@ -67,6 +67,9 @@ class LQRFLMResult(NamedTuple):
     iterations: jax.Array
 
 
+GRAD_CLIP = 1e3  # nats: bounds the dual gradient KL_t − ε_t (an overflowed KL is +inf)
+
+
 def backward_pass(
     dyn: TVLGDynamics, cexp: CostExpansion, ref: TVLGPolicy, eta: jax.Array
 ) -> BackwardResult:
@@ -166,7 +169,10 @@ def lqr_flm(
 
     def evaluate(eta):
         res = backward_pass(dyn, cexp, ref, eta)
-        return res, kl_of(res.policy, ref, dyn)
+        # Where the fitted dynamics are unstable the forward marginals can overflow and the
+        # KL turn NaN; counting it as +inf makes the dual raise η there (towards p̄).
+        kl = kl_of(res.policy, ref, dyn)
+        return res, jnp.where(jnp.isnan(kl), jnp.inf, kl)
 
     def ok(eta, kl):
         inside = jnp.abs(kl - epsilon) < tol * epsilon
@@ -208,7 +214,7 @@ def lqr_flm(
 
     def b_body(s):
         j, eta, mom, vel, kl = s
-        g = jnp.where(ok(eta, kl), 0.0, kl - epsilon)
+        g = jnp.where(ok(eta, kl), 0.0, jnp.clip(kl - epsilon, -GRAD_CLIP, GRAD_CLIP))
         mom = b1 * mom + (1 - b1) * g
         vel = b2 * vel + (1 - b2) * g * g
         mhat = mom / (1 - b1 ** (j + 1.0))

@@ -376,6 +376,10 @@ def update(
     finite_cost = jnp.all(jnp.isfinite(c)) & jnp.all(jnp.isfinite(cexp.C))
     finite_policy = jnp.all(jnp.isfinite(new.chol)) & jnp.all(jnp.isfinite(new.k))
     metrics = {
+        "finite_replay": jnp.all(jnp.isfinite(S_tilde)),
+        "finite_lqr": jnp.asarray(True)
+        if lqr is None
+        else jnp.all(jnp.isfinite(lqr.policy.chol)) & jnp.all(jnp.isfinite(lqr.policy.k)),
         "cost": jnp.mean(jnp.sum(c, -1)),
         "residual_fraction": jnp.max(jnp.abs(c_tilde)) / jnp.maximum(jnp.max(jnp.abs(c)), 1e-12),
         "rho": rho,
@@ -406,9 +410,11 @@ def check_finite(metrics, iteration: int, condition: int) -> None:
     for key, what in (
         ("finite_cost", "costs"),
         ("finite_dynamics", "fitted dynamics"),
+        ("finite_replay", "model replay (residual costs-to-go)"),
+        ("finite_lqr", "LQR-FLM policy"),
         ("finite_policy", "updated policy"),
     ):
-        if not bool(metrics[key]):
+        if key in metrics and not bool(metrics[key]):
             raise FloatingPointError(
                 f"non-finite {what} at iteration {iteration}, condition {condition}."
             )

@@ -88,3 +88,28 @@ def test_policy_shape_errors():
         tvlg.make_policy(jnp.zeros((4, 2, 3)), jnp.zeros((4, 3)), jnp.zeros((4, 2, 2)))
     with pytest.raises(ValueError, match="sigma0"):
         tvlg.init_policy(4, 3, 2, sigma0=-1.0)
+
+
+def test_exploding_fitted_dynamics_give_a_finite_policy_not_nan(lq):
+    # A fitted model that multiplies the state by 1e40 per step from t = 6 on (where the
+    # cost is zero, so the backward pass stays finite) makes the forward state marginals
+    # overflow: there K_t = K̄_t and the KL's (K − K̄) Σ_x (K − K̄)ᵀ term is 0 · inf = NaN for
+    # every η. The dual must read that as "too far" (η up, towards p̄), not propagate NaN.
+    dyn = lq.dynamics()
+    late = jnp.arange(lq.T - 1)[:, None, None] >= 6
+    dyn = dyn._replace(fxu=dyn.fxu.at[:, :, : lq.n].multiply(jnp.where(late, 1e40, 1.0)))
+    early = cst.ExactCost(lambda x, u, t: jnp.where(t < 6, 0.5, 0.0) * (x @ x + u @ u))
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.standard_normal((8, lq.T, lq.n)))
+    u = jnp.asarray(rng.standard_normal((8, lq.T, lq.m)))
+    cexp = cst.quadratize(early, x, u)
+    ref = tvlg.init_policy(lq.T, lq.n, lq.m, sigma0=0.5)
+    kl = lf.kl_of(lf.backward_pass(dyn, cexp, ref, jnp.ones(lq.T)).policy, ref, dyn)
+    assert np.isnan(np.asarray(kl)).any()  # the case is real
+    res = jax.jit(lf.lqr_flm)(dyn, cexp, ref, jnp.full(lq.T, 0.2))
+    for a in (res.policy.K, res.policy.k, res.policy.chol, res.eta):
+        assert np.all(np.isfinite(np.asarray(a)))
+    assert not np.isnan(np.asarray(res.kl)).any()
+    # Where the model is sound (t < 6) the step still meets its bound.
+    ok = np.abs(np.asarray(res.kl)[:6] - 0.2) <= 0.02
+    assert ok.all()
