@@ -33,8 +33,9 @@ baseline_batch_sizes: [64]
 baseline_seeds: 1
 sac_grad_updates: null      # SAC gradient steps per step of its 64 envs; null = 64 (one per transition)
 # Block-goal weight of the pusher cost: none = the spec's constant 4; quadratic = 4 (t/T)^2,
-# the ramp of the public GPS gripper-pusher configuration. [choice]
-goal_ramp: none
+# the ramp of the public GPS gripper-pusher configuration. [departure] With it PILQR brings
+# the block into the goal on both easy conditions in every seed (E1, 3 seeds: README ch. 6).
+goal_ramp: quadratic
 step_base: [0.4, 0.2]       # KL step (nats per time step) at t = 1 and t = T (spec 3.8)
 covariance_damping: 2.0     # PI2 covariance damping exponent (spec 3.6: 2)
 horizon: null               # null = task default (pusher 100, reacher 50)

@@ -4,6 +4,7 @@
 defaults:
   - pilqr
   - _self_
+goal_ramp: none             # the pusher's block-goal ramp does not apply here
 task: door_opening
 algorithms: [pilqr, lqr_flm]
 conditions: null

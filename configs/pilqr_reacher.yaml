@@ -5,6 +5,7 @@
 defaults:
   - pilqr
   - _self_
+goal_ramp: none             # the pusher's block-goal ramp does not apply here
 task: reacher
 conditions: null
 iterations: 10

@@ -31,6 +31,7 @@ iteration; re-running in the same folder resumes mid-run) into the Hydra run fol
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 
 import hydra
@@ -139,9 +140,10 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
             f"config key `goal_ramp` must be one of {GOAL_RAMPS}; got {cfg.goal_ramp!r}"
         )
     if cfg.goal_ramp != "none" and cfg.task != "gripper_pusher":
-        raise ValueError(
-            f"config key `goal_ramp` applies to the gripper pusher only; got {cfg.goal_ramp!r} "
-            f"with task {cfg.task!r}"
+        warnings.warn(
+            f"config key `goal_ramp` ({cfg.goal_ramp!r}) applies to the gripper pusher only; "
+            f"ignored for task {cfg.task!r}",
+            stacklevel=2,
         )
     if len(cfg.step_base) != 2 or min(cfg.step_base) <= 0:
         raise ValueError(
@@ -163,7 +165,7 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
 
 def make_env(cfg: PILQRExperimentConfig):
     kw = {} if cfg.horizon is None else {"horizon": int(cfg.horizon)}
-    if cfg.goal_ramp != "none":
+    if cfg.goal_ramp != "none" and cfg.task == "gripper_pusher":
         kw["goal_ramp"] = cfg.goal_ramp
     return envs.make(cfg.task, **kw)
 

@@ -46,7 +46,6 @@ def test_shipped_configs_parse(name, shipped_config):
         ({"replay": "twice"}, "replay"),
         ({"sac_grad_updates": 0}, "sac_grad_updates"),
         ({"goal_ramp": "cubic"}, "goal_ramp"),
-        ({"task": "reacher", "goal_ramp": "quadratic"}, "goal_ramp"),
         ({"step_base": [0.4]}, "step_base"),
         ({"step_base": [0.4, 0.0]}, "step_base"),
         ({"covariance_damping": -1.0}, "covariance_damping"),
@@ -55,6 +54,13 @@ def test_shipped_configs_parse(name, shipped_config):
 def test_bad_config_is_named(raw, match):
     with pytest.raises(ValueError, match=match):
         check_config(parse_config(raw, PILQRExperimentConfig))
+
+
+def test_goal_ramp_outside_the_pusher_warns():
+    with pytest.warns(UserWarning, match="goal_ramp"):
+        check_config(
+            parse_config({"task": "reacher", "goal_ramp": "quadratic"}, PILQRExperimentConfig)
+        )
 
 
 def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
