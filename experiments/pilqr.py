@@ -46,6 +46,7 @@ from experiments.selfcal import parse_config  # noqa: E402
 from perceptjax import envs  # noqa: E402
 from perceptjax.control import dynamics as dy  # noqa: E402
 from perceptjax.control import mdgps, pilqr, rollout, tvlg  # noqa: E402
+from perceptjax.envs.pusher import GOAL_RAMPS  # noqa: E402
 from perceptjax.io import (  # noqa: E402
     CheckpointManager,
     Progress,
@@ -59,7 +60,6 @@ from perceptjax.io.runtime import configure_jax  # noqa: E402
 from perceptjax.learning import baselines as bl  # noqa: E402
 
 TASKS = ("gripper_pusher", "reacher", "door_opening", "point_mass")
-GOAL_RAMPS = ("none", "quadratic")
 
 
 @dataclass(frozen=True)

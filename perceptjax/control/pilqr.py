@@ -376,7 +376,8 @@ def update(
     finite_cost = jnp.all(jnp.isfinite(c)) & jnp.all(jnp.isfinite(cexp.C))
     finite_policy = jnp.all(jnp.isfinite(new.chol)) & jnp.all(jnp.isfinite(new.k))
     metrics = {
-        "finite_replay": jnp.all(jnp.isfinite(S_tilde)),
+        # only PILQR uses the replay for its update (the others log ρ from it)
+        "finite_replay": jnp.all(jnp.isfinite(S_tilde)) | (config.algorithm != "pilqr"),
         "finite_lqr": jnp.asarray(True)
         if lqr is None
         else jnp.all(jnp.isfinite(lqr.policy.chol)) & jnp.all(jnp.isfinite(lqr.policy.k)),

@@ -97,7 +97,7 @@ CONDITIONS = np.array(
 HARD = (2, 3)
 # Time profile of the block–goal weight: "none" is the spec's constant 4; "quadratic" is
 # 4 (t/T)² (t = 0 … T−1), the ramp of the public GPS gripper-pusher configuration, which
-# leaves the block's path free and asks for it to be at the goal at the end. [choice]
+# leaves the block's path free and asks for it to be at the goal at the end. [departure]
 GOAL_RAMPS = ("none", "quadratic")
 
 
