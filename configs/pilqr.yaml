@@ -14,7 +14,11 @@ sigma0: 0.2
 pi2_epsilon: 1.0            # PI2 KL bound (nats); must be < log(samples)
 pi2_residual_kl_cap: true   # PILQR: PI2 temperature keeps the residual step within epsilon
 replay_margin: null         # PILQR: clip the model replay to the samples' range +- margin x range
-replay: single              # PILQR: S-hat from one model replay per sample (single) or one from every real state (restart)
+# PILQR: S-hat from one model replay per sample (single, public GPS) or one from every real
+# state (restart, the dissertation's description; spec 3.7 allows both). [choice] With the
+# goal ramp, restart: E1 0.009 / 0.048 / 0.067 / 0.096 m against single's 0.007 / 0.012 /
+# 0.171 / 0.161 (3 seeds each, README ch. 6); it costs T replays per sample.
+replay: restart
 prior_buffer: 20            # trajectories per condition in the GMM prior
 prior_max_clusters: 8       # spec: 20 (paper config); 8 keeps EM cheap on two CPU cores
 prior_em_iters: 30          # spec: 100 (paper config)

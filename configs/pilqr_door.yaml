@@ -5,6 +5,7 @@ defaults:
   - pilqr
   - _self_
 goal_ramp: none             # the pusher's block-goal ramp does not apply here
+replay: single              # the measured door / reacher runs (README ch. 6) used the single replay
 task: door_opening
 algorithms: [pilqr, lqr_flm]
 conditions: null

@@ -6,6 +6,7 @@ defaults:
   - pilqr
   - _self_
 goal_ramp: none             # the pusher's block-goal ramp does not apply here
+replay: single              # the measured door / reacher runs (README ch. 6) used the single replay
 task: reacher
 conditions: null
 iterations: 10
