@@ -7,7 +7,8 @@ iterations: 15
 samples: 20                 # episodes per condition per iteration (spec: 20)
 pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
 # Initial exploration std (normalised actions). [choice] The spec suggests 0.5; on this
-# pusher (15 x 20 episodes, conditions 0 / 2, one seed) 0.5 gave PILQR 0.241 / 0.562 m and
+# pusher (constant goal weight, single replay, 15 x 20 episodes, conditions 0 / 2, one
+# seed) 0.5 gave PILQR 0.241 / 0.562 m and
 # 0.2 gave 0.068 / 0.046 m (LQR-FLM 0.170 / 0.419, PI2 0.112 / 0.284); seed=1: PILQR
 # 0.053 / 0.182, LQR-FLM 0.099 / 0.149, PI2 0.131 / 0.431.
 sigma0: 0.2
@@ -38,7 +39,8 @@ baseline_seeds: 1
 sac_grad_updates: null      # SAC gradient steps per step of its 64 envs; null = 64 (one per transition)
 # Block-goal weight of the pusher cost: none = the spec's constant 4; quadratic = 4 (t/T)^2,
 # the ramp of the public GPS gripper-pusher configuration. [departure] With it PILQR brings
-# the block into the goal on both easy conditions in every seed (E1, 3 seeds: README ch. 6).
+# the block into the goal on both easy conditions (3-seed means; README ch. 6, E1), which the
+# constant weight never did.
 goal_ramp: quadratic
 step_base: [0.4, 0.2]       # KL step (nats per time step) at t = 1 and t = T (spec 3.8)
 covariance_damping: 2.0     # PI2 covariance damping exponent (spec 3.6: 2)
