@@ -39,8 +39,9 @@ baseline_seeds: 1
 sac_grad_updates: null      # SAC gradient steps per step of its 64 envs; null = 64 (one per transition)
 # Block-goal weight of the pusher cost: none = the spec's constant 4; quadratic = 4 (t/T)^2,
 # the ramp of the public GPS gripper-pusher configuration. [departure] With it PILQR brings
-# the block into the goal on both easy conditions (3-seed means; README ch. 6, E1), which the
-# constant weight never did.
+# the block to within 0.006-0.019 m of the goal on both easy conditions in every seed
+# (single replay), where the constant weight's variants have 3-seed means of 0.025-0.104
+# (README ch. 6, E1).
 goal_ramp: quadratic
 step_base: [0.4, 0.2]       # KL step (nats per time step) at t = 1 and t = T (spec 3.8)
 covariance_damping: 2.0     # PI2 covariance damping exponent (spec 3.6: 2)
