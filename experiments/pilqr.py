@@ -121,8 +121,6 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
             raise ValueError(f"config key `{key}` must be >= 1; got {getattr(cfg, key)}")
     if cfg.samples < 2:
         raise ValueError(f"config key `samples` must be >= 2; got {cfg.samples}")
-    if cfg.replay not in pilqr.REPLAYS:
-        raise ValueError(f"config key `replay` must be one of {pilqr.REPLAYS}; got {cfg.replay!r}")
     for b in cfg.baselines:
         if b not in bl.ALGORITHMS:
             raise ValueError(
@@ -145,22 +143,27 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
             f"ignored for task {cfg.task!r}",
             stacklevel=2,
         )
-    if len(cfg.step_base) != 2 or min(cfg.step_base) <= 0:
-        raise ValueError(
-            f"config key `step_base` must be two positive numbers [at t = 1, at t = T]; "
-            f"got {list(cfg.step_base)}"
-        )
-    if cfg.covariance_damping < 0:
-        raise ValueError(
-            f"config key `covariance_damping` must be >= 0; got {cfg.covariance_damping}"
-        )
     if cfg.sigma0 <= 0:
         raise ValueError(f"config key `sigma0` must be > 0; got {cfg.sigma0}")
+    learner_config(cfg, "pilqr")  # the learner's own checks (replay, step_base, damping)
     if cfg.sac_grad_updates is not None and int(cfg.sac_grad_updates) < 1:
         raise ValueError(
             f"config key `sac_grad_updates` must be null or >= 1; got {cfg.sac_grad_updates}"
         )
     return cfg
+
+
+def learner_config(cfg: PILQRExperimentConfig, algorithm: str) -> pilqr.PILQRConfig:
+    """The validated ``PILQRConfig`` of one algorithm's learner under ``cfg``."""
+    return pilqr.PILQRConfig(
+        algorithm=algorithm,
+        pi2_epsilon=cfg.pi2_epsilon,
+        residual_kl_cap=bool(cfg.pi2_residual_kl_cap),
+        replay_margin=None if cfg.replay_margin is None else float(cfg.replay_margin),
+        replay=cfg.replay,
+        step_base=tuple(float(e) for e in cfg.step_base),
+        covariance_damping=float(cfg.covariance_damping),
+    ).validate()
 
 
 def make_env(cfg: PILQRExperimentConfig):
@@ -183,15 +186,7 @@ def build_iteration(env, cfg, algorithm, conditions):
     K = dy.gmm_num_clusters(
         B * (T - 1) * (M if cfg.pool_prior else 1), max_clusters=cfg.prior_max_clusters
     )
-    conf = pilqr.PILQRConfig(
-        algorithm=algorithm,
-        pi2_epsilon=cfg.pi2_epsilon,
-        residual_kl_cap=bool(cfg.pi2_residual_kl_cap),
-        replay_margin=None if cfg.replay_margin is None else float(cfg.replay_margin),
-        replay=cfg.replay,
-        step_base=tuple(float(e) for e in cfg.step_base),
-        covariance_damping=float(cfg.covariance_damping),
-    )
+    conf = learner_config(cfg, algorithm)
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation
     gcfg = mdgps.MDGPSConfig(hidden=tuple(cfg.network_hidden), sgd_steps=cfg.sgd_steps)

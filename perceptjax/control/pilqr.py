@@ -110,6 +110,11 @@ class PILQRConfig(NamedTuple):
             raise ValueError(f"`replay_margin` must be >= 0 or None; got {self.replay_margin}.")
         if self.covariance_damping < 0:
             raise ValueError(f"`covariance_damping` must be >= 0; got {self.covariance_damping}.")
+        if len(self.step_base) != 2 or min(self.step_base) <= 0:
+            raise ValueError(
+                "`step_base` must be two positive KL steps (at t = 1, at t = T); "
+                f"got {tuple(self.step_base)}."
+            )
         return self
 
 
@@ -415,7 +420,7 @@ def check_finite(metrics, iteration: int, condition: int) -> None:
         ("finite_lqr", "LQR-FLM policy"),
         ("finite_policy", "updated policy"),
     ):
-        if key in metrics and not bool(metrics[key]):
+        if not bool(metrics[key]):
             raise FloatingPointError(
                 f"non-finite {what} at iteration {iteration}, condition {condition}."
             )

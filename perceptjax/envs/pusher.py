@@ -111,7 +111,6 @@ class GripperPusher(MJXTask):
             raise ValueError(f"`goal_ramp` must be one of {GOAL_RAMPS}; got {goal_ramp!r}.")
         super().__init__(_XML)
         self.horizon = int(horizon)
-        self.goal_ramp = goal_ramp
         T = float(self.horizon)
         goal_weight = 4.0 if goal_ramp == "none" else (lambda t: 4.0 * (t / T) ** 2)
         self.num_conditions = len(CONDITIONS)
