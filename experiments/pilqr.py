@@ -201,7 +201,7 @@ def build_iteration(env, cfg, algorithm, conditions):
     def evaluate_global(gp):
         """Mean final distance and success fraction (distance <= goal radius) of the
         deterministic network policy on the ``test_episodes`` random starts."""
-        act = lambda o, x, t: net.apply(gp.params, obs_fn(x))
+        act = lambda o, x, t: mdgps.mean_action(net, gp, obs_fn(x))
 
         def one(k):
             x, _, _ = rollout.rollout_policy_fn(env, act, env.reset(k), T)

@@ -2,7 +2,10 @@
 Levine 2016; dissertation §6.5).
 
 Global policy ``π_θ(u | o) = N(μ_θ(o), Σ^π)``: an MLP with a state-independent covariance;
-the observation ``o = obs_fn(x)`` is a differentiable function of the TVLG state.
+the observation ``o = obs_fn(x)`` is a differentiable function of the TVLG state. The network
+sees whitened observations ``(o − shift) / scale``, with the per-dimension mean and standard
+deviation of the first S-step's data, then frozen (public GPS practice; without it a feature
+of scale 0.01 m, such as the reacher's fingertip–target offset, is nearly invisible to it).
 
 - C-step: the local update (:func:`perceptjax.control.pilqr.update`) with its KL reference
   p̄ replaced by the global policy linearised at the condition's samples,
@@ -47,27 +50,46 @@ class MDGPSConfig(NamedTuple):
     batch_size: int = 64
     sgd_steps: int = 2000
     weight_decay: float = 1e-4
+    normalize_observations: bool = True
 
 
 class GlobalPolicy(NamedTuple):
-    """Attributes: params (flax), cov [m, m] Σ^π, chol [m, m]."""
+    """Attributes: params (flax), cov [m, m] Σ^π, chol [m, m]; obs_shift, obs_scale [o]
+    the observation whitening; normalized (bool scalar) whether it has been fitted."""
 
     params: object
     cov: jax.Array
     chol: jax.Array
+    obs_shift: jax.Array
+    obs_scale: jax.Array
+    normalized: jax.Array
 
 
 def make_global_policy(key, obs_size: int, action_size: int, config: MDGPSConfig = MDGPSConfig()):
-    """Returns ``(network, GlobalPolicy)`` with zero output and identity covariance."""
+    """Returns ``(network, GlobalPolicy)`` with zero output, identity covariance and an
+    identity whitening (fitted by the first :func:`s_step`)."""
     net = MLP(hidden=tuple(config.hidden), out=int(action_size))
     params = net.init(key, jnp.zeros((obs_size,)))
     eye = jnp.eye(action_size)
-    return net, GlobalPolicy(params=params, cov=eye, chol=eye)
+    return net, GlobalPolicy(
+        params=params,
+        cov=eye,
+        chol=eye,
+        obs_shift=jnp.zeros(obs_size),
+        obs_scale=jnp.ones(obs_size),
+        normalized=jnp.asarray(False),
+    )
+
+
+def mean_action(net, gp: GlobalPolicy, o: jax.Array) -> jax.Array:
+    """``μ_θ(o)`` [..., m] for observations ``o`` [..., o] (whitened inside)."""
+    shift = jnp.broadcast_to(gp.obs_shift, o.shape)
+    return net.apply(gp.params, (o - shift) / jnp.broadcast_to(gp.obs_scale, o.shape))
 
 
 def linearize(net, gp: GlobalPolicy, obs_fn: Callable, x: jax.Array) -> TVLGPolicy:
     """Linearised global policy ``N(K̄_t x + k̄_t, Σ^π)`` at samples ``x`` [N, T, n]."""
-    mu = lambda xx: net.apply(gp.params, obs_fn(xx))
+    mu = lambda xx: mean_action(net, gp, obs_fn(xx))
     J = jax.vmap(jax.vmap(jax.jacfwd(mu)))(x)  # [N, T, m, n]
     means = jax.vmap(jax.vmap(mu))(x)  # [N, T, m]
     K = jnp.mean(J, 0)
@@ -108,13 +130,18 @@ def s_step(
     flat_tgt = targets.reshape(M * N * T, m)
     flat_prec = jnp.broadcast_to(prec[:, None], (M, N, T, m, m)).reshape(M * N * T, m, m)
     # Normalise the precision so the loss scale (and Adam's step) does not depend on Σ.
-    scale = jnp.mean(jnp.trace(prec, axis1=-2, axis2=-1)) / m
-    flat_prec = flat_prec / scale
+    flat_prec = flat_prec / (jnp.mean(jnp.trace(prec, axis1=-2, axis2=-1)) / m)
     P = flat_obs.shape[0]
+    if config.normalize_observations:
+        # fitted once, on the first S-step's data, with GPS's floor of 1e-3 on the scale
+        std = jnp.maximum(jnp.std(flat_obs, axis=0), 1e-3)
+        shift = jnp.where(gp.normalized, gp.obs_shift, jnp.mean(flat_obs, axis=0))
+        scale = jnp.where(gp.normalized, gp.obs_scale, std)
+        gp = gp._replace(obs_shift=shift, obs_scale=scale, normalized=jnp.asarray(True))
     opt = optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
 
     def loss_fn(params, idx):
-        d = net.apply(params, flat_obs[idx]) - flat_tgt[idx]
+        d = mean_action(net, gp._replace(params=params), flat_obs[idx]) - flat_tgt[idx]
         return 0.5 * jnp.mean(jnp.einsum("bi,bij,bj->b", d, flat_prec[idx], d))
 
     def step(carry, k):
@@ -128,6 +155,5 @@ def s_step(
         step, (gp.params, opt.init(gp.params)), jax.random.split(key, config.sgd_steps)
     )
     cov = symmetrize(jnp.linalg.inv(jnp.mean(prec, axis=(0, 1))))
-    return GlobalPolicy(params=params, cov=cov, chol=jnp.linalg.cholesky(cov)), jnp.mean(
-        losses[-100:]
-    )
+    new = gp._replace(params=params, cov=cov, chol=jnp.linalg.cholesky(cov))
+    return new, jnp.mean(losses[-100:])
