@@ -29,6 +29,10 @@ seed: 0
 mdgps: false                # train a global network policy with MDGPS (reacher, door)
 network_hidden: [32, 32]    # MDGPS network (spec: reacher 2x32, door 2x100)
 sgd_steps: 2000             # S-step Adam steps per iteration
+# Whiten the network's inputs (mean / std of the first S-step's data, public GPS practice).
+# [choice] Off: on the reacher (MDGPS-PILQR, one seed) the network ended at 0.117 m with it
+# and 0.158 m re-fitting it every S-step, against 0.085 m without (README ch. 6).
+network_whitening: false
 test_episodes: 300          # network evaluation on random conditions (spec: reacher 300, door 100)
 baselines: []               # with mdgps: ppo, sac (brax.training; substitutes for TRPO, DDPG)
 ppo_episodes: 72000

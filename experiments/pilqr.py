@@ -88,6 +88,7 @@ class PILQRExperimentConfig:
     mdgps: bool = False  # train a global network policy (MDGPS) with the local optimiser
     network_hidden: tuple = (32, 32)
     sgd_steps: int = 2000
+    network_whitening: bool = False
     test_episodes: int = 300
     baselines: tuple = ()  # ppo, sac (brax.training; substitutes for TRPO, DDPG)
     ppo_episodes: int = 72_000
@@ -189,7 +190,11 @@ def build_iteration(env, cfg, algorithm, conditions):
     conf = learner_config(cfg, algorithm)
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation
-    gcfg = mdgps.MDGPSConfig(hidden=tuple(cfg.network_hidden), sgd_steps=cfg.sgd_steps)
+    gcfg = mdgps.MDGPSConfig(
+        hidden=tuple(cfg.network_hidden),
+        sgd_steps=cfg.sgd_steps,
+        normalize_observations=bool(cfg.network_whitening),
+    )
     net, gp0 = mdgps.make_global_policy(
         jax.random.PRNGKey(cfg.seed), int(obs_fn(jnp.zeros(n)).shape[0]), m, gcfg
     )

@@ -2,10 +2,12 @@
 Levine 2016; dissertation §6.5).
 
 Global policy ``π_θ(u | o) = N(μ_θ(o), Σ^π)``: an MLP with a state-independent covariance;
-the observation ``o = obs_fn(x)`` is a differentiable function of the TVLG state. The network
-sees whitened observations ``(o − shift) / scale``, with the per-dimension mean and standard
-deviation of the first S-step's data, then frozen (public GPS practice; without it a feature
-of scale 0.01 m, such as the reacher's fingertip–target offset, is nearly invisible to it).
+the observation ``o = obs_fn(x)`` is a differentiable function of the TVLG state. With
+``MDGPSConfig.normalize_observations`` the network sees whitened observations
+``(o − shift) / scale``, with the per-dimension mean and standard deviation of the first
+S-step's data, then frozen (public GPS practice): it lets the network resolve features of
+scale 0.01 next to features of scale 10 (see the tests). Off by default: on the reacher
+(16 training conditions) it made the network generalise worse to random starts (README ch. 6).
 
 - C-step: the local update (:func:`perceptjax.control.pilqr.update`) with its KL reference
   p̄ replaced by the global policy linearised at the condition's samples,
@@ -50,7 +52,7 @@ class MDGPSConfig(NamedTuple):
     batch_size: int = 64
     sgd_steps: int = 2000
     weight_decay: float = 1e-4
-    normalize_observations: bool = True
+    normalize_observations: bool = False
 
 
 class GlobalPolicy(NamedTuple):
