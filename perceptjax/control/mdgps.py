@@ -69,7 +69,8 @@ class GlobalPolicy(NamedTuple):
 
 def make_global_policy(key, obs_size: int, action_size: int, config: MDGPSConfig = MDGPSConfig()):
     """Returns ``(network, GlobalPolicy)`` with zero output, identity covariance and an
-    identity whitening (fitted by the first :func:`s_step`)."""
+    identity whitening (fitted by the first :func:`s_step` when
+    ``config.normalize_observations``)."""
     net = MLP(hidden=tuple(config.hidden), out=int(action_size))
     params = net.init(key, jnp.zeros((obs_size,)))
     eye = jnp.eye(action_size)
