@@ -40,6 +40,7 @@ sac_episodes: 12000
 baseline_learning_rates: [3e-4]
 baseline_batch_sizes: [64]
 baseline_seeds: 1
+baseline_evals: 8           # evaluations along each PPO / SAC learning curve
 sac_grad_updates: null      # SAC gradient steps per step of its 64 envs; null = 64 (one per transition)
 # Block-goal weight of the pusher cost: none = the spec's constant 4; quadratic = 4 (t/T)^2,
 # the ramp of the public GPS gripper-pusher configuration. [departure] With it PILQR brings

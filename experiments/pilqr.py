@@ -96,6 +96,7 @@ class PILQRExperimentConfig:
     baseline_learning_rates: tuple = (3e-4,)
     baseline_batch_sizes: tuple = (64,)
     baseline_seeds: int = 1
+    baseline_evals: int = 8
     sac_grad_updates: int | None = None  # per env step of the 64-env batch; None = 64 (UTD 1)
     compilation_cache: bool = True
     progress: bool = True
@@ -117,6 +118,7 @@ def check_config(cfg: PILQRExperimentConfig) -> PILQRExperimentConfig:
         "pi2_sample_multiplier",
         "prior_max_clusters",
         "prior_em_iters",
+        "baseline_evals",
     ):
         if int(getattr(cfg, key)) < 1:
             raise ValueError(f"config key `{key}` must be >= 1; got {getattr(cfg, key)}")
@@ -497,6 +499,7 @@ def run_baseline(env, cfg, name, outdir, prog_log=print):
                     batch_size=int(bs),
                     hidden=tuple(cfg.network_hidden),
                     grad_updates_per_step=cfg.sac_grad_updates,
+                    num_evals=int(cfg.baseline_evals),
                     seed=cfg.seed + s,
                 )
                 # Every setting of the run (budget, network, update ratio, ...) is in the
