@@ -49,6 +49,7 @@ def test_shipped_configs_parse(name, shipped_config):
         ({"step_base": [0.4]}, "step_base"),
         ({"step_base": [0.4, 0.0]}, "step_base"),
         ({"covariance_damping": -1.0}, "covariance_damping"),
+        ({"baseline_evals": 0}, "baseline_evals"),
     ],
 )
 def test_bad_config_is_named(raw, match):
