@@ -2,6 +2,7 @@
 
 from perceptjax.core.belief import GaussianBelief
 from perceptjax.core.checks import check_index_set, check_rank, check_shape
+from perceptjax.core.learner import Learner, iteration
 from perceptjax.core.linalg import joseph_update, psd_solve, symmetrize
 from perceptjax.core.rotations import (
     quat_exp,
@@ -13,9 +14,13 @@ from perceptjax.core.rotations import (
     so3_exp,
     so3_log,
 )
+from perceptjax.core.stats import welch
 
 __all__ = [
     "GaussianBelief",
+    "Learner",
+    "iteration",
+    "welch",
     "check_index_set",
     "check_rank",
     "check_shape",

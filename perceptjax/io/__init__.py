@@ -7,12 +7,19 @@ from perceptjax.io.checkpoint import (
     save_checkpoint,
     settings_hash,
 )
+from perceptjax.io.config import ConfigError, parse_config, to_dict
+from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
 from perceptjax.io.results import format_table, to_jsonable, write_json, write_outputs
 from perceptjax.io.runtime import configure_jax
 
 __all__ = [
+    "ConfigError",
+    "Experiment",
+    "parse_config",
+    "to_dict",
+    "unit_key",
     "CheckpointManager",
     "Progress",
     "ResultStore",

@@ -1,0 +1,211 @@
+"""The shared experiment harness: resumable units and training loops, progress, outputs.
+
+An experiment is a set of *units* (seeds × methods × tasks …). Each unit's result is a
+pytree of arrays that is checkpointed with orbax as soon as it is complete, under a key
+that carries the hash of the settings it depends on (:func:`unit_key`), so a re-run in the
+same folder restores finished units, recomputes those whose settings changed and computes
+the rest. Iterative units (a learner's training run) go through :meth:`Experiment.train`,
+which checkpoints the learner state and the per-iteration history after every iteration
+and resumes mid-run. The harness imports no learner or planner: the unit function and the
+step function are arguments.
+
+Usage::
+
+    exp = Experiment(outdir, "tracking", total=len(units), progress=cfg.progress)
+    for u in units:
+        batches[u] = exp.unit(unit_key(u, cfg.local), lambda: episode_batch(...))
+    exp.finish(results, table)          # results.json, table.txt, wall time
+"""
+
+import json
+import os
+import time
+from collections.abc import Callable, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from perceptjax.io.checkpoint import CheckpointManager, ResultStore, settings_hash
+from perceptjax.io.config import to_dict
+from perceptjax.io.progress import Progress
+from perceptjax.io.results import write_outputs
+
+__all__ = ["Experiment", "unit_key"]
+
+
+def unit_key(name: str, *settings) -> str:
+    """``"<name>_<hash>"``: the checkpoint key of a unit whose result depends on
+    ``settings`` (config objects, dicts or plain values)."""
+    items = {str(i): to_dict(s) for i, s in enumerate(settings)}
+    return f"{name}_{settings_hash(items)}"
+
+
+class Experiment:
+    """One run of an experiment in its output folder.
+
+    Arguments:
+      outdir: the run folder (Hydra's output dir); checkpoints go to ``outdir/checkpoints``.
+      label: prefix of every progress line.
+      total: number of progress steps (units, plus iterations of :meth:`train` runs).
+      progress: print progress lines.
+    """
+
+    def __init__(self, outdir: str, label: str, total: int = 1, progress: bool = True):
+        self.outdir, self.label = os.path.abspath(outdir), label
+        os.makedirs(self.outdir, exist_ok=True)
+        self.ckpt_dir = os.path.join(self.outdir, "checkpoints")
+        self.progress = Progress(label, total, enabled=progress)
+        self._store: ResultStore | None = None
+        self._start = time.perf_counter()
+        self.restored, self.computed = 0, 0
+        self._earlier = self._read_clock()
+
+    # -- units ---------------------------------------------------------------------------
+    @property
+    def store(self) -> ResultStore:
+        if self._store is None:
+            self._store = ResultStore(os.path.join(self.ckpt_dir, "units"), self.label)
+        return self._store
+
+    def unit(self, key: str, fn: Callable[[], object], name: str | None = None, describe=None):
+        """The result of unit ``key``: restored from an earlier run in this folder, or
+        ``fn()`` computed now and checkpointed before returning.
+
+        Arguments:
+          key: checkpoint key; build it with :func:`unit_key` so it carries the settings.
+          fn: computes the result, a pytree of arrays (dicts of arrays restore exactly).
+          name: display name in the progress line (default ``key``).
+          describe: ``result -> str`` appended to the progress line.
+        """
+        hit = key in self.store.data
+        t0 = time.perf_counter()
+        result = self.store.get_or_run(key, fn)
+        if hit:
+            self.restored += 1
+            what = "restored"
+        else:
+            self.computed += 1
+            what = f"{time.perf_counter() - t0:.0f}s"
+        msg = f"{name or key} ({what})"
+        if describe is not None:
+            msg += f": {describe(result)}"
+        self.progress.update(message=msg)
+        return result
+
+    # -- iterative units -----------------------------------------------------------------
+    def train(
+        self,
+        name: str,
+        step: Callable,
+        state,
+        key: jax.Array,
+        iterations: int,
+        record: Callable[[Mapping], Mapping] | None = None,
+        check: Callable[[int, Mapping], None] | None = None,
+        describe: Callable[[int, Mapping], str] | None = None,
+    ):
+        """Runs ``state, metrics = step(state, fold_in(key, it))`` for ``it < iterations``,
+        resuming from ``checkpoints/<name>`` if an earlier run in this folder got further.
+
+        The state is checkpointed (orbax) after every iteration and the recorded metrics
+        (``record(metrics)``, default all of them, as NumPy, plus ``seconds``) are written
+        beside it, so an interrupted run — or one re-run with more ``iterations`` — goes on
+        where it stopped. ``name`` should carry the settings hash (:func:`unit_key`).
+
+        Arguments:
+          step: ``(state, key) -> (state, metrics)``, usually jitted.
+          state: the initial state (also the structure a checkpoint is restored into).
+          check: ``(iteration, metrics) -> None``, may raise (e.g. on non-finite values).
+          describe: ``(iteration, record) -> str`` for the progress line.
+
+        Returns:
+          ``(state, history)``: the final state and ``{metric: array [iterations, ...]}``.
+        """
+        directory = os.path.join(self.ckpt_dir, name)
+        mgr = CheckpointManager(directory, max_to_keep=1)
+        hist_path = os.path.join(directory, "history.npz")
+        rows: list[dict] = []
+        saved_step, saved = mgr.restore_latest(state)
+        if saved_step is not None and os.path.exists(hist_path):
+            with np.load(hist_path) as old:
+                hist = {k: old[k] for k in old.files}
+            start = min(int(saved_step), iterations, *(len(v) for v in hist.values()))
+            rows = [{k: v[i] for k, v in hist.items()} for i in range(start)]
+            if start == int(saved_step):
+                state = jax.tree.map(jnp.asarray, saved)
+            else:  # asked for fewer iterations than stored: the stored state is later
+                rows = rows[:start]
+            print(f"[{self.label}] {name}: resuming after iteration {start}", flush=True)
+            self.progress.update(start, message=f"{name}: {start} iterations restored")
+            if start < int(saved_step):
+                mgr.close()
+                return None, _stack(rows)
+        for it in range(len(rows), iterations):
+            t0 = time.perf_counter()
+            state, metrics = step(state, jax.random.fold_in(key, it))
+            metrics = jax.tree.map(np.asarray, metrics)
+            if check is not None:
+                check(it, metrics)
+            rec = dict(record(metrics) if record is not None else metrics)
+            rec["seconds"] = np.asarray(time.perf_counter() - t0)
+            rows.append({k: np.asarray(v) for k, v in rec.items()})
+            _save_npz(hist_path, _stack(rows))  # history first: it never lags the state
+            mgr.save(it + 1, state)
+            self.progress.update(
+                message=f"{name} iteration {it + 1}"
+                + (f": {describe(it, rows[-1])}" if describe is not None else "")
+            )
+        mgr.close()
+        return state, _stack(rows)
+
+    # -- outputs -------------------------------------------------------------------------
+    def seconds(self) -> float:
+        """Wall time of this run plus that of the earlier runs in this folder."""
+        return self._earlier + time.perf_counter() - self._start
+
+    def _clock_path(self) -> str:
+        return os.path.join(self.ckpt_dir, "wall_time.json")
+
+    def _read_clock(self) -> float:
+        try:
+            with open(self._clock_path()) as fh:
+                return float(json.load(fh)["seconds"])
+        except (OSError, ValueError, KeyError):
+            return 0.0
+
+    def finish(self, results: dict, table: str) -> str:
+        """Writes ``results.json`` (with ``seconds`` = wall time including resumed runs,
+        ``seconds_this_run``, and the units restored / computed) and ``table.txt``,
+        prints the table and checks, and closes the checkpoint store."""
+        total = self.seconds()
+        results = {
+            **results,
+            "seconds": total,
+            "seconds_this_run": time.perf_counter() - self._start,
+            "units_restored": self.restored,
+            "units_computed": self.computed,
+        }
+        os.makedirs(self.ckpt_dir, exist_ok=True)
+        with open(self._clock_path(), "w") as fh:
+            json.dump({"seconds": total}, fh)
+        path = write_outputs(self.outdir, self.label, results, table)
+        self.close()
+        return path
+
+    def close(self) -> None:
+        if self._store is not None:
+            self._store.close()
+            self._store = None
+
+
+def _stack(rows: list[dict]) -> dict:
+    if not rows:
+        return {}
+    return {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+
+
+def _save_npz(path: str, arrays: dict) -> None:
+    tmp = path + ".tmp.npz"
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
