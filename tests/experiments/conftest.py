@@ -1,19 +1,44 @@
-"""Shared helpers for the experiment tests."""
+"""Shared helpers for the experiment tests (they call the library and, end to end, the
+entry points as subprocesses; no test imports ``experiments/``)."""
+
+import os
+import subprocess
+import sys
 
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-CONFIG_DIR = __file__.rsplit("/tests/", 1)[0] + "/configs"
+ROOT = __file__.rsplit("/tests/", 1)[0]
+CONFIG_DIR = ROOT + "/configs"
 
 
 @pytest.fixture(scope="session")
 def shipped_config():
-    """``load(name)``: the shipped Hydra config ``configs/<name>.yaml`` composed (defaults
-    resolved) into a plain dict, as the entry points receive it."""
+    """``load("pilqr/pilqr_paper")``: the shipped Hydra config
+    ``configs/<experiment>/<name>.yaml`` composed (defaults and groups resolved) into a plain
+    dict, as the entry point receives it; ``overrides`` as on the command line."""
 
-    def load(name: str) -> dict:
-        with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-            return OmegaConf.to_container(compose(config_name=name), resolve=True)
+    def load(path: str, overrides=()) -> dict:
+        folder, name = path.rsplit("/", 1)
+        with initialize_config_dir(config_dir=os.path.join(CONFIG_DIR, folder), version_base=None):
+            cfg = compose(config_name=name, overrides=list(overrides))
+            return OmegaConf.to_container(cfg, resolve=True)
 
     return load
+
+
+@pytest.fixture(scope="session")
+def run_main():
+    """``run_main("pilqr", outdir, *overrides)``: runs ``python experiments/<name>.py`` with
+    ``hydra.run.dir=outdir`` in a subprocess; returns the ``CompletedProcess`` (text)."""
+
+    def run(name: str, outdir, *overrides, check: bool = True):
+        cmd = [sys.executable, f"{ROOT}/experiments/{name}.py", f"hydra.run.dir={outdir}"]
+        cmd += [*overrides, "progress=false"] if "progress=true" not in overrides else [*overrides]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if check and proc.returncode != 0:
+            raise AssertionError(f"{cmd} failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
+        return proc
+
+    return run
