@@ -22,17 +22,19 @@ import jax.numpy as jnp
 import numpy as np
 from omegaconf import OmegaConf
 
-sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
+from perceptjax.io import format_table, parse_config
+from perceptjax.planning import tracking as tr
+from perceptjax.planning.tracking_study import PlannerSettings
+from perceptjax.systems import multirobot as mr
 
-from perceptjax.io import format_table  # noqa: E402
-from perceptjax.planning import tracking as tr  # noqa: E402
-from perceptjax.systems import multirobot as mr  # noqa: E402
-
-# the planner settings default to the experiment's (one source: configs/tracking.yaml)
-_CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "tracking.yaml")
-_DEFAULTS = OmegaConf.load(_CONFIG)
-ALTITUDE_FLOOR = float(_DEFAULTS.altitude_floor)
-CONTINUATION = bool(_DEFAULTS.continuation)
+# the planner settings default to the experiment's (one source: configs/tracking/planner/)
+_CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "tracking", "planner")
+_DEFAULTS = parse_config(
+    OmegaConf.to_container(OmegaConf.load(os.path.join(_CONFIG, "default.yaml"))),
+    PlannerSettings,
+)
+ALTITUDE_FLOOR = _DEFAULTS.altitude_floor
+CONTINUATION = _DEFAULTS.continuation
 
 
 def measure(robots, horizon, kappa, z_min, continuation, batch, steps, use_vmap=True):
@@ -64,7 +66,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--horizon", type=int, default=2)
-    ap.add_argument("--kappa", type=float, default=20.0)
+    ap.add_argument("--kappa", type=float, default=_DEFAULTS.kappa)
     ap.add_argument(
         "--altitude-floor", type=float, default=ALTITUDE_FLOOR, help="m; 0 = none (experiment key)"
     )

@@ -63,6 +63,14 @@ class TrackingCost(NamedTuple):
     ground: float = 0.0
     information: str = "gain"
 
+    def validate(self) -> TrackingCost:
+        """Checks ``information`` (run where a config builds the cost)."""
+        if self.information not in INFORMATION_FORMS:
+            raise ValueError(
+                f"`information` must be one of {INFORMATION_FORMS}; got {self.information!r}"
+            )
+        return self
+
 
 class Planner(NamedTuple):
     init: Callable

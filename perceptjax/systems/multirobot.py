@@ -67,6 +67,19 @@ class TrackingScene(NamedTuple):
     target_accel_std: float = 1.0
     clamp_noise_at_near_plane: bool = False  # ablation, see block_noise_std
 
+    def validate(self) -> TrackingScene:
+        """Checks the team size and the sensor's depth range (run where a config builds it)."""
+        if isinstance(self.num_robots, bool) or not isinstance(self.num_robots, int):
+            raise ValueError(f"`num_robots` must be an integer >= 1; got {self.num_robots!r}")
+        if self.num_robots < 1:
+            raise ValueError(f"`num_robots` must be >= 1; got {self.num_robots}")
+        if not 0 <= self.s_min < self.s_max:
+            raise ValueError(
+                f"`s_min` and `s_max` must satisfy 0 <= s_min < s_max; got {self.s_min}, "
+                f"{self.s_max}"
+            )
+        return self
+
 
 class MeasurementBlocks(NamedTuple):
     """Static description of the potential measurement blocks.

@@ -1,0 +1,3 @@
+# perceptjax.planning.tracking_study.EvaluationSettings: measured besides the episodes.
+timing_steps: 30        # closed-loop steps per timed episode (MPC step time)
+low_altitude: 0.3       # log steps with a quadrotor below this (m) [C] spec 7.23

@@ -1,0 +1,452 @@
+"""The occlusion-aware tracking study of dissertation ch. 3 (Table 3.1, Figs. 3.4, 3.6).
+
+What ``experiments/tracking.py`` wires together: the study's config (:class:`TrackingStudyConfig`,
+whose nested objects are the library's :class:`~perceptjax.systems.multirobot.TrackingScene`,
+:class:`~perceptjax.planning.tracking.TrackingCost`, :class:`PlannerSettings` and
+:class:`EvaluationSettings`), the planner of each method, one unit of the protocol (a batch
+of ``runs`` closed-loop episodes of one method on one target, :func:`episode_batch`) and its
+settings-keyed checkpoint key, the sampling budget matched to ours' optimisation time, the
+per-step timing, and the summaries and claim checks of Table 3.1.
+
+Methods: ``ours`` (occlusion-aware 3-D optimisation, :func:`tracking.mpc_planner`),
+``no_occ`` (the same optimiser, frustum-only), ``random`` / ``lattice`` (sampling with
+``N_s`` candidates, :func:`tracking.sampling_planner`) and ``level`` (the level-based 2-D
+method, :func:`tracking.level_planner`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from perceptjax.core.stats import welch
+from perceptjax.io.experiment import unit_key
+from perceptjax.io.results import format_table
+from perceptjax.planning import tracking as tr
+from perceptjax.systems import multirobot as mr
+
+__all__ = [
+    "LABELS",
+    "METHODS",
+    "EpisodeUnit",
+    "EvaluationSettings",
+    "PlannerSettings",
+    "TrackingStudyConfig",
+    "calibrate_samples",
+    "choices",
+    "episode_batch",
+    "episode_key",
+    "episode_units",
+    "make_planner",
+    "method_comparison",
+    "mpc_step_timing",
+    "plan_time",
+    "step_time",
+    "study_checks",
+    "summarize",
+    "timing_check",
+]
+
+METHODS = ("level", "lattice", "random", "no_occ", "ours")
+LABELS = {
+    "level": "level-based 2D opt.",
+    "lattice": "lattice",
+    "random": "sampling",
+    "no_occ": "3D opt. no occ.",
+    "ours": "ours (3D opt.)",
+}
+SAMPLERS = ("random", "lattice")
+DISSERTATION_STEP_S = 0.156  # s per MPC step reported for 3 quadrotors
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerSettings:
+    """Settings shared by the planners of every method (config group ``planner``).
+
+    kappa: sigmoid slope of the availability (1/m, Eq. 3.7); margin: plan with the sigmoid
+    shifted this far inside the visible region (m); near_plane_margin: plan with the near
+    plane raised this far (m; the world and the filter keep ``scene.s_min``);
+    altitude_floor: keep the quadrotors above it (m, a box on ``u_z``; 0 = none);
+    continuation: ours also starts from the frustum-only solution; max_iter, ftol: the
+    projected-Newton iterations per MPC step and its relative stopping gain; samples: N_s
+    of the sampling baselines (0 = match ours' time per optimisation).
+    """
+
+    kappa: float = 20.0
+    margin: float = 0.0
+    near_plane_margin: float = 0.0
+    altitude_floor: float = 0.5
+    continuation: bool = True
+    max_iter: int = 20
+    ftol: float = 1e-5
+    samples: int = 0
+
+    def validate(self) -> PlannerSettings:
+        if self.max_iter < 1:
+            raise ValueError(f"`max_iter` must be >= 1; got {self.max_iter}")
+        for key in ("margin", "near_plane_margin", "altitude_floor"):
+            value = getattr(self, key)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"`{key}` must be a finite number >= 0; got {value}")
+        if self.kappa <= 0:
+            raise ValueError(f"`kappa` must be > 0; got {self.kappa}")
+        if self.samples < 0:
+            raise ValueError(f"`samples` must be >= 0 (0 = calibrate); got {self.samples}")
+        return self
+
+    @property
+    def z_min(self) -> float | None:
+        """The planners' altitude floor (m), None when off."""
+        return self.altitude_floor if self.altitude_floor > 0 else None
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluationSettings:
+    """What is measured besides the episodes (config group ``evaluation``).
+
+    timing_steps: closed-loop steps per timed episode; low_altitude: count the steps with a
+    quadrotor below this altitude (m).
+    """
+
+    timing_steps: int = 30
+    low_altitude: float = 0.3
+
+    def validate(self) -> EvaluationSettings:
+        if self.timing_steps < 1:
+            raise ValueError(f"`timing_steps` must be >= 1; got {self.timing_steps}")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingStudyConfig:
+    """The whole study: protocol keys at the top, one nested library object per concern.
+
+    ``scene.num_robots`` and ``horizon`` are the team and horizon of Table 3.1; ``horizons``
+    (Fig. 3.4) and ``team_sizes`` (Fig. 3.6) are run with ours on the figure eight.
+    ``steps`` gives one episode length per entry of ``targets``.
+    """
+
+    seed: int = 0
+    runs: int = 2
+    targets: tuple[str, ...] = mr.TARGETS
+    steps: tuple[int, ...] = (150, 150, 150)
+    methods: tuple[str, ...] = METHODS
+    horizon: int = 2
+    horizons: tuple[int, ...] = (2,)
+    team_sizes: tuple[int, ...] = (1, 3, 5)
+    scene: mr.TrackingScene = mr.TrackingScene()
+    cost: tr.TrackingCost = tr.TrackingCost()
+    planner: PlannerSettings = PlannerSettings()
+    evaluation: EvaluationSettings = EvaluationSettings()
+    compilation_cache: bool = True
+    progress: bool = True
+
+    def validate(self) -> TrackingStudyConfig:
+        if len(self.steps) != len(self.targets):
+            raise ValueError(
+                f"`steps` must give one episode length per target {self.targets}; got {self.steps}"
+            )
+        for t in self.targets:
+            if t not in mr.TARGETS:
+                raise ValueError(f"`targets` entries must be in {mr.TARGETS}; got {t!r}")
+        for m in self.methods:
+            if m not in METHODS:
+                raise ValueError(f"`methods` entries must be in {METHODS}; got {m!r}")
+        for key in ("runs", "horizon"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}")
+        for key in ("horizons", "team_sizes"):
+            if any(v < 1 for v in getattr(self, key)):
+                raise ValueError(f"`{key}` entries must be >= 1; got {getattr(self, key)}")
+        return self
+
+    @property
+    def num_robots(self) -> int:
+        return self.scene.num_robots
+
+    @property
+    def figure_eight(self) -> str:
+        """The target of the horizon and team-size studies (the first one if absent)."""
+        return "figure_eight" if "figure_eight" in self.targets else self.targets[0]
+
+
+class EpisodeUnit(NamedTuple):
+    """One unit of the protocol: ``runs`` episodes of ``method`` on ``target``."""
+
+    target: str
+    method: str
+    num_robots: int
+    horizon: int
+    steps: int
+    samples: int  # N_s (samplers), 0 otherwise
+
+    @property
+    def name(self) -> str:
+        """``target/method/n<robots>/h<horizon>``: the unit's key in the summaries."""
+        return f"{self.target}/{self.method}/n{self.num_robots}/h{self.horizon}"
+
+
+def episode_units(cfg: TrackingStudyConfig, samples: int) -> list[EpisodeUnit]:
+    """Table 3.1's units (every method on every target), then ours on the figure eight at
+    the other horizons and team sizes."""
+    steps = dict(zip(cfg.targets, cfg.steps, strict=True))
+    n, h = cfg.num_robots, cfg.horizon
+    units = [
+        EpisodeUnit(t, m, n, h, steps[t], samples if m in SAMPLERS else 0)
+        for t in cfg.targets
+        for m in cfg.methods
+    ]
+    fig8 = cfg.figure_eight
+    units += [EpisodeUnit(fig8, "ours", n, v, steps[fig8], 0) for v in cfg.horizons if v != h]
+    units += [EpisodeUnit(fig8, "ours", v, h, steps[fig8], 0) for v in cfg.team_sizes if v != n]
+    return units
+
+
+def episode_key(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> str:
+    """Checkpoint key of one unit: its own settings plus a hash of every other setting an
+    episode depends on (scene, cost, planner, runs, seed), so a re-run in the same folder
+    with other planner or scene settings recomputes instead of restoring stale units, and
+    a run that only adds targets, methods, horizons or team sizes resumes the others. The
+    sampling budget is part of the samplers' keys only; evaluation settings of none."""
+    ns = f"/Ns{unit.samples}" if unit.method in SAMPLERS else ""
+    name = f"{unit.name}/T{unit.steps}{ns}"
+    scene = cfg.scene._replace(num_robots=unit.num_robots)
+    planner = dataclasses.replace(cfg.planner, samples=0)
+    return unit_key(name, scene, cfg.cost, planner, {"runs": cfg.runs, "seed": cfg.seed})
+
+
+def make_planner(
+    settings: PlannerSettings,
+    cost: tr.TrackingCost,
+    method: str,
+    scene: mr.TrackingScene,
+    horizon: int,
+    samples: int,
+) -> tr.Planner:
+    """The planner of ``method`` for ``scene`` (its model of the sensor has the near plane
+    raised by ``settings.near_plane_margin``; the simulated world and the filter keep
+    ``scene``)."""
+    scene = scene._replace(s_min=scene.s_min + settings.near_plane_margin)
+    common = dict(horizon=horizon, cost=cost, kappa=settings.kappa)
+    z_min = settings.z_min
+    opt = dict(max_iter=settings.max_iter, ftol=settings.ftol, margin=settings.margin, z_min=z_min)
+    if method == "ours":
+        return tr.mpc_planner(scene, continuation=settings.continuation, **opt, **common)
+    if method == "no_occ":
+        return tr.mpc_planner(scene, occlusions=False, **opt, **common)
+    if method in SAMPLERS:
+        return tr.sampling_planner(
+            scene, samples, kind=method, margin=settings.margin, z_min=z_min, **common
+        )
+    if method == "level":
+        return tr.level_planner(scene, max_iter=settings.max_iter, margin=settings.margin, **common)
+    raise ValueError(f"`method` must be one of {METHODS}; got {method!r}")
+
+
+def episode_batch(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> dict:
+    """``cfg.runs`` closed-loop episodes of one unit (keys split from ``cfg.seed``; the
+    random walk is drawn with ``cfg.seed``): per-step records [runs, T] and run 0's
+    trajectories, as NumPy."""
+    scene = cfg.scene._replace(num_robots=unit.num_robots)
+    planner = make_planner(cfg.planner, cfg.cost, unit.method, scene, unit.horizon, unit.samples)
+    traj = jnp.asarray(mr.target_trajectory(unit.target, unit.steps, scene.dt, seed=cfg.seed))
+    r0 = jnp.asarray(mr.initial_robot_positions(unit.num_robots))
+    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.runs)
+    # runs one after another (lax.map), not vmap: with 5 robots the vmapped closed loop
+    # deadlocks XLA's CPU runtime (jax 0.10.2; all threads idle), 1 and 3 robots do not
+    sim = jax.jit(lambda ks: jax.lax.map(lambda k: tr.simulate(k, planner, scene, traj, r0), ks))
+    h = jax.block_until_ready(sim(keys))
+    return {
+        "error_sq": np.asarray(h.error_sq),
+        "trace": np.asarray(h.trace),
+        "target_occluded": np.asarray(h.target_occluded),
+        "target_seen": np.asarray(h.target_seen),
+        "min_altitude": np.asarray(h.min_altitude),
+        "iterations": np.asarray(h.iterations),
+        "robots0": np.asarray(h.robots[0]),
+        "target0": np.asarray(h.target[0]),
+        "estimate0": np.asarray(h.estimate[0]),
+    }
+
+
+def step_time(
+    cfg: TrackingStudyConfig, method: str, num_robots: int, horizon: int, samples: int
+) -> tuple[float, float]:
+    """Mean and std of the wall-clock seconds per closed-loop MPC step (filter +
+    optimisation, after compilation) over three episodes of ``evaluation.timing_steps``
+    steps on the figure eight."""
+    steps = cfg.evaluation.timing_steps
+    scene = cfg.scene._replace(num_robots=num_robots)
+    planner = make_planner(cfg.planner, cfg.cost, method, scene, horizon, samples)
+    traj = jnp.asarray(mr.target_trajectory("figure_eight", steps, scene.dt))
+    r0 = jnp.asarray(mr.initial_robot_positions(num_robots))
+    sim = jax.jit(lambda k: tr.simulate(k, planner, scene, traj, r0).error_sq)
+    jax.block_until_ready(sim(jax.random.PRNGKey(0)))
+    times = []
+    for i in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(sim(jax.random.PRNGKey(i + 1)))
+        times.append((time.perf_counter() - t0) / steps)
+    return float(np.mean(times)), float(np.std(times))
+
+
+def mpc_step_timing(cfg: TrackingStudyConfig) -> dict:
+    """``{"ours_n<n>": {"mean_s", "std_s"}}``: ours' time per MPC step for each team size."""
+    out = {}
+    for n in cfg.team_sizes:
+        mean, std = step_time(cfg, "ours", n, cfg.horizon, 0)
+        out[f"ours_n{n}"] = {"mean_s": mean, "std_s": std}
+    return out
+
+
+def plan_time(planner: tr.Planner, belief, repeats: int = 20) -> float:
+    """Seconds per ``planner.plan`` call (compiled) from its initial state."""
+    plan = jax.jit(planner.plan)
+    state = planner.init()
+    key = jax.random.PRNGKey(0)
+    jax.block_until_ready(plan(state, belief, key))
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        jax.block_until_ready(plan(state, belief, key))
+    return (time.perf_counter() - t0) / repeats
+
+
+def calibrate_samples(cfg: TrackingStudyConfig) -> tuple[int, float]:
+    """``(N_s, t_ours)``: the largest power-of-two N_s (16 … 65536) whose sampling step is no
+    slower than ours' optimisation, and ours' seconds per optimisation."""
+    scene = cfg.scene
+    r0 = jnp.asarray(mr.initial_robot_positions(scene.num_robots))
+    belief = tr.initial_belief(r0, jnp.asarray(mr.target_trajectory("figure_eight", 1)[0]))
+
+    def planner(method, n):
+        return make_planner(cfg.planner, cfg.cost, method, scene, cfg.horizon, n)
+
+    t_ours = plan_time(planner("ours", 0), belief)
+    best, n = 16, 16
+    while n <= 65536:
+        t = plan_time(planner("random", n), belief)
+        if t > t_ours:
+            break
+        best, n = n, 2 * n
+    return best, t_ours
+
+
+def summarize(batch: dict, low_altitude: float) -> dict:
+    """Errors (squared planar, m², and Euclidean, m), covariance trace, occlusion fraction,
+    low-altitude steps and iterations of one unit, plus its per-run averages and maxima."""
+    e = np.asarray(batch["error_sq"])
+    run_mean, run_max = e.mean(1), e.max(1)
+    eu = np.sqrt(e)
+    return {
+        "avg_error_m2": float(run_mean.mean()),
+        "avg_error_m2_std": float(e.std()),
+        "avg_max_error_m2": float(run_max.mean()),
+        "avg_max_error_m2_std": float(run_max.std()),
+        "avg_error_m": float(eu.mean()),
+        "avg_max_error_m": float(eu.max(1).mean()),
+        "mean_trace_m2": float(np.mean(batch["trace"])),
+        "occluded_fraction": float(np.mean(batch["target_occluded"])),
+        "low_altitude_steps": int(np.sum(np.asarray(batch["min_altitude"]) < low_altitude)),
+        "mean_iterations": float(np.mean(batch["iterations"])),
+        "per_run_avg_error_m2": run_mean.tolist(),
+        "per_run_max_error_m2": run_max.tolist(),
+    }
+
+
+def method_comparison(cfg: TrackingStudyConfig, summary: dict) -> tuple[str, dict]:
+    """Table 3.1 (avg. max and avg. error per target, and each relative to the worst) and,
+    per target, whether ours has the lowest errors, Welch p of ours against each baseline
+    (NaN with fewer than two runs) and the next best method's error relative to ours'."""
+    base = f"n{cfg.num_robots}/h{cfg.horizon}"
+    rows, checks = [], {}
+    for t in cfg.targets:
+        s = {m: summary[f"{t}/{m}/{base}"] for m in cfg.methods}
+        for metric, name in (("avg_max_error_m2", "avg. max"), ("avg_error_m2", "avg.")):
+            worst = max(v[metric] for v in s.values())
+            rows.append(
+                {"metric": f"{name} tracking error ({t}) [m²]"}
+                | {LABELS[m]: f"{s[m][metric]:.3g} ± {s[m][metric + '_std']:.2g}" for m in s}
+            )
+            rows.append(
+                {"metric": f"{name} rel. ({t})"}
+                | {LABELS[m]: f"{worst / s[m][metric]:.1f}x" for m in s}
+            )
+        if "ours" in s:
+            ours = s["ours"]
+            others = {m: v for m, v in s.items() if m != "ours"}
+            checks[t] = {
+                "ours_lowest_avg_error": all(
+                    ours["avg_error_m2"] < v["avg_error_m2"] for v in others.values()
+                ),
+                "ours_lowest_avg_max_error": all(
+                    ours["avg_max_error_m2"] < v["avg_max_error_m2"] for v in others.values()
+                ),
+                "welch_p_avg_error_vs": {
+                    m: welch(ours["per_run_avg_error_m2"], v["per_run_avg_error_m2"])
+                    for m, v in others.items()
+                },
+                "next_best_ratio_avg_error": min(v["avg_error_m2"] for v in others.values())
+                / ours["avg_error_m2"]
+                if others
+                else None,
+            }
+    table = format_table(rows, ["metric"] + [LABELS[m] for m in cfg.methods])
+    return table, checks
+
+
+def study_checks(cfg: TrackingStudyConfig, summary: dict) -> tuple[dict, dict]:
+    """``(team, checks)``: ours' average error per team size (Fig. 3.6) and the claims of
+    Figs. 3.6 and 3.4 — error falls with the team size with diminishing returns (with three
+    team sizes), and Welch p between each pair of horizons."""
+    fig8, n, h = cfg.figure_eight, cfg.num_robots, cfg.horizon
+    team = {k: summary[f"{fig8}/ours/n{k}/h{h}"]["avg_error_m2"] for k in cfg.team_sizes}
+    hor = {k: summary[f"{fig8}/ours/n{n}/h{k}"] for k in cfg.horizons}
+    checks = {}
+    if len(cfg.team_sizes) == 3:
+        a, b, c = (team[k] for k in sorted(cfg.team_sizes))
+        checks["team_size_monotone"] = bool(a > b >= c)
+        checks["team_size_diminishing"] = bool(a - b > b - c)
+    checks["horizon_welch_p"] = {
+        f"{h1}-{h2}": welch(hor[h1]["per_run_avg_error_m2"], hor[h2]["per_run_avg_error_m2"])
+        for i, h1 in enumerate(cfg.horizons)
+        for h2 in cfg.horizons[i + 1 :]
+    }
+    return team, checks
+
+
+def timing_check(cfg: TrackingStudyConfig, timing: dict) -> dict:
+    """Whether ours' MPC step for Table 3.1's team is faster than the dissertation's."""
+    mean = timing.get(f"ours_n{cfg.num_robots}", {}).get("mean_s", np.inf)
+    return {f"mpc_step_faster_than_{DISSERTATION_STEP_S}s": mean < DISSERTATION_STEP_S}
+
+
+def choices(cfg: TrackingStudyConfig) -> dict:
+    """The modelling choices the results rest on, for ``results.json``."""
+    scene, cost, p = cfg.scene, cfg.cost, cfg.planner
+    return {
+        "fov_deg": [57.0, 43.0],
+        "s_min_m": scene.s_min,
+        "s_max_m": scene.s_max,
+        "occluder_radius_m": scene.occluder_radius,
+        "kappa": p.kappa,
+        "weights": {"alpha": cost.alpha, "beta": cost.beta, "gamma": cost.gamma},
+        "d_max_m": cost.d_max,
+        "ground_clearance_m": cost.ground,
+        "visibility_margin_m": p.margin,
+        "planning_near_plane_margin_m": p.near_plane_margin,
+        "altitude_floor_m": p.altitude_floor,
+        "continuation_from_frustum_only_solution": p.continuation,
+        "noise": "std 0.02 (d/1 m)^2 m; filter at the estimate, simulator at the truth",
+        "motion_noise": "velocity noise 0.1 m/s over 0.1 s",
+        "target_process_noise": "white acceleration 1 m/s^2",
+        "solver": f"projected Newton, exact Hessian, <= {p.max_iter} it, ftol {p.ftol}",
+        "lattice": "26 normalised 3x3x3 directions at 1 m/s",
+        "level_based": "levels 2.8/1.95/1.1 m, 3-step switches, no shadows",
+        "error": "squared planar error (m^2) primary, Euclidean (m) also",
+        "initial_belief": "mean = truth; std 0.05 m, 0.05 m, 0.1 m/s",
+    }
