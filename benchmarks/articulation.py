@@ -15,20 +15,17 @@ Usage::
 """
 
 import argparse
-import os
-import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
-jax.config.update("jax_enable_x64", True)
+from perceptjax.envs import articulated as env
+from perceptjax.planning import action_selection as asel
+from perceptjax.systems import articulation as ar
 
-from perceptjax.envs import articulated as env  # noqa: E402
-from perceptjax.planning import action_selection as asel  # noqa: E402
-from perceptjax.systems import articulation as ar  # noqa: E402
+jax.config.update("jax_enable_x64", True)
 
 
 # --------------------------------------------------------------------------- NumPy peer

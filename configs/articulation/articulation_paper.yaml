@@ -2,5 +2,8 @@
 defaults:
   - articulation
   - _self_
-comparison_runs: 20
-scenario_runs: 20
+
+comparison:
+  runs: 20
+scenarios:
+  runs: 20

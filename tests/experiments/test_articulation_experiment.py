@@ -1,5 +1,6 @@
-"""Chapter-4 experiment: shipped configs parse, bad keys are named, a tiny run writes its
-results and resumes from its checkpoint."""
+"""Chapter-4 experiment: shipped configs parse, bad keys are named, unit keys carry the
+settings, a tiny run writes its results and resumes from its checkpoint, and the passive
+baseline picks prismatic on the eraser."""
 
 import dataclasses
 import json
@@ -7,57 +8,102 @@ import os
 
 import pytest
 
-from experiments.articulation import ArticulationConfig, check_config, passive_fit, run
-from experiments.selfcal import parse_config
-from perceptjax.io import ResultStore
+from perceptjax.io import ResultStore, parse_config
+from perceptjax.planning import articulation_study as study
 
 
 @pytest.mark.parametrize("name", ["articulation", "articulation_paper"])
 def test_shipped_configs_parse(name, shipped_config):
-    raw = shipped_config(name)
-    cfg = check_config(parse_config(raw, ArticulationConfig))
-    assert cfg.particles == 500 and cfg.comparison_actions == 7
+    raw = shipped_config(f"articulation/{name}")
+    cfg = parse_config(raw, study.ArticulationStudyConfig)
+    assert cfg.belief.particles == 500 and cfg.comparison.actions == 7
+    assert cfg == study.ArticulationStudyConfig(
+        comparison=study.ComparisonConfig(runs=cfg.comparison.runs),
+        scenarios=study.ScenarioConfig(runs=cfg.scenarios.runs),
+    )  # the YAML defaults are the schema's
+    runs = 20 if name == "articulation_paper" else 5
+    assert cfg.comparison.runs == cfg.scenarios.runs == runs
+
+
+def test_override_reaches_the_library(shipped_config):
+    raw = shipped_config("articulation/articulation", ["sensor.gamma=2", "belief.particles=40"])
+    cfg = parse_config(raw, study.ArticulationStudyConfig)
+    assert cfg.sensor.params("stapler").gamma == 2.0
+    assert cfg.sensor.params("stapler").log_c_free == 0.2  # per scenario by default
+    assert cfg.belief.particles == 40
 
 
 @pytest.mark.parametrize(
     "raw, match",
     [
-        ({"particle": 100}, "particle"),
-        ({"scenarios": ["fridge"], "scenario_actions": [1]}, "fridge"),
-        ({"scenario_actions": [1]}, "scenario_actions"),
-        ({"comparison_strategies": ["greedy"]}, "strategy"),
-        ({"particles": 30}, "particles"),
-        ({"scenario_mode": "magic"}, "scenario_mode"),
-        ({"visual_poses": "some"}, "visual_poses"),
-        ({"gamma_calibration": ["eraser"]}, "gamma_calibration"),
-        ({"gamma_calibration_step_deg": 0.0}, "gamma_calibration_step_deg"),
+        ({"belief": {"particle": 100}}, "belief.particle"),
+        ({"scenarios": {"names": ["fridge"], "actions": [1]}}, "scenarios.names.*fridge"),
+        ({"scenarios": {"actions": [1]}}, "scenarios.actions"),
+        ({"scenarios": {"strategy": "greedy"}}, "scenarios.strategy"),
+        ({"comparison": {"strategies": ["greedy"]}}, "comparison.strategies.*strategy"),
+        ({"belief": {"particles": 30}}, "belief.particles"),
+        ({"scenarios": {"mode": "magic"}}, "scenarios.mode"),
+        ({"comparison": {"mode": "magic"}}, "comparison.mode"),
+        ({"belief": {"visual_poses": "some"}}, "belief.visual_poses"),
+        ({"sensor": {"likelihood": "linear"}}, "sensor.likelihood"),
+        ({"tracker": {"depth_noise": -0.1}}, "tracker.depth_noise"),
+        ({"calibration": {"scenarios": ["eraser"]}}, "calibration.scenarios"),
+        ({"calibration": {"step_deg": 0.0}}, "calibration.step_deg"),
+        ({"passive": {"iterations": -1}}, "passive.iterations"),
+        ({"particles": 500}, "particles"),  # a key of the old flat config
     ],
 )
 def test_bad_config_is_named(raw, match):
     with pytest.raises(ValueError, match=match):
-        check_config(parse_config(raw, ArticulationConfig))
+        parse_config(raw, study.ArticulationStudyConfig)
 
 
-def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
-    cfg = ArticulationConfig(
-        particles=40,
-        comparison_strategies=("kl",),
-        comparison_runs=1,
-        comparison_actions=1,
-        scenarios=("door",),
-        scenario_actions=(1,),
-        scenario_runs=1,
-        scenario_mode="threshold",
-        passive_iterations=0,
-        gamma_calibration=("drawer",),
-        gamma_calibration_step_deg=15.0,
-        compilation_cache=False,
-        progress=False,
+def test_unit_keys_carry_the_settings_not_the_protocol():
+    cfg = study.ArticulationStudyConfig()
+    keys = {u.label: study.episode_key(cfg, u) for u in study.plan_units(cfg)}
+    assert len(set(keys.values())) == len(keys) == 3 * 5 + 4 * 5
+    # more runs, other scenes, another calibration or passive budget: the units resume
+    more = dataclasses.replace(
+        cfg,
+        comparison=dataclasses.replace(cfg.comparison, runs=7),
+        calibration=study.CalibrationConfig(scenarios=()),
+        passive=study.PassiveConfig(iterations=10),
     )
+    assert set(keys.values()) < {study.episode_key(more, u) for u in study.plan_units(more)}
+    # a setting an episode depends on: every key changes
+    other = dataclasses.replace(cfg, sensor=study.SensorConfig(gamma=2.0))
+    assert not set(keys.values()) & {study.episode_key(other, u) for u in study.plan_units(other)}
+    # the scenes' outcome mode reaches only the scene units
+    phys = dataclasses.replace(cfg, comparison=dataclasses.replace(cfg.comparison, mode="physics"))
+    same = {u.label for u in study.plan_units(phys) if study.episode_key(phys, u) == keys[u.label]}
+    assert same == {k for k in keys if k.startswith("scn/")}
+
+
+TINY = [
+    "belief.particles=40",
+    "comparison.strategies=[kl]",
+    "comparison.runs=1",
+    "comparison.actions=1",
+    "scenarios.names=[door]",
+    "scenarios.actions=[1]",
+    "scenarios.runs=1",
+    "scenarios.mode=threshold",
+    "passive.iterations=0",
+    "calibration.scenarios=[drawer]",
+    "calibration.step_deg=15.0",
+    "compilation_cache=false",
+]
+
+
+def test_tiny_run_writes_results_and_resumes(tmp_path, run_main):
     out = str(tmp_path)
-    res = run(cfg, out)
-    with open(os.path.join(out, "results.json")) as fh:
-        saved = json.load(fh)
+
+    def results():
+        with open(os.path.join(out, "results.json")) as fh:
+            return json.load(fh)
+
+    run_main("articulation", out, *TINY)
+    saved = results()
     assert set(saved["checks"]) >= {"E2", "E6_gamma_calibration"}
     cal = saved["gamma_calibration"]
     assert cal["angles_deg"] == [0, 15, 30, 45, 60, 75, 90]
@@ -67,14 +113,20 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
     assert len(f) == 1 and len(f[0]) == 2  # 1 run, before + after one action
     assert abs(sum(f[0][1]) - 1.0) < 1e-9
     assert os.path.exists(os.path.join(out, "types_door.png"))
-    assert res["scenarios"]["door"]["outcomes"].shape == (1, 1)
-    capsys.readouterr()
-    run(cfg, out)  # same folder: restored from the orbax checkpoint, not recomputed
-    assert "resuming: 2 completed units restored" in capsys.readouterr().out
+    outcomes = saved["scenarios"]["door"]["outcomes"]
+    assert len(outcomes) == 1 and len(outcomes[0]) == 1
+    assert saved["config"]["belief"]["particles"] == 40
+    assert (saved["units_computed"], saved["units_restored"]) == (2, 0)
+    # same folder: restored from the orbax checkpoint, not recomputed
+    proc = run_main("articulation", out, *TINY)
+    assert "resuming: 2 completed units restored" in proc.stdout
+    again = results()
+    assert (again["units_computed"], again["units_restored"]) == (0, 2)
+    assert again["scenarios"] == saved["scenarios"]
     # other settings in the same folder: recomputed, never restored from the stale runs
-    run(dataclasses.replace(cfg, gamma=2.0), out)
-    capsys.readouterr()
-    store = ResultStore(os.path.join(out, "checkpoints"), "check")
+    run_main("articulation", out, *TINY, "sensor.gamma=2.0")
+    assert (results()["units_computed"], results()["units_restored"]) == (2, 0)
+    store = ResultStore(os.path.join(out, "checkpoints", "units"), "check")
     assert len(store.data) == 4  # two units per setting, none shared
     store.close()
 
@@ -82,8 +134,7 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, capsys):
 def test_passive_bic_fits_prismatic_to_the_erasers_line():
     """R4: a passive fit-based selector explains the erasers' straight-line demonstration
     with a prismatic joint (the free body, not a fit, is reported but not a candidate)."""
-    cfg = ArticulationConfig(passive_iterations=50)
-    choice, bic = passive_fit(cfg, "eraser", 0)
+    choice, bic = study.passive_fit("eraser", 0, study.PassiveConfig(iterations=50))
     assert choice == "prismatic"
     assert set(bic) == {"rigid", "prismatic", "rotational", "free"}
     assert bic["prismatic"] < min(bic["rigid"], bic["rotational"])
