@@ -22,20 +22,16 @@ Prints absolute times for this machine and the ratios.
 """
 
 import argparse
-import os
-import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
-
-from perceptjax.estimation import ImuGpsFilterConfig, imu_gps_error_state_ekf, run_filter  # noqa: E402
-from perceptjax.io import format_table  # noqa: E402
-from perceptjax.planning import selfcal as sc  # noqa: E402
-from perceptjax.systems import quadrotor_imu_gps as quad  # noqa: E402
+from perceptjax.estimation import ImuGpsFilterConfig, imu_gps_error_state_ekf, run_filter
+from perceptjax.io import format_table
+from perceptjax.planning import selfcal as sc
+from perceptjax.systems import quadrotor_imu_gps as quad
 
 
 def timeit(fn, repeats):

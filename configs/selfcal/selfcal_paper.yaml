@@ -4,12 +4,15 @@ defaults:
   - selfcal
   - _self_
 
-maxiter: 200
-num_random_inits: 30
-num_pl_inits: 30
-fig22_runs: 10
-mc_runs: 50
-num_trace_inits: 3
+solver:
+  maxiter: 200
+init:
+  num_random_inits: 30
+  num_pl_inits: 30
+  num_trace_inits: 3
+evaluation:
+  fig22_runs: 10
+  mc_runs: 50
 waypoint:
   restarts: 10
   runs: 50

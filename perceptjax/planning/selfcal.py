@@ -107,6 +107,64 @@ def selfcal_space(duration: float = 30.0, pieces: int = 15, degree: int = 6, con
     )
 
 
+@dataclass(frozen=True)
+class SpaceConfig:
+    """The self-calibration trajectory space of :func:`selfcal_space` (spec §2.8, §6.10):
+    ``duration`` T (s), ``pieces`` q, polynomial ``degree`` and ``continuity`` C^k."""
+
+    duration: float = 30.0
+    pieces: int = 15
+    degree: int = 6
+    continuity: int = 4
+
+    def space(self) -> PolynomialSpace:
+        return selfcal_space(self.duration, self.pieces, self.degree, self.continuity)
+
+
+@dataclass(frozen=True)
+class ProblemConfig:
+    """The settings of a :class:`SelfCalProblem` other than its space, states and limits:
+    Taylor look-ahead ``horizon`` Δt (s) and ``order`` n, objective grid ``grid_dt`` (s),
+    ``constraint_rate`` (Hz) and the IMU period ``trace_imu_dt`` (s) of the trace baseline."""
+
+    horizon: float = 0.1
+    order: int = 3
+    grid_dt: float = 0.05
+    constraint_rate: float = 20.0
+    trace_imu_dt: float = 0.01
+
+    def validate(self) -> None:
+        if self.order < 0:
+            raise ValueError(f"`order` must be >= 0; got {self.order}")
+        if self.horizon <= 0:
+            raise ValueError(f"`horizon` must be > 0; got {self.horizon}")
+
+    def problem(self, space: PolynomialSpace, states, limits: PhysicalLimits) -> SelfCalProblem:
+        """The problem for the error states named in ``states`` (e.g. ``("p", "p_ip")``)."""
+        return SelfCalProblem(
+            space,
+            quad.error_indices(states),
+            self.horizon,
+            self.order,
+            self.grid_dt,
+            self.constraint_rate,
+            limits,
+            imu_dt=self.trace_imu_dt,
+        )
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """SLSQP settings of :func:`optimize_trajectory`: iteration budget and ``ftol``."""
+
+    maxiter: int = 80
+    tol: float = 1e-6
+
+    def validate(self) -> None:
+        if int(self.maxiter) < 1:
+            raise ValueError(f"`maxiter` must be >= 1; got {self.maxiter}")
+
+
 def waypoint_space(
     waypoints, times, pieces_per_segment: int = 4, degree: int = 6, continuity: int = 4
 ):
