@@ -15,22 +15,18 @@ Usage::
 """
 
 import argparse
-import os
-import sys
 import time
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
-sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
+from perceptjax.control import gps, pilqr, rollout, tvlg
+from perceptjax.core import iteration
+from perceptjax.envs import make
+
 jax.config.update("jax_enable_x64", True)
-
-import mujoco  # noqa: E402
-
-from experiments.pilqr import PILQRExperimentConfig, build_iteration  # noqa: E402
-from perceptjax.control import rollout, tvlg  # noqa: E402
-from perceptjax.envs import make  # noqa: E402
 
 
 def _timed(fn, repeats):
@@ -105,17 +101,16 @@ def rollout_throughput(batches, repeats, c_episodes):
 
 
 def iteration_time(task, iterations, samples, conditions):
-    cfg = PILQRExperimentConfig(
-        task=task, samples=samples, conditions=conditions, prior_max_clusters=20, prior_em_iters=100
-    )
     env = make(task)
+    prior = gps.PriorConfig(max_clusters=20, em_iters=100)
     print(
         f"\n{task}: one iteration, {len(conditions)} conditions × {samples} samples, "
         f"T = {env.horizon}, GMM prior ≤ 20 clusters / 100 EM steps"
     )
     for alg in ("pilqr", "lqr_flm", "pi2"):
-        iterate, init_carry, _ = build_iteration(env, cfg, alg, list(conditions))
-        carry = init_carry()
+        learner = gps.gps(env, pilqr.local_optimizer(alg), conditions, samples, prior=prior)
+        iterate = jax.jit(iteration(learner))
+        carry = learner.init(jax.random.PRNGKey(0))
         t0 = time.perf_counter()
         carry, met = iterate(carry, jax.random.PRNGKey(0))
         jax.block_until_ready(met)

@@ -3,13 +3,12 @@
 # --config-name pilqr_door_paper
 defaults:
   - pilqr
+  - override task: door_opening
   - _self_
-goal_ramp: none             # the pusher's block-goal ramp does not apply here
-replay: single              # the measured door / reacher runs (README ch. 6) used the single replay
-task: door_opening
 algorithms: [pilqr, lqr_flm]
-conditions: null
 iterations: 12
 samples: 10
 sigma0: 0.2
-pi2_epsilon: 1.0
+local:
+  pi2_epsilon: 1.0
+  replay: single            # the measured door / reacher runs (README ch. 6) used the single replay

@@ -2,10 +2,9 @@
 # (1600 episodes), spec prior, 3 seeds, PILQR / LQR-FLM / PI2.
 defaults:
   - pilqr_door
+  - override prior: spec
   - _self_
 algorithms: [pilqr, lqr_flm, pi2]
 iterations: 20
 samples: 20
 seeds: 3
-prior_max_clusters: 20
-prior_em_iters: 100

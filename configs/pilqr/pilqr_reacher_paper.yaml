@@ -2,10 +2,6 @@
 # dissertation's TRPO and DDPG budgets), tuned over learning rate x batch size, 3 seeds.
 defaults:
   - pilqr_reacher
+  - override baselines: reacher_paper
   - _self_
 seeds: 3
-ppo_episodes: 72000
-sac_episodes: 12000
-baseline_learning_rates: [1e-4, 3e-4, 1e-3]
-baseline_batch_sizes: [64, 256]
-baseline_seeds: 3

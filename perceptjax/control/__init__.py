@@ -1,18 +1,45 @@
-"""TVLG policies, dynamics fitting, LQR-FLM, PI², PILQR and MDGPS (dissertation ch. 6)."""
+"""TVLG policies, dynamics fitting, LQR-FLM, PI², PILQR, MDGPS and the GPS learner
+(dissertation ch. 6)."""
 
-from perceptjax.control import cost, dynamics, lqr_flm, pi2, pilqr, rollout, tvlg
+from perceptjax.control import (
+    cost,
+    diagnostics,
+    dynamics,
+    gps,
+    lqr_flm,
+    mdgps,
+    pi2,
+    pilqr,
+    rollout,
+    tvlg,
+)
 from perceptjax.control.cost import ExactCost, RobustCost, RobustTerm, quadratize
 from perceptjax.control.dynamics import GMM, fit_dynamics, fit_gmm
+from perceptjax.control.gps import GPSState, PriorConfig
 from perceptjax.control.lqr_flm import backward_pass
+from perceptjax.control.mdgps import MDGPSConfig
 from perceptjax.control.pi2 import pi2_temperature, pi2_update, pi2_weights
-from perceptjax.control.pilqr import ConditionState, PILQRConfig, Samples, init_state, update
-from perceptjax.control.tvlg import TVLGDynamics, TVLGPolicy, init_policy, make_policy
+from perceptjax.control.pilqr import (
+    LocalOptimizer,
+    Model,
+    PILQRConfig,
+    fit_model,
+    local_optimizer,
+    lqr_flm_optimizer,
+    pi2_optimizer,
+    pilqr_optimizer,
+)
+from perceptjax.control.tvlg import Samples, TVLGDynamics, TVLGPolicy, init_policy, make_policy
 
 __all__ = [
     "GMM",
-    "ConditionState",
     "ExactCost",
+    "GPSState",
+    "LocalOptimizer",
+    "MDGPSConfig",
+    "Model",
     "PILQRConfig",
+    "PriorConfig",
     "RobustCost",
     "RobustTerm",
     "Samples",
@@ -20,20 +47,26 @@ __all__ = [
     "TVLGPolicy",
     "backward_pass",
     "cost",
+    "diagnostics",
     "dynamics",
     "fit_dynamics",
     "fit_gmm",
+    "fit_model",
+    "gps",
     "init_policy",
-    "init_state",
+    "local_optimizer",
     "lqr_flm",
+    "lqr_flm_optimizer",
     "make_policy",
+    "mdgps",
     "pi2",
+    "pi2_optimizer",
     "pi2_temperature",
     "pi2_update",
     "pi2_weights",
     "pilqr",
+    "pilqr_optimizer",
     "quadratize",
     "rollout",
     "tvlg",
-    "update",
 ]

@@ -18,30 +18,16 @@ scale 0.01 next to features of scale 10 (see the tests). Off by default: on the 
   ``Σ^π = [mean_{m,t} Σ^{new −1}_{m,t}]⁻¹`` in closed form.
 """
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import NamedTuple
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
 
 from perceptjax.control.tvlg import TVLGPolicy
 from perceptjax.core.linalg import symmetrize
-
-
-class MLP(nn.Module):
-    """ReLU MLP with a linear output (the dissertation's reacher: 2×32, door: 2×100)."""
-
-    hidden: Sequence[int]
-    out: int
-
-    @nn.compact
-    def __call__(self, o):
-        h = o
-        for width in self.hidden:
-            h = nn.relu(nn.Dense(width)(h))
-        return nn.Dense(self.out, kernel_init=nn.initializers.zeros)(h)
+from perceptjax.learning.networks import MLP
 
 
 class MDGPSConfig(NamedTuple):
@@ -53,6 +39,25 @@ class MDGPSConfig(NamedTuple):
     sgd_steps: int = 2000
     weight_decay: float = 1e-4
     normalize_observations: bool = False
+
+    def validate(self) -> "MDGPSConfig":
+        if not self.hidden or min(self.hidden) < 1:
+            raise ValueError(f"`hidden` must be positive layer widths; got {self.hidden}.")
+        for key in ("batch_size", "sgd_steps"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}.")
+        if self.learning_rate <= 0 or self.weight_decay < 0:
+            raise ValueError(
+                f"`learning_rate` must be > 0 and `weight_decay` >= 0; got "
+                f"{self.learning_rate}, {self.weight_decay}."
+            )
+        return self
+
+
+def make_network(action_size: int, config: MDGPSConfig = MDGPSConfig()) -> MLP:
+    """The global policy's mean network μ_θ (stateless flax module; its parameters live in
+    :class:`GlobalPolicy`)."""
+    return MLP(hidden=tuple(config.hidden), out=int(action_size))
 
 
 class GlobalPolicy(NamedTuple):
@@ -71,7 +76,7 @@ def make_global_policy(key, obs_size: int, action_size: int, config: MDGPSConfig
     """Returns ``(network, GlobalPolicy)`` with zero output, identity covariance and an
     identity whitening (fitted by the first :func:`s_step` when
     ``config.normalize_observations``)."""
-    net = MLP(hidden=tuple(config.hidden), out=int(action_size))
+    net = make_network(action_size, config)
     params = net.init(key, jnp.zeros((obs_size,)))
     eye = jnp.eye(action_size)
     return net, GlobalPolicy(

@@ -1,24 +1,32 @@
-"""PILQR: LQR-FLM then PI² on the residual cost (dissertation ch. 6, spec §3.7–§3.9, Alg. 1).
+"""PILQR = an LQR-FLM step, then a PI² step on the residual cost (dissertation ch. 6, spec
+§3.7–§3.9, Alg. 1), and the two baselines, as local optimisers of one condition.
 
 One iteration for one condition, from samples of the current policy p^(k-1) with their
-stored noise ε:
+stored noise ε and a fitted :class:`Model` (:func:`fit_model`: TVLG dynamics with the GMM
+prior and the averaged quadratic cost ĉ):
 
-1. fit TVLG dynamics (:func:`~perceptjax.control.dynamics.fit_dynamics`) and the averaged
-   quadratic cost ĉ (:func:`~perceptjax.control.cost.quadratize`);
-2. simulate every sample's deterministic controller (6.7) through the fitted mean dynamics
-   to get the model cost ĉ_{i,t}, the residual ``c̃ = c − ĉ`` and its cost-to-go S̃ (6.5);
-3. adjust the LQR-FLM step ``ε_t = ε^base_t μ_t`` from the residual share
-   ``ρ_t = mean_i Σ_{j≥t}|c̃| / mean_i Σ_{j≥t}|c|`` (shrink above 0.2, grow below 0.05);
-4. PI² temperatures η_t from the *total* cost-to-go S (6.4), raised where the residual
-   weights at that temperature would exceed the KL bound (``residual_kl_cap``, below);
-5. LQR-FLM against p̄ (p^(k-1), or the linearised global policy in MDGPS) → p̂;
-6. PI² on S̃ with the controls re-parameterised through p̂ → p^(k) (K = K̂).
+- :func:`residual_costs`: every sample's controller (6.7) replayed through the fitted mean
+  dynamics gives the model cost ĉ_{i,t}, the residual ``c̃ = c − ĉ``, its cost-to-go S̃
+  (6.5) and the residual share ``ρ_t = mean_i Σ_{j≥t}|c̃| / mean_i Σ_{j≥t}|c|``;
+- :func:`residual_step_rule`: ``ε_t = ε^base_t μ_t`` with μ_t shrunk above ρ = 0.2 and grown
+  below 0.05; :func:`classic_step_rule`: the predicted/actual-improvement rule of LQR-FLM;
+- :func:`lqr_flm_step`: LQR-FLM against p̄ (p^(k-1), or the linearised global policy in
+  MDGPS) → p̂;
+- :func:`pi2_step`: PI² weights at temperatures η_t and the weighted-ML update.
 
-The same machinery gives the two baselines: ``algorithm="lqr_flm"`` (step 5 only, with the
-classic predicted/actual-improvement step rule) and ``algorithm="pi2"`` (PI² on S with the
-start policy p^(k-1)).
+The three local optimisers are compositions of these steps, each with its own state:
+
+- :func:`pilqr_optimizer`: residual costs → residual step rule → LQR-FLM → PI² on S̃ with the
+  controls re-parameterised through p̂ (K = K̂), η_t from the *total* S, raised where the
+  residual weights at that temperature would exceed the KL bound (``residual_kl_cap``);
+- :func:`lqr_flm_optimizer`: classic step rule → LQR-FLM;
+- :func:`pi2_optimizer`: PI² on S from p^(k-1) (needs no model).
+
+Each returns a :class:`LocalOptimizer` ``(init, update)``:
+``init(policy) -> state``, ``update(state, samples, model, ref) -> (state, metrics)``.
 """
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -31,7 +39,7 @@ from perceptjax.control.cost import (
     quadratize,
 )
 from perceptjax.control.dynamics import GMM, fit_dynamics
-from perceptjax.control.lqr_flm import lqr_flm
+from perceptjax.control.lqr_flm import LQRFLMResult, lqr_flm
 from perceptjax.control.pi2 import (
     cost_to_go,
     pi2_temperature,
@@ -40,6 +48,7 @@ from perceptjax.control.pi2 import (
     weight_kl,
 )
 from perceptjax.control.tvlg import (
+    Samples,
     TVLGDynamics,
     TVLGPolicy,
     forward_marginals,
@@ -48,29 +57,14 @@ from perceptjax.control.tvlg import (
 )
 
 ALGORITHMS = ("pilqr", "lqr_flm", "pi2")
-
-
-class Samples(NamedTuple):
-    """N rollouts of one condition.
-
-    Attributes:
-      x: [N, T, n] states; u: [N, T, m] controls; eps: [N, T, m] the standard-normal noise
-      that generated u; c: [N, T] per-step costs.
-    """
-
-    x: jax.Array
-    u: jax.Array
-    eps: jax.Array
-    c: jax.Array
-
-
 REPLAYS = ("single", "restart")
 
 
 class PILQRConfig(NamedTuple):
-    """Hyperparameters (spec §3.5–§3.8 defaults)."""
+    """Hyperparameters of the local optimisers (spec §3.5–§3.8 defaults); each optimiser
+    reads the fields it uses (PI²: ``pi2_*``, ``covariance_damping``; LQR-FLM: ``step_base``,
+    ``classic_mu_bounds``; PILQR: all but ``classic_mu_bounds``)."""
 
-    algorithm: str = "pilqr"
     pi2_epsilon: float = 1.0
     pi2_eta_min: float = 1e-3
     covariance_damping: float = 2.0
@@ -82,7 +76,6 @@ class PILQRConfig(NamedTuple):
     mu_min: tuple = (0.01, 0.5)
     mu_max: tuple = (10.0, 5.0)
     classic_mu_bounds: tuple = (0.01, 10.0)
-    gmm_strength: float = 1.0
     # The spec takes η_t from the total S and applies it to S̃. Where the model replay is
     # poor, S̃ spreads wider than S and those weights collapse onto one sample (KL = log N,
     # Σ shrinks by orders of magnitude in one step). With the cap, η_t is the larger of the
@@ -100,8 +93,6 @@ class PILQRConfig(NamedTuple):
     replay: str = "single"
 
     def validate(self) -> "PILQRConfig":
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"`algorithm` must be one of {ALGORITHMS}; got {self.algorithm!r}.")
         if self.pi2_epsilon <= 0:
             raise ValueError(f"`pi2_epsilon` must be > 0; got {self.pi2_epsilon}.")
         if self.replay not in REPLAYS:
@@ -116,52 +107,6 @@ class PILQRConfig(NamedTuple):
                 f"got {tuple(self.step_base)}."
             )
         return self
-
-
-class ConditionState(NamedTuple):
-    """Learner state of one condition.
-
-    Attributes:
-      policy: p^(k-1), the policy the next samples come from.
-      lqr_eta: [T] LQR-FLM multipliers (warm start).
-      step_mult: [T] μ_t of the step rule.
-      iteration: int scalar k-1.
-      prev_policy: p^(k-2) (classic step rule).
-      prev_dyn, prev_cexp: model and cost of the previous iteration (classic step rule).
-    """
-
-    policy: TVLGPolicy
-    lqr_eta: jax.Array
-    step_mult: jax.Array
-    iteration: jax.Array
-    prev_policy: TVLGPolicy
-    prev_dyn: TVLGDynamics
-    prev_cexp: CostExpansion
-
-
-def init_state(policy: TVLGPolicy) -> ConditionState:
-    """Initial learner state for a start policy (placeholders for the previous model)."""
-    T, m, n = policy.K.shape
-    dt = policy.k.dtype
-    dyn = TVLGDynamics(
-        fxu=jnp.zeros((T - 1, n, n + m), dt),
-        fc=jnp.zeros((T - 1, n), dt),
-        cov=jnp.broadcast_to(jnp.eye(n, dtype=dt), (T - 1, n, n)),
-        x0_mean=jnp.zeros(n, dt),
-        x0_cov=jnp.eye(n, dtype=dt),
-    )
-    cexp = CostExpansion(
-        C=jnp.zeros((T, n + m, n + m), dt), c=jnp.zeros((T, n + m), dt), cc=jnp.zeros(T, dt)
-    )
-    return ConditionState(
-        policy=policy,
-        lqr_eta=jnp.ones(T, dt),
-        step_mult=jnp.ones(T, dt),
-        iteration=jnp.zeros((), jnp.int32),
-        prev_policy=policy,
-        prev_dyn=dyn,
-        prev_cexp=cexp,
-    )
 
 
 def _ramp(a, b, T, dtype):
@@ -274,153 +219,319 @@ def residual_ratio(c: jax.Array, c_tilde: jax.Array) -> jax.Array:
     return num / jnp.maximum(den, 1e-12)
 
 
+class Model(NamedTuple):
+    """The fitted model of one condition's samples.
+
+    Attributes:
+      dyn: TVLG dynamics (GMM-prior regression); cexp: the averaged quadratic cost ĉ.
+    """
+
+    dyn: TVLGDynamics
+    cexp: CostExpansion
+
+
+def fit_model(samples: Samples, cost, gmm: GMM | None = None, strength: float = 1.0) -> Model:
+    """TVLG dynamics fitted to ``samples`` (with the GMM prior ``gmm``, None: plain
+    regression) and the Gauss–Newton quadratic expansion of ``cost`` along them."""
+    return Model(
+        dyn=fit_dynamics(samples.x, samples.u, gmm, strength=strength),
+        cexp=quadratize(cost, samples.x, samples.u),
+    )
+
+
+class Residual(NamedTuple):
+    """Costs-to-go of one condition's samples and their model residual (spec §3.7–§3.8).
+
+    Attributes:
+      S: [N, T] real cost-to-go; S_tilde: [N, T] residual cost-to-go S̃ = S − Ŝ;
+      rho: [T] residual share ρ_t; c_tilde: [N, T] per-step residual c̃.
+    """
+
+    S: jax.Array
+    S_tilde: jax.Array
+    rho: jax.Array
+    c_tilde: jax.Array
+
+
+def residual_costs(
+    model: Model, policy: TVLGPolicy, samples: Samples, config: PILQRConfig = PILQRConfig()
+) -> Residual:
+    """The samples' costs-to-go and their residual against the model replay of ``policy``
+    (the sampling policy), with ``config.replay`` and ``config.replay_margin``."""
+    x, u, eps, c = samples
+    bounds = None if config.replay_margin is None else replay_bounds(x, config.replay_margin)
+    S = cost_to_go(c)
+    if config.replay == "restart":
+        S_hat, abs_res = restart_costs_to_go(model.dyn, model.cexp, policy, x, eps, c, bounds)
+        rho = jnp.mean(abs_res, 0) / jnp.maximum(jnp.mean(cost_to_go(jnp.abs(c)), 0), 1e-12)
+        # the one-step residual at each real point (the replay's first step)
+        c_tilde = c - jax.vmap(lambda xi, ui: eval_quadratic(model.cexp, xi, ui))(x, u)
+        return Residual(S=S, S_tilde=S - S_hat, rho=rho, c_tilde=c_tilde)
+    c_tilde = c - model_costs(model.dyn, model.cexp, policy, eps, bounds)
+    return Residual(
+        S=S, S_tilde=cost_to_go(c_tilde), rho=residual_ratio(c, c_tilde), c_tilde=c_tilde
+    )
+
+
+def residual_step_rule(step_mult, rho, first, config: PILQRConfig = PILQRConfig()):
+    """PILQR's μ_t [T] (spec §3.8): ×``step_shrink`` where ρ_t > ``rho_high``,
+    ×``step_grow`` where ρ_t < ``rho_low``, clipped to the ramps ``mu_min``..``mu_max``;
+    unchanged on the first iteration (``first``)."""
+    T, dt = rho.shape[0], rho.dtype
+    mu = jnp.where(
+        rho > config.rho_high,
+        config.step_shrink * step_mult,
+        jnp.where(rho < config.rho_low, config.step_grow * step_mult, step_mult),
+    )
+    mu = jnp.clip(mu, _ramp(*config.mu_min, T, dt), _ramp(*config.mu_max, T, dt))
+    return jnp.where(first, step_mult, mu)
+
+
 def _expected_cost(policy, dyn, cexp):
     marg = forward_marginals(policy, dyn)
     mean = jnp.concatenate([marg.x_mean, marg.u_mean], -1)
     return jnp.sum(expected_quadratic_cost(cexp, mean, marg.xu_cov))
 
 
-def update(
-    state: ConditionState,
-    samples: Samples,
-    cost,
-    config: PILQRConfig = PILQRConfig(),
-    gmm: GMM | None = None,
-    ref: TVLGPolicy | None = None,
+def classic_step_rule(
+    step_mult, first, previous: tuple, current: tuple, config: PILQRConfig = PILQRConfig()
 ):
-    """One iteration of PILQR (or a baseline) for one condition.
+    """LQR-FLM's μ (public GPS): with ``previous = (p^(k-2), dyn^(k-1), ĉ^(k-1))`` and
+    ``current = (p^(k-1), dyn^(k), ĉ^(k))``, the predicted improvement of the last step
+    (under the previous model) against the actual one (the current policy under the current
+    model) scales μ by ``pred / (2 (pred − act))`` clipped to [0.1, 5]."""
+    prev_policy, prev_dyn, prev_cexp = previous
+    policy, dyn, cexp = current
+    before = _expected_cost(prev_policy, prev_dyn, prev_cexp)
+    predicted = _expected_cost(policy, prev_dyn, prev_cexp)
+    actual = _expected_cost(policy, dyn, cexp)
+    pred_imp = before - predicted
+    act_imp = before - actual
+    factor = jnp.clip(pred_imp / (2.0 * jnp.maximum(1e-4, pred_imp - act_imp)), 0.1, 5.0)
+    mu = jnp.clip(step_mult * factor, *config.classic_mu_bounds)
+    return jnp.where(first, step_mult, mu)
 
-    Arguments:
-      state: learner state; ``state.policy`` generated ``samples``.
-      samples: rollouts of ``state.policy`` with stored noise.
-      cost: the task cost (``value``/``expand`` interface of :mod:`perceptjax.control.cost`).
-      config: hyperparameters; ``config.algorithm`` picks PILQR, LQR-FLM or PI².
-      gmm: dynamics prior (None: plain regression).
-      ref: KL reference p̄ for LQR-FLM (default ``state.policy``; MDGPS passes the
-        linearised global policy).
 
-    Returns:
-      ``(new_state, metrics)``; metrics is a flat dict of scalars and [T] diagnostics
-      (``rho``, ``step_mult``, ``kl``, ``pi2_kl`` = Σ_i P log(N P) of the applied PI²
-      weights), with ``finite`` false when the fitted dynamics,
-      cost expansion or new policy contain NaN/inf.
-    """
-    config = config.validate()
-    x, u, eps, c = samples
-    N, T, n = x.shape
-    m = u.shape[-1]
-    if state.policy.K.shape != (T, m, n):
-        raise ValueError(
-            f"`samples` have T={T}, n={n}, m={m} but the policy's K has shape "
-            f"{state.policy.K.shape}."
-        )
-    dt = x.dtype
-    old = state.policy
-    ref = old if ref is None else ref
-    first = state.iteration == 0
+def lqr_flm_step(model: Model, ref: TVLGPolicy, epsilon, eta_init) -> LQRFLMResult:
+    """LQR-FLM (6.1) on the model against the KL reference ``ref`` with bounds ε_t [T]."""
+    return lqr_flm(model.dyn, model.cexp, ref, epsilon, eta_init=eta_init)
 
-    dyn = fit_dynamics(x, u, gmm, strength=config.gmm_strength)
-    cexp = quadratize(cost, x, u)
-    bounds = None if config.replay_margin is None else replay_bounds(x, config.replay_margin)
-    S = cost_to_go(c)
-    if config.replay == "restart":
-        S_hat, abs_res = restart_costs_to_go(dyn, cexp, old, x, eps, c, bounds)
-        S_tilde = S - S_hat
-        rho = jnp.mean(abs_res, 0) / jnp.maximum(jnp.mean(cost_to_go(jnp.abs(c)), 0), 1e-12)
-        # the one-step residual at each real point (the replay's first step)
-        c_tilde = c - jax.vmap(lambda xi, ui: eval_quadratic(cexp, xi, ui))(x, u)
-    else:
-        c_hat = model_costs(dyn, cexp, old, eps, bounds)
-        c_tilde = c - c_hat
-        rho = residual_ratio(c, c_tilde)
-        S_tilde = cost_to_go(c_tilde)
-    base = _ramp(*config.step_base, T, dt)
 
-    if config.algorithm == "pilqr":
-        mu = jnp.where(
-            rho > config.rho_high,
-            config.step_shrink * state.step_mult,
-            jnp.where(rho < config.rho_low, config.step_grow * state.step_mult, state.step_mult),
-        )
-        mu = jnp.clip(mu, _ramp(*config.mu_min, T, dt), _ramp(*config.mu_max, T, dt))
-        mu = jnp.where(first, state.step_mult, mu)
-    elif config.algorithm == "lqr_flm":
-        previous = _expected_cost(state.prev_policy, state.prev_dyn, state.prev_cexp)
-        predicted = _expected_cost(old, state.prev_dyn, state.prev_cexp)
-        actual = _expected_cost(old, dyn, cexp)
-        pred_imp = previous - predicted
-        act_imp = previous - actual
-        factor = jnp.clip(pred_imp / (2.0 * jnp.maximum(1e-4, pred_imp - act_imp)), 0.1, 5.0)
-        mu = jnp.clip(state.step_mult * factor, *config.classic_mu_bounds)
-        mu = jnp.where(first, state.step_mult, mu)
-    else:
-        mu = state.step_mult
-    epsilon = base * mu
+def pi2_step(policy: TVLGPolicy, eps, S, eta, config: PILQRConfig = PILQRConfig()):
+    """PI² (6.2) from ``policy`` with the samples' noise ``eps`` [N, T, m], costs-to-go ``S``
+    [N, T] and temperatures ``eta`` [T]. Returns ``(new policy, weights [N, T])``."""
+    weights = pi2_weights(S, eta)
+    return pi2_update(policy, eps, weights, config.covariance_damping), weights
 
-    pi2_eta = pi2_temperature(S, config.pi2_epsilon, config.pi2_eta_min)
-    if config.algorithm == "pilqr" and config.residual_kl_cap:
-        pi2_eta = jnp.maximum(
-            pi2_eta, pi2_temperature(S_tilde, config.pi2_epsilon, config.pi2_eta_min)
-        )
-    lqr = None
-    weights = pi2_weights(S_tilde if config.algorithm == "pilqr" else S, pi2_eta)
-    if config.algorithm == "pi2":
-        new = pi2_update(old, eps, weights, config.covariance_damping)
-        lqr_eta = state.lqr_eta
-        kl = jnp.zeros(T, dt)
-    else:
-        lqr = lqr_flm(dyn, cexp, ref, epsilon, eta_init=state.lqr_eta)
-        lqr_eta = lqr.eta
-        kl = lqr.kl
-        if config.algorithm == "pilqr":
-            new = pi2_update(lqr.policy, eps, weights, config.covariance_damping)
-        else:
-            new = lqr.policy
 
-    finite_dyn = jnp.all(jnp.isfinite(dyn.fxu)) & jnp.all(jnp.isfinite(dyn.cov))
-    finite_cost = jnp.all(jnp.isfinite(c)) & jnp.all(jnp.isfinite(cexp.C))
-    finite_policy = jnp.all(jnp.isfinite(new.chol)) & jnp.all(jnp.isfinite(new.k))
-    metrics = {
-        # only PILQR uses the replay for its update (the others log ρ from it)
-        "finite_replay": jnp.all(jnp.isfinite(S_tilde)) | (config.algorithm != "pilqr"),
-        "finite_lqr": jnp.asarray(True)
-        if lqr is None
-        else jnp.all(jnp.isfinite(lqr.policy.chol)) & jnp.all(jnp.isfinite(lqr.policy.k)),
+def _base_metrics(samples, model, new):
+    c = samples.c
+    return {
         "cost": jnp.mean(jnp.sum(c, -1)),
-        "residual_fraction": jnp.max(jnp.abs(c_tilde)) / jnp.maximum(jnp.max(jnp.abs(c)), 1e-12),
-        "rho": rho,
-        "step_mult": mu,
-        "epsilon": epsilon,
-        "kl": kl,
-        "pi2_kl": weight_kl(weights),
-        "lqr_converged": jnp.asarray(True) if lqr is None else lqr.converged,
-        "finite_dynamics": finite_dyn,
-        "finite_cost": finite_cost,
-        "finite_policy": finite_policy,
+        "finite_dynamics": jnp.asarray(True)
+        if model is None
+        else jnp.all(jnp.isfinite(model.dyn.fxu)) & jnp.all(jnp.isfinite(model.dyn.cov)),
+        "finite_cost": jnp.all(jnp.isfinite(c))
+        & (jnp.asarray(True) if model is None else jnp.all(jnp.isfinite(model.cexp.C))),
+        "finite_policy": jnp.all(jnp.isfinite(new.chol)) & jnp.all(jnp.isfinite(new.k)),
     }
-    new_state = ConditionState(
-        policy=new,
-        lqr_eta=lqr_eta,
-        step_mult=mu,
-        iteration=state.iteration + 1,
-        prev_policy=old,
-        prev_dyn=dyn,
-        prev_cexp=cexp,
-    )
-    return new_state, metrics
 
 
-def check_finite(metrics, iteration: int, condition: int) -> None:
-    """Raises ``FloatingPointError`` naming the iteration and condition if an update produced
-    NaN/inf dynamics, costs or policy (instead of propagating them)."""
-    for key, what in (
-        ("finite_cost", "costs"),
-        ("finite_dynamics", "fitted dynamics"),
-        ("finite_replay", "model replay (residual costs-to-go)"),
-        ("finite_lqr", "LQR-FLM policy"),
-        ("finite_policy", "updated policy"),
-    ):
-        if not bool(metrics[key]):
-            raise FloatingPointError(
-                f"non-finite {what} at iteration {iteration}, condition {condition}."
+def _residual_metrics(res: Residual, c):
+    return {
+        "rho": res.rho,
+        "residual_fraction": jnp.max(jnp.abs(res.c_tilde))
+        / jnp.maximum(jnp.max(jnp.abs(c)), 1e-12),
+    }
+
+
+def _lqr_metrics(lqr: LQRFLMResult):
+    return {
+        "finite_lqr": jnp.all(jnp.isfinite(lqr.policy.chol)) & jnp.all(jnp.isfinite(lqr.policy.k)),
+        "kl": lqr.kl,
+        "lqr_converged": lqr.converged,
+    }
+
+
+def _check_samples(policy: TVLGPolicy, samples: Samples) -> None:
+    N, T, n = samples.x.shape
+    m = samples.u.shape[-1]
+    if policy.K.shape != (T, m, n):
+        raise ValueError(
+            f"`samples` have T={T}, n={n}, m={m} but the policy's K has shape {policy.K.shape}."
+        )
+
+
+class LocalOptimizer(NamedTuple):
+    """A TVLG local optimiser of one condition: ``init(policy) -> state`` and
+    ``update(state, samples, model, ref) -> (state, metrics)``; ``needs_model`` tells the
+    caller whether ``update`` reads ``model`` (a :class:`Model`; PI² alone does not)."""
+
+    init: Callable
+    update: Callable
+    needs_model: bool = True
+
+
+class PILQRState(NamedTuple):
+    """Attributes: policy p^(k-1); lqr_eta [T] LQR-FLM multipliers (warm start);
+    step_mult [T] μ_t; iteration (int scalar) k-1."""
+
+    policy: TVLGPolicy
+    lqr_eta: jax.Array
+    step_mult: jax.Array
+    iteration: jax.Array
+
+
+class LQRFLMState(NamedTuple):
+    """Attributes as :class:`PILQRState`, plus p^(k-2), the previous model's dynamics and
+    cost (``prev_policy``, ``prev_dyn``, ``prev_cexp``) for the classic step rule."""
+
+    policy: TVLGPolicy
+    lqr_eta: jax.Array
+    step_mult: jax.Array
+    iteration: jax.Array
+    prev_policy: TVLGPolicy
+    prev_dyn: TVLGDynamics
+    prev_cexp: CostExpansion
+
+
+class PI2State(NamedTuple):
+    """Attributes: policy p^(k-1); iteration (int scalar) k-1."""
+
+    policy: TVLGPolicy
+    iteration: jax.Array
+
+
+def _start(policy: TVLGPolicy):
+    T = policy.K.shape[0]
+    dt = policy.k.dtype
+    return jnp.ones(T, dt), jnp.ones(T, dt), jnp.zeros((), jnp.int32)
+
+
+def pilqr_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
+    """PILQR (Alg. 1): residual costs → residual step rule → LQR-FLM → PI² on S̃."""
+
+    def init(policy: TVLGPolicy) -> PILQRState:
+        eta, mult, it = _start(policy)
+        return PILQRState(policy=policy, lqr_eta=eta, step_mult=mult, iteration=it)
+
+    def update(state: PILQRState, samples: Samples, model: Model, ref: TVLGPolicy | None = None):
+        _check_samples(state.policy, samples)
+        old = state.policy
+        T, dt = samples.c.shape[-1], samples.x.dtype
+        res = residual_costs(model, old, samples, config)
+        mu = residual_step_rule(state.step_mult, res.rho, state.iteration == 0, config)
+        epsilon = _ramp(*config.step_base, T, dt) * mu
+        lqr = lqr_flm_step(model, old if ref is None else ref, epsilon, state.lqr_eta)
+        eta = pi2_temperature(res.S, config.pi2_epsilon, config.pi2_eta_min)
+        if config.residual_kl_cap:
+            eta = jnp.maximum(
+                eta, pi2_temperature(res.S_tilde, config.pi2_epsilon, config.pi2_eta_min)
             )
+        new, weights = pi2_step(lqr.policy, samples.eps, res.S_tilde, eta, config)
+        metrics = {
+            **_base_metrics(samples, model, new),
+            **_residual_metrics(res, samples.c),
+            **_lqr_metrics(lqr),
+            "finite_replay": jnp.all(jnp.isfinite(res.S_tilde)),
+            "step_mult": mu,
+            "epsilon": epsilon,
+            "pi2_kl": weight_kl(weights),
+        }
+        return PILQRState(new, lqr.eta, mu, state.iteration + 1), metrics
+
+    return LocalOptimizer(init, update)
+
+
+def lqr_flm_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
+    """LQR-FLM with the classic step rule (public GPS); ρ_t is logged from the model replay
+    (the same diagnostic as PILQR's) but not used."""
+
+    def init(policy: TVLGPolicy) -> LQRFLMState:
+        eta, mult, it = _start(policy)
+        T, m, n = policy.K.shape
+        dt = policy.k.dtype
+        dyn = TVLGDynamics(
+            fxu=jnp.zeros((T - 1, n, n + m), dt),
+            fc=jnp.zeros((T - 1, n), dt),
+            cov=jnp.broadcast_to(jnp.eye(n, dtype=dt), (T - 1, n, n)),
+            x0_mean=jnp.zeros(n, dt),
+            x0_cov=jnp.eye(n, dtype=dt),
+        )
+        cexp = CostExpansion(
+            C=jnp.zeros((T, n + m, n + m), dt), c=jnp.zeros((T, n + m), dt), cc=jnp.zeros(T, dt)
+        )
+        return LQRFLMState(policy, eta, mult, it, policy, dyn, cexp)
+
+    def update(state: LQRFLMState, samples: Samples, model: Model, ref: TVLGPolicy | None = None):
+        _check_samples(state.policy, samples)
+        old = state.policy
+        T, dt = samples.c.shape[-1], samples.x.dtype
+        res = residual_costs(model, old, samples, config)
+        mu = classic_step_rule(
+            state.step_mult,
+            state.iteration == 0,
+            (state.prev_policy, state.prev_dyn, state.prev_cexp),
+            (old, model.dyn, model.cexp),
+            config,
+        )
+        epsilon = _ramp(*config.step_base, T, dt) * mu
+        lqr = lqr_flm_step(model, old if ref is None else ref, epsilon, state.lqr_eta)
+        metrics = {
+            **_base_metrics(samples, model, lqr.policy),
+            **_residual_metrics(res, samples.c),
+            **_lqr_metrics(lqr),
+            "finite_replay": jnp.asarray(True),  # logged only
+            "step_mult": mu,
+            "epsilon": epsilon,
+            "pi2_kl": jnp.full(T, jnp.nan, dt),
+        }
+        new = LQRFLMState(lqr.policy, lqr.eta, mu, state.iteration + 1, old, model.dyn, model.cexp)
+        return new, metrics
+
+    return LocalOptimizer(init, update)
+
+
+def pi2_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
+    """PI² alone on the total cost-to-go S from p^(k-1) (no model, no KL reference; the
+    ``model`` and ``ref`` arguments are ignored)."""
+
+    def init(policy: TVLGPolicy) -> PI2State:
+        return PI2State(policy=policy, iteration=jnp.zeros((), jnp.int32))
+
+    def update(state: PI2State, samples: Samples, model=None, ref=None):
+        _check_samples(state.policy, samples)
+        T, dt = samples.c.shape[-1], samples.x.dtype
+        S = cost_to_go(samples.c)
+        eta = pi2_temperature(S, config.pi2_epsilon, config.pi2_eta_min)
+        new, weights = pi2_step(state.policy, samples.eps, S, eta, config)
+        nan = jnp.full(T, jnp.nan, dt)
+        metrics = {
+            **_base_metrics(samples, None, new),
+            "rho": nan,
+            "residual_fraction": jnp.asarray(jnp.nan, dt),
+            "finite_lqr": jnp.asarray(True),
+            "kl": jnp.zeros(T, dt),
+            "lqr_converged": jnp.asarray(True),
+            "finite_replay": jnp.asarray(True),
+            "step_mult": jnp.ones(T, dt),
+            "epsilon": nan,
+            "pi2_kl": weight_kl(weights),
+        }
+        return PI2State(new, state.iteration + 1), metrics
+
+    return LocalOptimizer(init, update, needs_model=False)
+
+
+LOCAL_OPTIMIZERS = {
+    "pilqr": pilqr_optimizer,
+    "lqr_flm": lqr_flm_optimizer,
+    "pi2": pi2_optimizer,
+}
+
+
+def local_optimizer(algorithm: str, config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
+    """The local optimiser named ``algorithm`` (one of :data:`ALGORITHMS`)."""
+    if algorithm not in LOCAL_OPTIMIZERS:
+        raise ValueError(f"`algorithm` must be one of {ALGORITHMS}; got {algorithm!r}.")
+    return LOCAL_OPTIMIZERS[algorithm](config)

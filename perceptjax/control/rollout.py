@@ -1,18 +1,20 @@
 """Rollouts of TVLG policies in an environment, storing the sampling noise (spec §2, (6.7)).
 
-The environment follows :mod:`perceptjax.envs.base` (brax ``Env`` plus ``reset_to``,
-``tvlg_state``, ``cost``). One call rolls out N samples of one condition; vmap over
-conditions at the call site.
+The environment follows :class:`perceptjax.envs.base.ControlEnv` (brax ``Env`` plus
+``reset_to``, ``tvlg_state``, ``cost``). One call rolls out N samples of one condition; vmap
+over conditions at the call site.
 """
+
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 
-from perceptjax.control.pilqr import Samples
-from perceptjax.control.tvlg import TVLGPolicy, policy_action
+from perceptjax.control.tvlg import Samples, TVLGPolicy, policy_action
+from perceptjax.envs.base import ControlEnv
 
 
-def rollout(env, policy: TVLGPolicy, condition, key: jax.Array, num_samples: int):
+def rollout(env: ControlEnv, policy: TVLGPolicy, condition, key: jax.Array, num_samples: int):
     """Samples N episodes of ``policy`` from ``env.reset_to(condition)``.
 
     Arguments:
@@ -22,7 +24,7 @@ def rollout(env, policy: TVLGPolicy, condition, key: jax.Array, num_samples: int
       num_samples: N (static).
 
     Returns:
-      ``(samples, obs)``: :class:`~perceptjax.control.pilqr.Samples` (x [N,T,n], u, eps, c
+      ``(samples, obs)``: :class:`~perceptjax.control.tvlg.Samples` (x [N,T,n], u, eps, c
       [N,T]) and the environment observations [N, T, o] at every step (for MDGPS).
     """
     T, m, _ = policy.K.shape
@@ -44,7 +46,7 @@ def rollout(env, policy: TVLGPolicy, condition, key: jax.Array, num_samples: int
     return Samples(x=x, u=u, eps=eps, c=c), obs
 
 
-def rollout_policy_fn(env, act, condition_state, horizon: int):
+def rollout_policy_fn(env: ControlEnv, act: Callable, condition_state, horizon: int):
     """One episode of a general (e.g. neural) policy ``act(obs, x, t) -> u`` from a start
     state; returns ``(x [T, n], u [T, m], c [T])``. Used to evaluate global policies."""
 

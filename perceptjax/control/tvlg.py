@@ -55,6 +55,21 @@ class TVLGDynamics(NamedTuple):
     x0_cov: jax.Array
 
 
+class Samples(NamedTuple):
+    """N rollouts of one condition (leaves gain a leading [M] axis when stacked over
+    conditions).
+
+    Attributes:
+      x: [N, T, n] states; u: [N, T, m] controls; eps: [N, T, m] the standard-normal noise
+      that generated u; c: [N, T] per-step costs.
+    """
+
+    x: jax.Array
+    u: jax.Array
+    eps: jax.Array
+    c: jax.Array
+
+
 class StateMarginals(NamedTuple):
     """Gaussian marginals of a TVLG policy under TVLG dynamics (spec §3.4).
 

@@ -11,11 +11,14 @@ with three additions used by the TVLG learners of :mod:`perceptjax.control`:
 - ``cost``: a :class:`~perceptjax.control.cost.RobustCost` over ``(x, u, t)`` and ``horizon`` T.
 
 The reward brax sees is ``−cost(x, u, t)``, with t kept in ``state.info["t"]``.
-Actions are normalised to [-1, 1]; environments clip them.
+Actions are normalised to [-1, 1]; environments clip them. :class:`ControlEnv` states the
+whole contract as a ``typing.Protocol``; :class:`ControlTask` implements its shared parts.
 """
 
 from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
 
+import jax
 import jax.numpy as jnp
 
 _REGISTRY: dict[str, Callable] = {}
@@ -37,6 +40,61 @@ def registered() -> list[str]:
     return sorted(_REGISTRY)
 
 
+@runtime_checkable
+class ControlEnv(Protocol):
+    """The contract of a control environment (what :func:`perceptjax.control.rollout.rollout`
+    and :func:`perceptjax.control.gps.gps` use), on top of brax's ``Env``.
+
+    Attributes:
+      horizon: episode length T; state_size: n of the TVLG state; action_size: m;
+      observation_size: size of ``state.obs``; num_conditions: fixed initial conditions;
+      goal_radius: success threshold of the task metric; cost: the task cost over
+      ``(x, u, t)`` (``value`` / ``expand``, :mod:`perceptjax.control.cost`);
+      hard_conditions: indices of the conditions the task calls hard (may be empty);
+      secondary_name: name of the optional second episode metric (or None);
+      contact_slice: TVLG-state slice of the manipulated object (or None).
+    """
+
+    horizon: int
+    state_size: int
+    num_conditions: int
+    goal_radius: float
+    cost: Any
+    hard_conditions: tuple
+    secondary_name: str | None
+    contact_slice: tuple | None
+
+    @property
+    def observation_size(self) -> int: ...
+
+    @property
+    def action_size(self) -> int: ...
+
+    def reset(self, rng: jax.Array) -> Any:
+        """A random initial state (brax ``State``)."""
+
+    def step(self, state: Any, action: jax.Array) -> Any:
+        """One control step; ``action`` [m] in [-1, 1]."""
+
+    def reset_to(self, condition) -> Any:
+        """The deterministic initial state of condition ``condition`` (may be traced)."""
+
+    def tvlg_state(self, state: Any) -> jax.Array:
+        """The TVLG state x [n] of a brax state."""
+
+    def policy_observation(self, x: jax.Array) -> jax.Array:
+        """The network input of TVLG state ``x`` [n]."""
+
+    def episode_distance(self, xs: jax.Array) -> jax.Array:
+        """The task metric of episodes ``xs`` [..., T, n] -> [...]."""
+
+    def first_contact_step(self, xs: jax.Array) -> jax.Array:
+        """First step the manipulated object moved, ``xs`` [..., T, n] -> [...] (NaN: never)."""
+
+    def secondary_metric(self, xs: jax.Array) -> jax.Array:
+        """Optional second metric of episodes ``xs`` [..., T, n] -> [...] (NaN: none)."""
+
+
 class ControlTask:
     """Mixin implementing the shared parts of the conventions above.
 
@@ -46,6 +104,7 @@ class ControlTask:
     """
 
     goal_radius: float = 0.05
+    hard_conditions: tuple = ()  # conditions the task calls hard (E1's failure check)
     distance_slices: tuple = ((0, 2), (2, 4))
     secondary_name: str | None = None  # name of an optional second episode metric
     # TVLG-state coordinates of the manipulated object and how far (m or rad) they must

@@ -105,6 +105,7 @@ class GripperPusher(MJXTask):
     """Follows :mod:`perceptjax.envs.base`; physics by ``mujoco.mjx`` directly."""
 
     state_size = 22
+    hard_conditions = HARD
 
     def __init__(self, horizon: int = 100, torque_weight: float = 1e-3, goal_ramp: str = "none"):
         if goal_ramp not in GOAL_RAMPS:

@@ -13,13 +13,16 @@ leading axis) when it is missing.
 
 import functools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 ALGORITHMS = ("ppo", "sac")
+SUBSTITUTES = {"ppo": "TRPO", "sac": "DDPG"}  # the dissertation's algorithm each stands in for
 
 
 def ensure_brax_compat() -> None:
@@ -154,3 +157,97 @@ def episodes_to_reach(curve: dict, level: float) -> float:
     """First evaluated episode count whose final distance is ≤ ``level`` (inf if never)."""
     ok = np.nonzero(np.asarray(curve["final_distance"]) <= level)[0]
     return float(curve["episodes"][ok[0]]) if ok.size else float("inf")
+
+
+@dataclass(frozen=True)
+class BaselineSweep:
+    """PPO / SAC over a learning-rate × batch-size grid and seeds (spec §4, §6).
+
+    Attributes:
+      algorithms: which baselines to run (``ppo``, ``sac``; empty: none).
+      ppo_episodes, sac_episodes: training budgets in episodes (the dissertation's TRPO /
+        DDPG budgets are 72 000 and 12 000).
+      learning_rates, batch_sizes: the grid.
+      seeds: seeds per grid point.
+      evals: evaluations along each learning curve.
+      sac_grad_updates: SAC gradient steps per step of its 64 environments (None: 64, one
+        per collected transition).
+    """
+
+    algorithms: tuple[Literal["ppo", "sac"], ...] = ()
+    ppo_episodes: int = 72_000
+    sac_episodes: int = 12_000
+    learning_rates: tuple[float, ...] = (3e-4,)
+    batch_sizes: tuple[int, ...] = (64,)
+    seeds: int = 1
+    evals: int = 8
+    sac_grad_updates: int | None = None
+
+    def validate(self) -> "BaselineSweep":
+        for a in self.algorithms:
+            if a not in ALGORITHMS:
+                raise ValueError(f"`algorithms` holds {a!r}; expected values in {ALGORITHMS}.")
+        for key in ("ppo_episodes", "sac_episodes", "seeds", "evals"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}.")
+        if not self.learning_rates or min(self.learning_rates) <= 0:
+            raise ValueError(f"`learning_rates` must be positive; got {self.learning_rates}.")
+        if not self.batch_sizes or min(self.batch_sizes) < 1:
+            raise ValueError(f"`batch_sizes` must be >= 1; got {self.batch_sizes}.")
+        if self.sac_grad_updates is not None and self.sac_grad_updates < 1:
+            raise ValueError(
+                f"`sac_grad_updates` must be null or >= 1; got {self.sac_grad_updates}."
+            )
+        return self
+
+
+def sweep(
+    env,
+    name: str,
+    grid: BaselineSweep,
+    hidden: tuple,
+    seed: int,
+    run: Callable[[str, BaselineConfig, Callable[[], dict]], dict] | None = None,
+    log=None,
+) -> dict:
+    """Trains baseline ``name`` at every grid point and seed; keeps every curve and the best
+    setting (lowest final distance at the end, averaged over seeds).
+
+    Arguments:
+      env: the environment; hidden: policy network widths; seed: first seed.
+      run: ``run(label, config, fn) -> curve``; the default calls ``fn()``. An experiment
+        passes its checkpointed unit runner, so an interrupted sweep resumes (the config
+        carries every setting, for the checkpoint key).
+      log: progress messages.
+
+    Returns:
+      ``{"grid": {setting: curve}, "best_setting": setting, "best": curve}``, a curve being
+      ``{"episodes", "final_distance", "seconds"}`` (means over seeds).
+    """
+    run = run or (lambda label, cfg, fn: fn())
+    episodes = grid.ppo_episodes if name == "ppo" else grid.sac_episodes
+    curves = {}
+    for lr in grid.learning_rates:
+        for bs in grid.batch_sizes:
+            runs = []
+            for s in range(grid.seeds):
+                cfg = BaselineConfig(
+                    algorithm=name,
+                    episodes=int(episodes),
+                    horizon=env.horizon,
+                    learning_rate=float(lr),
+                    batch_size=int(bs),
+                    hidden=tuple(hidden),
+                    grad_updates_per_step=grid.sac_grad_updates,
+                    num_evals=int(grid.evals),
+                    seed=seed + s,
+                ).validate()
+                label = f"{name}_lr{lr}_bs{bs}_s{seed + s}"
+                runs.append(run(label, cfg, lambda cfg=cfg: train_baseline(env, cfg, log=log)))
+            curves[f"lr={lr},batch={bs}"] = {
+                "episodes": np.asarray(runs[0]["episodes"]),
+                "final_distance": np.mean([r["final_distance"] for r in runs], axis=0),
+                "seconds": float(np.sum([r["seconds"] for r in runs])),
+            }
+    best = min(curves, key=lambda k: curves[k]["final_distance"][-1])
+    return {"grid": curves, "best_setting": best, "best": curves[best]}

@@ -1,5 +1,6 @@
-"""PILQR: residual consistency on a linear-quadratic problem (spec A4), the step rule,
-NaN reporting, and an end-to-end learning threshold on the fast point-mass env."""
+"""PILQR and its baselines as local optimisers: residual consistency on a linear-quadratic
+problem (spec A4), the step rule, the residual KL cap, the replays, NaN reporting, and an
+end-to-end learning threshold of the GPS learner on the fast point-mass env."""
 
 import chex
 import jax
@@ -7,8 +8,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from perceptjax.control import pilqr, rollout, tvlg
+from perceptjax.control import diagnostics, gps, pilqr, tvlg
+from perceptjax.control.cost import ExactCost
+from perceptjax.core import iteration
 from perceptjax.envs.point_mass import PointMass
+
+BAD_COST = ExactCost(lambda x, u, t: 10.0 * jnp.sum(jnp.abs(x)) + 0.5 * u @ u)
+
+
+def _update(algorithm, state, samples, cost, config=pilqr.PILQRConfig(), ref=None):
+    opt = pilqr.local_optimizer(algorithm, config)
+    model = pilqr.fit_model(samples, cost) if opt.needs_model else None
+    return opt.update(state, samples, model, ref)
+
+
+def _init(algorithm, policy):
+    return pilqr.local_optimizer(algorithm).init(policy)
 
 
 def _lq_samples(lq, N=12, seed=0):
@@ -26,15 +41,14 @@ def _lq_samples(lq, N=12, seed=0):
         return out
 
     x, u, c = jax.vmap(one)(eps)
-    return policy, pilqr.Samples(x=x, u=u, eps=eps, c=c)
+    return policy, tvlg.Samples(x=x, u=u, eps=eps, c=c)
 
 
 def test_residual_vanishes_and_pilqr_matches_lqr_flm(lq):
     policy, samples = _lq_samples(lq)
-    state = pilqr.init_state(policy)
-    step = jax.jit(pilqr.update, static_argnums=(2, 3))
-    new_p, met_p = step(state, samples, lq.cost, pilqr.PILQRConfig("pilqr"))
-    new_l, _ = step(state, samples, lq.cost, pilqr.PILQRConfig("lqr_flm"))
+    step = jax.jit(_update, static_argnums=(0, 3))
+    new_p, met_p = step("pilqr", _init("pilqr", policy), samples, lq.cost)
+    new_l, _ = step("lqr_flm", _init("lqr_flm", policy), samples, lq.cost)
     assert float(met_p["residual_fraction"]) < 1e-3
     assert np.all(np.asarray(met_p["rho"]) < 0.05)
     # Same gains; feed-forward differs only by the PI² average of the stored noise.
@@ -52,17 +66,14 @@ def test_residual_vanishes_and_pilqr_matches_lqr_flm(lq):
 
 def test_step_rule_shrinks_on_large_residual(lq):
     policy, samples = _lq_samples(lq)
-    state = pilqr.init_state(policy)._replace(iteration=jnp.ones((), jnp.int32))
+    state = _init("pilqr", policy)._replace(iteration=jnp.ones((), jnp.int32))
     # A cost the quadratic model cannot represent: |x|^1 kinks make the residual large.
-    bad_cost = pilqr.quadratize.__globals__["ExactCost"](
-        lambda x, u, t: 10.0 * jnp.sum(jnp.abs(x)) + 0.5 * u @ u
-    )
     samples = samples._replace(
-        c=jax.vmap(jax.vmap(bad_cost.value))(
+        c=jax.vmap(jax.vmap(BAD_COST.value))(
             samples.x, samples.u, jnp.broadcast_to(jnp.arange(lq.T), samples.c.shape)
         )
     )
-    _, met = pilqr.update(state, samples, bad_cost, pilqr.PILQRConfig("pilqr"))
+    _, met = _update("pilqr", state, samples, BAD_COST)
     rho = np.asarray(met["rho"])
     mu = np.asarray(met["step_mult"])
     assert np.all(mu[rho > 0.2] <= 0.5 + 1e-12)
@@ -73,16 +84,13 @@ def test_residual_pi2_step_stays_within_its_kl_bound(lq):
     then gives weights beyond ε (the spec-literal variant, checked to show it), and the
     capped temperature keeps Σ P log(NP) ≤ ε at every step."""
     policy, samples = _lq_samples(lq, N=8)
-    bad = pilqr.quadratize.__globals__["ExactCost"](
-        lambda x, u, t: 10.0 * jnp.sum(jnp.abs(x)) + 0.5 * u @ u
-    )
     t_idx = jnp.broadcast_to(jnp.arange(lq.T), samples.c.shape)
-    samples = samples._replace(c=jax.vmap(jax.vmap(bad.value))(samples.x, samples.u, t_idx))
-    state = pilqr.init_state(policy)
+    samples = samples._replace(c=jax.vmap(jax.vmap(BAD_COST.value))(samples.x, samples.u, t_idx))
+    state = _init("pilqr", policy)
     eps = 0.5
-    _, capped = pilqr.update(state, samples, bad, pilqr.PILQRConfig("pilqr", pi2_epsilon=eps))
-    _, literal = pilqr.update(
-        state, samples, bad, pilqr.PILQRConfig("pilqr", pi2_epsilon=eps, residual_kl_cap=False)
+    _, capped = _update("pilqr", state, samples, BAD_COST, pilqr.PILQRConfig(pi2_epsilon=eps))
+    _, literal = _update(
+        "pilqr", state, samples, BAD_COST, pilqr.PILQRConfig(pi2_epsilon=eps, residual_kl_cap=False)
     )
     chex.assert_shape(capped["pi2_kl"], (lq.T,))
     assert np.all(np.asarray(capped["pi2_kl"]) <= eps + 1e-3)
@@ -94,9 +102,8 @@ def test_residual_pi2_step_stays_within_its_kl_bound(lq):
 
 def test_replay_clip_inactive_on_an_exact_model_and_bounds_an_unstable_one(lq):
     policy, samples = _lq_samples(lq)
-    state = pilqr.init_state(policy)
-    clipped = pilqr.PILQRConfig("pilqr", replay_margin=0.5)
-    _, met = pilqr.update(state, samples, lq.cost, clipped)
+    clipped = pilqr.PILQRConfig(replay_margin=0.5)
+    _, met = _update("pilqr", _init("pilqr", policy), samples, lq.cost, clipped)
     # The replay reproduces the samples exactly, so the box never binds (A4 unchanged).
     assert float(met["residual_fraction"]) < 1e-3
     # An unstable model (eigenvalue 1.5 per step) blows the open-loop replay up; the box
@@ -143,9 +150,9 @@ def test_restart_replay_is_exact_on_an_exact_model_and_removes_start_drift(lq):
     np.testing.assert_allclose(S_hat, pilqr.cost_to_go(c), rtol=1e-9, atol=1e-9)
     single = pilqr.model_costs(dyn, cexp, policy, samples.eps)
     assert float(jnp.max(jnp.abs(c - single))) > 1e-3 * float(jnp.max(jnp.abs(c)))
-    state = pilqr.init_state(policy)
-    _, met_r = pilqr.update(state, shifted, lq.cost, pilqr.PILQRConfig("pilqr", replay="restart"))
-    _, met_s = pilqr.update(state, shifted, lq.cost, pilqr.PILQRConfig("pilqr"))
+    state = _init("pilqr", policy)
+    _, met_r = _update("pilqr", state, shifted, lq.cost, pilqr.PILQRConfig(replay="restart"))
+    _, met_s = _update("pilqr", state, shifted, lq.cost)
     # (update() fits the dynamics from the samples, so ρ is not exactly 0)
     assert np.all(np.asarray(met_r["rho"]) < 1e-4)
     assert np.max(np.asarray(met_s["rho"])) > 1e-3
@@ -156,35 +163,58 @@ def test_restart_replay_is_exact_on_an_exact_model_and_removes_start_drift(lq):
 def test_nan_costs_are_reported_with_iteration_and_condition(lq):
     policy, samples = _lq_samples(lq)
     samples = samples._replace(c=samples.c.at[0, 3].set(jnp.nan))
-    _, met = pilqr.update(pilqr.init_state(policy), samples, lq.cost)
-    with pytest.raises(FloatingPointError, match="iteration 4, condition 2"):
-        pilqr.check_finite(met, iteration=4, condition=2)
+    for alg in pilqr.ALGORITHMS:
+        _, met = _update(alg, _init(alg, policy), samples, lq.cost)
+        with pytest.raises(FloatingPointError, match="iteration 4, condition 2"):
+            diagnostics.check_finite(met, iteration=4, condition=2)
 
 
 def test_unknown_algorithm_rejected():
     with pytest.raises(ValueError, match="`algorithm`"):
-        pilqr.PILQRConfig(algorithm="ilqg").validate()
+        pilqr.local_optimizer("ilqg")
+
+
+def test_pilqr_is_lqr_flm_then_pi2_on_the_residual(lq):
+    """The composition, spelled out with the named steps, gives PILQR's update exactly."""
+    policy, samples = _lq_samples(lq)
+    cfg = pilqr.PILQRConfig(replay="restart")
+    model = pilqr.fit_model(samples, lq.cost)
+    res = pilqr.residual_costs(model, policy, samples, cfg)
+    state = _init("pilqr", policy)
+    mu = pilqr.residual_step_rule(state.step_mult, res.rho, True, cfg)
+    eps_t = jnp.linspace(*cfg.step_base, lq.T) * mu
+    lqr = pilqr.lqr_flm_step(model, policy, eps_t, state.lqr_eta)
+    eta = jnp.maximum(
+        pilqr.pi2_temperature(res.S, cfg.pi2_epsilon, cfg.pi2_eta_min),
+        pilqr.pi2_temperature(res.S_tilde, cfg.pi2_epsilon, cfg.pi2_eta_min),
+    )
+    by_hand, _ = pilqr.pi2_step(lqr.policy, samples.eps, res.S_tilde, eta, cfg)
+    new, _ = pilqr.pilqr_optimizer(cfg).update(state, samples, model)
+    for a, b in zip(jax.tree.leaves(new.policy), jax.tree.leaves(by_hand), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    # PI² alone needs no model and never reads one.
+    opt = pilqr.pi2_optimizer(cfg)
+    assert not opt.needs_model
+    new_pi2, met = opt.update(opt.init(policy), samples, None, None)
+    chex.assert_trees_all_equal_shapes(new_pi2.policy, policy)
+    assert np.all(np.isnan(np.asarray(met["rho"])))
 
 
 @pytest.fixture(scope="module")
 def point_mass_runs():
+    """8 GPS iterations of PILQR and of PI² on one point-mass condition, 10 samples each
+    (plain regression, no prior clusters to speak of)."""
     env = PointMass(horizon=30)
+    prior = gps.PriorConfig(buffer=10, max_clusters=1, em_iters=1)
     out = {}
     for alg in ("pilqr", "pi2"):
-        cfg = pilqr.PILQRConfig(algorithm=alg)
-
-        @jax.jit
-        def iterate(state, key, cfg=cfg):
-            s, _ = rollout.rollout(env, state.policy, 1, key, 10)
-            new, met = pilqr.update(state, s, env.cost, cfg)
-            return new, met, jnp.mean(jnp.linalg.norm(s.x[:, -1, :2] - s.x[:, -1, 4:6], axis=-1))
-
-        state = pilqr.init_state(tvlg.init_policy(30, 6, 2, 0.5))
-        key, dists = jax.random.PRNGKey(0), []
+        learner = gps.gps(env, pilqr.local_optimizer(alg), [1], 10, sigma0=0.5, prior=prior)
+        step = jax.jit(iteration(learner))
+        state, key, dists = learner.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(0), []
         for _ in range(8):
             key, sub = jax.random.split(key)
-            state, _, d = iterate(state, sub)
-            dists.append(float(d))
+            state, met = step(state, sub)
+            dists.append(float(met["final_distance"][0]))
         out[alg] = dists
     return out
 

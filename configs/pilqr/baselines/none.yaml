@@ -1,0 +1,2 @@
+# perceptjax.learning.baselines.BaselineSweep: no baselines.
+algorithms: []

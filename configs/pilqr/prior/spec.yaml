@@ -1,0 +1,5 @@
+# perceptjax.control.PriorConfig at the spec's settings (§3.2).
+buffer: 20
+max_clusters: 20
+em_iters: 100
+pool: false

@@ -1,0 +1,225 @@
+"""Guided policy search over a task's fixed conditions, as one learner (dissertation ch. 6,
+spec §3.9–§3.10).
+
+:func:`gps` builds a :class:`~perceptjax.core.learner.Learner` whose ``update`` is one GPS
+iteration over all M conditions, vmapped and jittable:
+
+1. ``collect``: N rollouts of every condition's TVLG policy with stored noise
+   (:func:`~perceptjax.control.rollout.rollout`) → :class:`~perceptjax.control.tvlg.Samples`
+   with leaves [M, N, ...];
+2. ``update``: the samples enter a ring buffer of the last B trajectories per condition; a
+   GMM prior is fitted on the buffer (per condition, or pooled over conditions), the model
+   (TVLG dynamics with the prior, quadratic cost) on the new samples; the local optimiser
+   (:mod:`perceptjax.control.pilqr`) updates every condition — with MDGPS against the
+   global policy linearised at the samples (C-step) — and the MDGPS S-step fits the network
+   to the new local policies.
+
+``collect`` and ``update`` take the same iteration key and split it the same way (rollouts,
+GMM, S-step), so ``perceptjax.core.learner.iteration(learner)`` is the whole iteration;
+samples from elsewhere (a robot) can be passed to ``update`` directly.
+
+Notation: M conditions, N samples per condition, B buffer size, T horizon, n TVLG state,
+m actions.
+"""
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from perceptjax.control import dynamics as dy
+from perceptjax.control import mdgps as mdgps_lib
+from perceptjax.control.pilqr import LocalOptimizer, fit_model
+from perceptjax.control.rollout import rollout, rollout_policy_fn
+from perceptjax.control.tvlg import Samples, init_policy
+from perceptjax.core.learner import Learner
+from perceptjax.envs.base import ControlEnv
+
+__all__ = ["GPSState", "PriorConfig", "evaluate_global", "gps"]
+
+
+class PriorConfig(NamedTuple):
+    """The GMM dynamics prior (spec §3.2).
+
+    Attributes:
+      buffer: trajectories per condition the prior is fitted on (at least N are kept).
+      max_clusters: upper bound on the GMM's clusters (spec: 20).
+      em_iters: EM iterations (spec: 100).
+      pool: one prior pooled over all conditions (reacher, N = 3) instead of one each.
+      strength: weight of the prior's normal-inverse-Wishart pseudo-counts.
+    """
+
+    buffer: int = 20
+    max_clusters: int = 20
+    em_iters: int = 100
+    pool: bool = False
+    strength: float = 1.0
+
+    def validate(self) -> "PriorConfig":
+        for key in ("buffer", "max_clusters", "em_iters"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}.")
+        if self.strength <= 0:
+            raise ValueError(f"`strength` must be > 0; got {self.strength}.")
+        return self
+
+
+class GPSState(NamedTuple):
+    """Learner state.
+
+    Attributes:
+      local: the local optimiser's state, leaves stacked over the M conditions.
+      buffer_x: [M, B, T, n], buffer_u: [M, B, T, m] the prior's ring buffer.
+      count: int scalar, trajectories written per condition so far.
+      global_policy: the MDGPS :class:`~perceptjax.control.mdgps.GlobalPolicy` (None
+        without MDGPS).
+    """
+
+    local: Any
+    buffer_x: jax.Array
+    buffer_u: jax.Array
+    count: jax.Array
+    global_policy: Any
+
+
+def gps(
+    env: ControlEnv,
+    local: LocalOptimizer,
+    conditions: Sequence[int],
+    samples: int,
+    sigma0: float = 0.5,
+    prior: PriorConfig = PriorConfig(),
+    mdgps: mdgps_lib.MDGPSConfig | None = None,
+) -> Learner:
+    """GPS with TVLG local policies on ``env``'s ``conditions``.
+
+    Arguments:
+      env: a :class:`~perceptjax.envs.base.ControlEnv`.
+      local: local optimiser (:func:`perceptjax.control.pilqr.local_optimizer`).
+      conditions: indices of the M training conditions.
+      samples: N rollouts per condition per iteration (>= 2).
+      sigma0: std of the initial policies ``N(0, σ₀² I)``.
+      prior: the GMM dynamics prior (unused by a local optimiser that needs no model).
+      mdgps: train a global network policy with MDGPS (None: local policies only).
+
+    Returns:
+      ``Learner(init, update, collect)``: ``init(key) -> GPSState`` (``key`` initialises the
+      network), ``collect(state, key) -> Samples`` [M, N, ...],
+      ``update(state, samples, key) -> (GPSState, metrics)`` with the local optimiser's
+      metrics per condition ([M] or [M, T]) plus ``final_distance`` (mean over samples),
+      ``final_distance_std``, ``success`` (fraction within ``env.goal_radius``),
+      ``first_contact`` (median first-contact step), ``secondary`` and, with MDGPS,
+      ``s_step_loss``.
+    """
+    if not isinstance(env, ControlEnv):
+        raise TypeError(f"`env` must follow perceptjax.envs.base.ControlEnv; got {type(env)}")
+    conditions = tuple(int(c) for c in conditions)
+    if not conditions or not all(0 <= c < env.num_conditions for c in conditions):
+        raise ValueError(
+            f"`conditions` must be a non-empty list of indices in [0, {env.num_conditions}); "
+            f"got {conditions}"
+        )
+    if int(samples) < 2:
+        raise ValueError(f"`samples` must be >= 2; got {samples}")
+    if not sigma0 > 0:
+        raise ValueError(f"`sigma0` must be > 0; got {sigma0}")
+    M, N = len(conditions), int(samples)
+    T, n, m = env.horizon, env.state_size, env.action_size
+    B = max(prior.buffer, N)
+    K = dy.gmm_num_clusters(B * (T - 1) * (M if prior.pool else 1), max_clusters=prior.max_clusters)
+    cond_idx = jnp.asarray(conditions)
+    obs_fn = env.policy_observation
+    net = None if mdgps is None else mdgps_lib.make_network(m, mdgps)
+
+    def init(key: jax.Array) -> GPSState:
+        st = local.init(init_policy(T, n, m, sigma0))
+        states = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), st)
+        gp = None
+        if mdgps is not None:
+            obs_size = int(obs_fn(jnp.zeros(n)).shape[0])
+            _, gp = mdgps_lib.make_global_policy(key, obs_size, m, mdgps)
+            # Fitting θ to the initial N(0, σ₀² I) local policies gives a zero mean (the
+            # zero-initialised output layer) and Σ^π = σ₀² I.
+            gp = gp._replace(cov=sigma0**2 * gp.cov, chol=sigma0 * gp.chol)
+        return GPSState(
+            local=states,
+            buffer_x=jnp.zeros((M, B, T, n)),
+            buffer_u=jnp.zeros((M, B, T, m)),
+            count=jnp.zeros((), jnp.int32),
+            global_policy=gp,
+        )
+
+    def collect(state: GPSState, key: jax.Array) -> Samples:
+        k_roll = jax.random.split(key, 3)[0]
+        keys = jax.random.split(k_roll, M)
+        smp, _ = jax.vmap(lambda p, c, k: rollout(env, p, c, k, N))(
+            state.local.policy, cond_idx, keys
+        )
+        return smp
+
+    def update(state: GPSState, samples: Samples, key: jax.Array):
+        _, k_gmm, k_sgd = jax.random.split(key, 3)
+        # Ring buffer of the last B trajectories per condition (mask marks filled slots).
+        slots = (state.count + jnp.arange(min(N, B))) % B
+        bx = state.buffer_x.at[:, slots].set(samples.x[:, -B:])
+        bu = state.buffer_u.at[:, slots].set(samples.u[:, -B:])
+        count = state.count + N
+        filled = (jnp.arange(B) < count).astype(bx.dtype)
+        mask_t = jnp.repeat(filled, T - 1)
+        gp = state.global_policy
+        models = None
+        if local.needs_model:
+
+            def gmm_for(xb, ub, k, mask):
+                return dy.fit_gmm(k, dy.tuples(xb, ub), K, mask=mask, max_iters=prior.em_iters)
+
+            if prior.pool:
+                gmm = gmm_for(bx.reshape(M * B, T, n), bu.reshape(M * B, T, m), k_gmm,
+                              jnp.tile(mask_t, M))  # fmt: skip
+                gmms = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), gmm)
+            else:
+                gmms = jax.vmap(gmm_for, in_axes=(0, 0, 0, None))(
+                    bx, bu, jax.random.split(k_gmm, M), mask_t
+                )
+            models = jax.vmap(lambda s, g: fit_model(s, env.cost, g, prior.strength))(samples, gmms)
+        if mdgps is not None:
+            refs = jax.vmap(lambda xs: mdgps_lib.linearize(net, gp, obs_fn, xs))(samples.x)
+            new, met = jax.vmap(local.update)(state.local, samples, models, refs)
+        else:
+            new, met = jax.vmap(lambda s, smp, mdl: local.update(s, smp, mdl, None))(
+                state.local, samples, models
+            )
+        d_final = env.episode_distance(samples.x)
+        met = {
+            **met,
+            "final_distance": jnp.mean(d_final, axis=1),
+            "final_distance_std": jnp.std(d_final, axis=1),
+            "success": jnp.mean(d_final <= env.goal_radius, axis=1),
+            "first_contact": jnp.nanmedian(env.first_contact_step(samples.x), axis=1),
+            "secondary": jnp.mean(env.secondary_metric(samples.x), axis=1),
+        }
+        if mdgps is not None:
+            gp, met["s_step_loss"] = mdgps_lib.s_step(
+                net, gp, obs_fn, samples.x, new.policy, k_sgd, mdgps
+            )
+        return GPSState(new, bx, bu, count, gp), met
+
+    return Learner(init=init, update=update, collect=collect)
+
+
+def evaluate_global(
+    env: ControlEnv, config: mdgps_lib.MDGPSConfig, policy, keys: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Mean final task metric and success fraction (metric ≤ ``env.goal_radius``) of the
+    deterministic global policy ``policy`` on random starts ``env.reset(k)``, one episode per
+    key of ``keys`` [E, 2]."""
+    net = mdgps_lib.make_network(env.action_size, config)
+    act = lambda o, x, t: mdgps_lib.mean_action(net, policy, env.policy_observation(x))
+
+    def one(k):
+        x, _, _ = rollout_policy_fn(env, act, env.reset(k), env.horizon)
+        return env.episode_distance(x)
+
+    d = jax.vmap(one)(keys)
+    return jnp.mean(d), jnp.mean(d <= env.goal_radius)
