@@ -25,25 +25,21 @@ Prints throughputs (filter-steps/s, particle-steps/s) and the ratios.
 """
 
 import argparse
-import os
-import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
-
-from perceptjax.core.belief import GaussianBelief  # noqa: E402
-from perceptjax.estimation import (  # noqa: E402
+from perceptjax.core.belief import GaussianBelief
+from perceptjax.estimation import (
     extended_kalman_filter,
     particle_filter,
     run_filter,
     run_particle_filter,
 )
-from perceptjax.io import format_table  # noqa: E402
-from perceptjax.systems import multirobot as mr  # noqa: E402
+from perceptjax.io import format_table
+from perceptjax.systems import multirobot as mr
 
 
 def best_of(fn, repeats=3):

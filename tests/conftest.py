@@ -1,12 +1,7 @@
 """Test configuration: float64 (the spec asks for it) and strict promotion rules."""
 
-import os
-import sys
-
 import jax
 import pytest
-
-sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")

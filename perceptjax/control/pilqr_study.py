@@ -78,8 +78,8 @@ class PILQRExperiment:
             raise ValueError(f"`samples` must be >= 2; got {self.samples}")
         if self.sigma0 <= 0:
             raise ValueError(f"`sigma0` must be > 0; got {self.sigma0}")
-        if not self.algorithms:
-            raise ValueError("`algorithms` must name at least one local optimiser")
+        if not self.algorithms and not self.baselines.algorithms:
+            raise ValueError("`algorithms` must name a local optimiser (or run baselines)")
         if not 0 < self.local.pi2_epsilon < np.log(self.samples):
             raise ValueError(
                 f"config key `local.pi2_epsilon` must lie in (0, log samples) = (0, "

@@ -164,3 +164,41 @@ def test_door_hook_velocities_match_finite_differences(door_env):
     fd = (xs[2, 14:20] - xs[1, 14:20]) / (env.n_frames * env.sys.opt.timestep)
     mid = 0.5 * (xs[2, 20:26] + xs[1, 20:26])
     np.testing.assert_allclose(fd, mid, atol=0.05 * np.abs(mid).max() + 1e-3)
+
+
+@pytest.mark.parametrize("name", ["point_mass", "reacher", "gripper_pusher", "door_opening"])
+@jax.numpy_rank_promotion("allow")  # brax / mjx broadcast implicitly
+def test_every_control_env_conforms_to_the_protocol_and_the_brax_interface(name):
+    """The ControlEnv contract (checked by shapes, traced with eval_shape, not compiled)."""
+    from brax.envs.base import Env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        env = envs.make(name)
+    assert isinstance(env, envs.ControlEnv) and isinstance(env, Env)
+    T, n, m = env.horizon, env.state_size, env.action_size
+    assert T >= 2 and env.num_conditions >= 1 and env.goal_radius > 0
+    assert all(0 <= c < env.num_conditions for c in env.hard_conditions)
+    s0 = jax.eval_shape(env.reset_to, 0)
+    assert jax.eval_shape(env.tvlg_state, s0).shape == (n,)
+    assert s0.obs.shape == (env.observation_size,)
+    s1 = jax.eval_shape(env.step, s0, jax.ShapeDtypeStruct((m,), s0.obs.dtype))
+    assert s1.obs.shape == s0.obs.shape and s1.reward.shape == ()
+    assert jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape == s0.obs.shape
+    x = jnp.zeros((n,))
+    assert jax.eval_shape(env.cost.value, x, jnp.zeros((m,)), 0).shape == ()
+    assert jax.eval_shape(env.policy_observation, x).ndim == 1
+    xs = jax.ShapeDtypeStruct((3, T, n), x.dtype)
+    for metric in (env.episode_distance, env.first_contact_step, env.secondary_metric):
+        assert jax.eval_shape(metric, xs).shape == (3,)
+
+
+def test_an_env_without_the_contract_is_rejected_by_name():
+    from perceptjax.control import gps, pilqr
+
+    class NoResetTo:
+        horizon, state_size, num_conditions = 10, 2, 1
+
+    assert not isinstance(NoResetTo(), envs.ControlEnv)
+    with pytest.raises(TypeError, match="`env`"):
+        gps.gps(NoResetTo(), pilqr.pilqr_optimizer(), [0], samples=4)
