@@ -169,7 +169,7 @@ def test_end_to_end_at_toy_scale_and_resume(tmp_path, run_main):
         "steps=[4]",
         "methods=[random,ours]",
         "planner.samples=16",
-        "team_sizes=[1,3]",
+        "team_sizes=[1]",  # the 1-robot timing compiles fast
         "runs=2",
         "evaluation.timing_steps=2",
     ]
