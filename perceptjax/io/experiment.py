@@ -178,11 +178,12 @@ class Experiment:
         """Writes ``results.json`` (with ``seconds`` = wall time including resumed runs,
         ``seconds_this_run``, and the units restored / computed) and ``table.txt``,
         prints the table and checks, and closes the checkpoint store."""
-        total = self.seconds()
+        this_run = time.perf_counter() - self._start
+        total = self._earlier + this_run
         results = {
             **results,
             "seconds": total,
-            "seconds_this_run": time.perf_counter() - self._start,
+            "seconds_this_run": this_run,
             "units_restored": self.restored,
             "units_computed": self.computed,
         }
