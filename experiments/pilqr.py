@@ -84,7 +84,7 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
             cfg.seed,
             run_baseline,
             log=lambda m: print(f"[pilqr] {m}", flush=True),
-        )  # fmt: skip
+        )
         for name in cfg.baselines.algorithms
     }
     summary, rows = study.summarize(cfg, env, conditions, results)

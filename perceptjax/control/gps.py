@@ -175,8 +175,8 @@ def gps(
                 return dy.fit_gmm(k, dy.tuples(xb, ub), K, mask=mask, max_iters=prior.em_iters)
 
             if prior.pool:
-                gmm = gmm_for(bx.reshape(M * B, T, n), bu.reshape(M * B, T, m), k_gmm,
-                              jnp.tile(mask_t, M))  # fmt: skip
+                pooled = (bx.reshape(M * B, T, n), bu.reshape(M * B, T, m))
+                gmm = gmm_for(*pooled, k_gmm, jnp.tile(mask_t, M))
                 gmms = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), gmm)
             else:
                 gmms = jax.vmap(gmm_for, in_axes=(0, 0, 0, None))(

@@ -46,3 +46,34 @@ def test_sac_learns_point_mass():
     assert d[-1] < 0.5 * d[0], d
     assert bl.episodes_to_reach(curve, d[0]) == curve["episodes"][0]
     assert bl.episodes_to_reach(curve, -1.0) == float("inf")
+
+
+def test_sweep_runs_every_grid_point_and_seed_and_picks_the_best_setting():
+    """The grid logic without training: ``run`` answers with a curve whose final value is
+    known, so the best setting and the seed average are checked exactly."""
+    grid = bl.BaselineSweep(
+        algorithms=("ppo",),
+        ppo_episodes=10,
+        learning_rates=(1e-4, 1e-3),
+        batch_sizes=(32,),
+        seeds=2,
+    ).validate()
+    seen = []
+
+    def run(label, cfg, fn):
+        seen.append((label, cfg))
+        final = cfg.learning_rate * 100 + cfg.seed
+        return {
+            "episodes": np.array([5.0, 10.0]),
+            "final_distance": np.array([9.0, final]),
+            "seconds": 1.0,
+        }
+
+    out = bl.sweep(envs.make("point_mass"), "ppo", grid, (8,), 3, run)
+    assert len(seen) == 4 and {c.seed for _, c in seen} == {3, 4}
+    assert all(c.episodes == 10 and c.hidden == (8,) and c.horizon == 30 for _, c in seen)
+    assert out["best_setting"] == "lr=0.0001,batch=32"
+    np.testing.assert_allclose(out["best"]["final_distance"], [9.0, 0.01 + 3.5])
+    assert set(out["grid"]) == {"lr=0.0001,batch=32", "lr=0.001,batch=32"}
+    with pytest.raises(ValueError, match="`evals`"):
+        bl.BaselineSweep(evals=0).validate()
