@@ -124,6 +124,8 @@ def gps(
         raise ValueError(f"`samples` must be >= 2; got {samples}")
     if not sigma0 > 0:
         raise ValueError(f"`sigma0` must be > 0; got {sigma0}")
+    prior = prior.validate()
+    mdgps = None if mdgps is None else mdgps.validate()
     M, N = len(conditions), int(samples)
     T, n, m = env.horizon, env.state_size, env.action_size
     B = max(prior.buffer, N)

@@ -534,4 +534,4 @@ def local_optimizer(algorithm: str, config: PILQRConfig = PILQRConfig()) -> Loca
     """The local optimiser named ``algorithm`` (one of :data:`ALGORITHMS`)."""
     if algorithm not in LOCAL_OPTIMIZERS:
         raise ValueError(f"`algorithm` must be one of {ALGORITHMS}; got {algorithm!r}.")
-    return LOCAL_OPTIMIZERS[algorithm](config)
+    return LOCAL_OPTIMIZERS[algorithm](config.validate())
