@@ -37,21 +37,18 @@ def reacher():
 def test_reacher_observation_is_a_function_of_the_tvlg_state(reacher):
     @jax.jit
     def run():
-        s = reacher.reset_to(3)
-        xs, obs = [], []
-        for _ in range(4):
+        def body(s, _):
             s = reacher.step(s, jnp.array([0.3, -0.2]))
             x = reacher.tvlg_state(s)
-            xs.append(x)
-            obs.append((reacher.policy_observation(x), s.obs))
-        return xs, obs
+            return s, (x, reacher.policy_observation(x), s.obs)
 
-    xs, obs = run()
+        return jax.lax.scan(body, reacher.reset_to(3), None, length=4)[1]
+
+    xs, from_state, env_obs = run()  # [4, n], [4, o], [4, o]
     x, x2 = xs[2], xs[3]
     assert x.shape == (reacher.state_size,)
-    for from_state, env_obs in obs:
-        np.testing.assert_allclose(from_state, env_obs, atol=1e-6)
-    assert obs[0][1].shape == (reacher.observation_size,)
+    np.testing.assert_allclose(from_state, env_obs, atol=1e-6)
+    assert env_obs.shape == (4, reacher.observation_size)
     # Fingertip velocity in the state matches a finite difference of fingertip positions.
     fd = (x2[4:6] - x[4:6]) / reacher.dt
     np.testing.assert_allclose(0.5 * (x[6:8] + x2[6:8]), fd, rtol=0.2, atol=0.02)
