@@ -40,12 +40,7 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
     configure_jax(cfg.compilation_cache)
     env = cfg.task.make()
     conditions = cfg.task.condition_indices(env)
-    total = len(cfg.algorithms) * cfg.seeds * cfg.iterations
-    total += (
-        sum(cfg.baselines.seeds for _ in cfg.baselines.algorithms)
-        * len(cfg.baselines.learning_rates)
-        * len(cfg.baselines.batch_sizes)
-    )
+    total = len(cfg.algorithms) * cfg.seeds * cfg.iterations + cfg.baselines.num_runs
     exp = Experiment(outdir, "pilqr", total=total, progress=cfg.progress)
     test_keys = jax.random.split(jax.random.PRNGKey(10_000 + cfg.seed), cfg.test_episodes)
     # What a learning run depends on (not `iterations`, so a finished run can be extended).

@@ -33,6 +33,7 @@ from perceptjax.control import mdgps as mdgps_lib
 from perceptjax.control.pilqr import LocalOptimizer, fit_model
 from perceptjax.control.rollout import rollout, rollout_policy_fn
 from perceptjax.control.tvlg import Samples, init_policy
+from perceptjax.core.checks import check_at_least
 from perceptjax.core.learner import Learner
 from perceptjax.envs.base import ControlEnv
 
@@ -57,9 +58,7 @@ class PriorConfig(NamedTuple):
     strength: float = 1.0
 
     def validate(self) -> "PriorConfig":
-        for key in ("buffer", "max_clusters", "em_iters"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}.")
+        check_at_least(self, ("buffer", "max_clusters", "em_iters"), 1)
         if self.strength <= 0:
             raise ValueError(f"`strength` must be > 0; got {self.strength}.")
         return self
@@ -162,16 +161,16 @@ def gps(
 
     def update(state: GPSState, samples: Samples, key: jax.Array):
         _, k_gmm, k_sgd = jax.random.split(key, 3)
-        # Ring buffer of the last B trajectories per condition (mask marks filled slots).
-        slots = (state.count + jnp.arange(min(N, B))) % B
-        bx = state.buffer_x.at[:, slots].set(samples.x[:, -B:])
-        bu = state.buffer_u.at[:, slots].set(samples.u[:, -B:])
         count = state.count + N
-        filled = (jnp.arange(B) < count).astype(bx.dtype)
-        mask_t = jnp.repeat(filled, T - 1)
+        bx, bu = state.buffer_x, state.buffer_u
         gp = state.global_policy
         models = None
-        if local.needs_model:
+        if local.needs_model:  # (PI² alone reads no model: no buffer, prior or fit)
+            # Ring buffer of the last B trajectories per condition (mask: filled slots).
+            slots = (state.count + jnp.arange(min(N, B))) % B
+            bx = bx.at[:, slots].set(samples.x[:, -B:])
+            bu = bu.at[:, slots].set(samples.u[:, -B:])
+            mask_t = jnp.repeat((jnp.arange(B) < count).astype(bx.dtype), T - 1)
 
             def gmm_for(xb, ub, k, mask):
                 return dy.fit_gmm(k, dy.tuples(xb, ub), K, mask=mask, max_iters=prior.em_iters)

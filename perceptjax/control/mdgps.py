@@ -9,7 +9,7 @@ S-step's data, then frozen (public GPS practice): it lets the network resolve fe
 scale 0.01 next to features of scale 10 (see the tests). Off by default: on the reacher
 (16 training conditions) it made the network generalise worse to random starts (README ch. 6).
 
-- C-step: the local update (:func:`perceptjax.control.pilqr.update`) with its KL reference
+- C-step: the local optimiser's update (:mod:`perceptjax.control.pilqr`) with its KL reference
   p̄ replaced by the global policy linearised at the condition's samples,
   ``K̄_t = mean_i ∂μ_θ(o(x))/∂x |_{x_{i,t}}``, ``k̄_t = mean_i μ_θ(o_{i,t}) − K̄_t mean_i x_{i,t}``.
 - S-step: minimise ``mean_{m,i,t} ½ dᵀ Σ^{new −1}_{m,t} d`` with
@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import optax
 
 from perceptjax.control.tvlg import TVLGPolicy
+from perceptjax.core.checks import check_at_least
 from perceptjax.core.linalg import symmetrize
 from perceptjax.learning.networks import MLP
 
@@ -43,9 +44,7 @@ class MDGPSConfig(NamedTuple):
     def validate(self) -> "MDGPSConfig":
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"`hidden` must be positive layer widths; got {self.hidden}.")
-        for key in ("batch_size", "sgd_steps"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}.")
+        check_at_least(self, ("batch_size", "sgd_steps"), 1)
         if self.learning_rate <= 0 or self.weight_decay < 0:
             raise ValueError(
                 f"`learning_rate` must be > 0 and `weight_decay` >= 0; got "

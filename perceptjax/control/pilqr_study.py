@@ -18,6 +18,7 @@ from perceptjax.control.diagnostics import check_finite, step_rule_at_contact
 from perceptjax.control.gps import PriorConfig, evaluate_global
 from perceptjax.control.mdgps import MDGPSConfig
 from perceptjax.control.pilqr import ALGORITHMS, PILQRConfig
+from perceptjax.core.checks import check_at_least
 from perceptjax.core.learner import Learner, iteration
 from perceptjax.envs.tasks import TaskConfig
 from perceptjax.learning.baselines import SUBSTITUTES, BaselineSweep, episodes_to_reach
@@ -71,9 +72,7 @@ class PILQRExperiment:
     progress: bool = True
 
     def validate(self) -> "PILQRExperiment":
-        for key in ("iterations", "seeds", "pi2_sample_multiplier", "test_episodes"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}")
+        check_at_least(self, ("iterations", "seeds", "pi2_sample_multiplier", "test_episodes"), 1)
         if self.samples < 2:
             raise ValueError(f"`samples` must be >= 2; got {self.samples}")
         if self.sigma0 <= 0:

@@ -61,3 +61,11 @@ def check_positive(name: str, value) -> float:
     if not np.isfinite(v) or v <= 0:
         raise ValueError(f"`{name}` must be a positive number; got {value!r}.")
     return v
+
+
+def check_at_least(cfg, keys: Sequence[str], low: int) -> None:
+    """Raises ``ValueError`` naming the first field of ``cfg`` (a config object) among
+    ``keys`` whose value is below ``low``."""
+    for key in keys:
+        if getattr(cfg, key) < low:
+            raise ValueError(f"`{key}` must be >= {low}; got {getattr(cfg, key)}.")

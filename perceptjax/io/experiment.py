@@ -120,7 +120,9 @@ class Experiment:
           describe: ``(iteration, record) -> str`` for the progress line.
 
         Returns:
-          ``(state, history)``: the final state and ``{metric: array [iterations, ...]}``.
+          ``(state, history)``: the final state and ``{metric: array [iterations, ...]}``
+          (``state`` is None when the folder holds a run longer than ``iterations``: its
+          history is cut, its later state not returned).
         """
         directory = os.path.join(self.ckpt_dir, name)
         mgr = CheckpointManager(directory, max_to_keep=1)
@@ -130,17 +132,14 @@ class Experiment:
         if saved_step is not None and os.path.exists(hist_path):
             with np.load(hist_path) as old:
                 hist = {k: old[k] for k in old.files}
-            start = min(int(saved_step), iterations, *(len(v) for v in hist.values()))
+            start = min(int(saved_step), iterations)  # the history never lags the state
             rows = [{k: v[i] for k, v in hist.items()} for i in range(start)]
-            if start == int(saved_step):
-                state = jax.tree.map(jnp.asarray, saved)
-            else:  # asked for fewer iterations than stored: the stored state is later
-                rows = rows[:start]
             print(f"[{self.label}] {name}: resuming after iteration {start}", flush=True)
             self.progress.update(start, message=f"{name}: {start} iterations restored")
-            if start < int(saved_step):
+            if start < int(saved_step):  # fewer iterations asked for than stored
                 mgr.close()
                 return None, _stack(rows)
+            state = jax.tree.map(jnp.asarray, saved)
         for it in range(len(rows), iterations):
             t0 = time.perf_counter()
             state, metrics = step(state, jax.random.fold_in(key, it))
@@ -160,10 +159,6 @@ class Experiment:
         return state, _stack(rows)
 
     # -- outputs -------------------------------------------------------------------------
-    def seconds(self) -> float:
-        """Wall time of this run plus that of the earlier runs in this folder."""
-        return self._earlier + time.perf_counter() - self._start
-
     def _clock_path(self) -> str:
         return os.path.join(self.ckpt_dir, "wall_time.json")
 

@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from perceptjax.core.checks import check_at_least
+
 ALGORITHMS = ("ppo", "sac")
 SUBSTITUTES = {"ppo": "TRPO", "sac": "DDPG"}  # the dissertation's algorithm each stands in for
 
@@ -187,9 +189,7 @@ class BaselineSweep:
         for a in self.algorithms:
             if a not in ALGORITHMS:
                 raise ValueError(f"`algorithms` holds {a!r}; expected values in {ALGORITHMS}.")
-        for key in ("ppo_episodes", "sac_episodes", "seeds", "evals"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}.")
+        check_at_least(self, ("ppo_episodes", "sac_episodes", "seeds", "evals"), 1)
         if not self.learning_rates or min(self.learning_rates) <= 0:
             raise ValueError(f"`learning_rates` must be positive; got {self.learning_rates}.")
         if not self.batch_sizes or min(self.batch_sizes) < 1:
@@ -199,6 +199,12 @@ class BaselineSweep:
                 f"`sac_grad_updates` must be null or >= 1; got {self.sac_grad_updates}."
             )
         return self
+
+    @property
+    def num_runs(self) -> int:
+        """Training runs of the whole sweep (algorithms × grid points × seeds)."""
+        grid = len(self.learning_rates) * len(self.batch_sizes)
+        return len(self.algorithms) * grid * self.seeds
 
 
 def sweep(

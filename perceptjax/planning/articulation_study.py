@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from perceptjax.core.checks import check_at_least
 from perceptjax.envs import articulated as env
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
@@ -114,11 +115,6 @@ class TrackerConfig:
             raise ValueError(f"`depth_noise` must be >= 0; got {self.depth_noise}.")
 
 
-def _check_count(cfg, key: str) -> None:
-    if getattr(cfg, key) < 0:
-        raise ValueError(f"`{key}` must be >= 0; got {getattr(cfg, key)}.")
-
-
 def _check_strategies(strategies) -> None:
     for s in strategies:
         try:
@@ -140,8 +136,7 @@ class ComparisonConfig:
 
     def validate(self) -> None:
         _check_strategies(self.strategies)
-        _check_count(self, "runs")
-        _check_count(self, "actions")
+        check_at_least(self, ("runs", "actions"), 0)
 
 
 @dataclass(frozen=True)
@@ -162,7 +157,7 @@ class ScenarioConfig:
         if len(self.actions) != len(self.names):
             raise ValueError("`actions` needs one count per scenario.")
         asel.check_strategy(self.strategy)
-        _check_count(self, "runs")
+        check_at_least(self, ("runs",), 0)
 
 
 @dataclass(frozen=True)
@@ -174,8 +169,7 @@ class PassiveConfig:
     refine_steps: int = 30
 
     def validate(self) -> None:
-        _check_count(self, "iterations")
-        _check_count(self, "refine_steps")
+        check_at_least(self, ("iterations", "refine_steps"), 0)
 
 
 @dataclass(frozen=True)

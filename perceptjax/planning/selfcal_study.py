@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from perceptjax.core.checks import check_at_least
 from perceptjax.core.stats import welch
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
@@ -42,12 +43,6 @@ __all__ = [
 STATES = ("p", "p_ip", "b_a", "b_omega")
 
 
-def _at_least(cfg, keys, low: int) -> None:
-    for key in keys:
-        if int(getattr(cfg, key)) < low:
-            raise ValueError(f"`{key}` must be >= {low}; got {getattr(cfg, key)}")
-
-
 @dataclass(frozen=True)
 class InitConfig:
     """Initialisations (spec §4.2): random N(0, s²) weights with s bisected so that about
@@ -63,8 +58,8 @@ class InitConfig:
     num_trace_inits: int = 1
 
     def validate(self) -> None:
-        _at_least(self, ("num_random_inits", "num_pl_inits"), 1)
-        _at_least(self, ("num_trace_inits",), 0)
+        check_at_least(self, ("num_random_inits", "num_pl_inits"), 1)
+        check_at_least(self, ("num_trace_inits",), 0)
 
 
 @dataclass(frozen=True)
@@ -75,7 +70,7 @@ class EvaluationConfig:
     mc_runs: int = 20
 
     def validate(self) -> None:
-        _at_least(self, ("fig22_runs", "mc_runs"), 1)
+        check_at_least(self, ("fig22_runs", "mc_runs"), 1)
 
 
 @dataclass(frozen=True)

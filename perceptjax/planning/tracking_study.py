@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from perceptjax.core.checks import check_at_least
 from perceptjax.core.stats import welch
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
@@ -157,9 +158,7 @@ class TrackingStudyConfig:
         for m in self.methods:
             if m not in METHODS:
                 raise ValueError(f"`methods` entries must be in {METHODS}; got {m!r}")
-        for key in ("runs", "horizon"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"`{key}` must be >= 1; got {getattr(self, key)}")
+        check_at_least(self, ("runs", "horizon"), 1)
         for key in ("horizons", "team_sizes"):
             if any(v < 1 for v in getattr(self, key)):
                 raise ValueError(f"`{key}` entries must be >= 1; got {getattr(self, key)}")
