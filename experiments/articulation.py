@@ -26,11 +26,7 @@ Writes ``results.json``, ``table.txt``, PNG plots and ``checkpoints/`` (orbax, o
 per run; re-running in the same folder resumes) into the Hydra run folder.
 """
 
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
-
-from perceptjax.io import Experiment, configure_jax, parse_config, to_dict
+from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict
 from perceptjax.planning import articulation_plots as plots
 from perceptjax.planning import articulation_study as study
 
@@ -66,10 +62,9 @@ def run(cfg: study.ArticulationStudyConfig, outdir: str) -> dict:
     return results
 
 
-@hydra.main(config_path="../configs/articulation", config_name="articulation", version_base="1.3")
-def main(raw: DictConfig) -> None:
-    cfg = parse_config(OmegaConf.to_container(raw, resolve=True), study.ArticulationStudyConfig)
-    run(cfg, HydraConfig.get().runtime.output_dir)
+main = experiment_main(
+    run, "../configs/articulation", "articulation", study.ArticulationStudyConfig
+)
 
 
 if __name__ == "__main__":

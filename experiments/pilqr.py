@@ -21,17 +21,14 @@ Writes ``results.json``, ``table.txt``, PNG plots and ``checkpoints/`` (orbax, a
 iteration; re-running in the same folder resumes mid-run) into the Hydra run folder.
 """
 
-import hydra
 import jax
 import numpy as np
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
 
 from perceptjax.control import pilqr_study as study
 from perceptjax.control import plots
 from perceptjax.control.gps import gps
 from perceptjax.control.pilqr import local_optimizer
-from perceptjax.io import Experiment, format_table, parse_config, to_dict, unit_key
+from perceptjax.io import Experiment, experiment_main, format_table, to_dict, unit_key
 from perceptjax.io.runtime import configure_jax
 from perceptjax.learning import baselines as bl
 
@@ -110,10 +107,7 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
     return out
 
 
-@hydra.main(config_path="../configs/pilqr", config_name="pilqr", version_base="1.3")
-def main(raw: DictConfig) -> None:
-    cfg = parse_config(OmegaConf.to_container(raw, resolve=True), study.PILQRExperiment)
-    run(cfg, HydraConfig.get().runtime.output_dir)
+main = experiment_main(run, "../configs/pilqr", "pilqr", study.PILQRExperiment)
 
 
 if __name__ == "__main__":

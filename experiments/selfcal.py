@@ -25,14 +25,11 @@ folder; re-running in the same folder (``hydra.run.dir=<folder>``) restores ever
 completed optimisation whose initialisation and settings are unchanged.
 """
 
-import hydra
 import jax
 import jax.numpy as jnp
 import numpy as np
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
 
-from perceptjax.io import Experiment, configure_jax, parse_config, to_dict
+from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict
 from perceptjax.planning import selfcal as sc
 from perceptjax.planning import selfcal_study as study
 from perceptjax.planning.selfcal_plots import plot_study, plot_waypoint
@@ -194,10 +191,7 @@ def run_waypoint(cfg: SelfCalStudyConfig, exp: Experiment, optimise, key, eval_k
     return out, plots
 
 
-@hydra.main(config_path="../configs/selfcal", config_name="selfcal", version_base="1.3")
-def main(raw: DictConfig) -> None:
-    cfg = parse_config(OmegaConf.to_container(raw, resolve=True), SelfCalStudyConfig)
-    run(cfg, HydraConfig.get().runtime.output_dir)
+main = experiment_main(run, "../configs/selfcal", "selfcal", SelfCalStudyConfig)
 
 
 if __name__ == "__main__":

@@ -30,11 +30,9 @@ folder; re-running in the same folder (``hydra.run.dir=<folder>``) resumes from 
 completed episode batches.
 """
 
-import hydra
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
 
-from perceptjax.io import Experiment, configure_jax, parse_config, to_dict
+from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict
 from perceptjax.planning import tracking_study as ts
 from perceptjax.planning.tracking_plots import study_plots
 
@@ -81,10 +79,7 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
     return results
 
 
-@hydra.main(config_path="../configs/tracking", config_name="tracking", version_base="1.3")
-def main(raw: DictConfig) -> None:
-    cfg = parse_config(OmegaConf.to_container(raw, resolve=True), ts.TrackingStudyConfig)
-    run(cfg, hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+main = experiment_main(run, "../configs/tracking", "tracking", ts.TrackingStudyConfig)
 
 
 if __name__ == "__main__":

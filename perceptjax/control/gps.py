@@ -33,7 +33,7 @@ from perceptjax.control import mdgps as mdgps_lib
 from perceptjax.control.pilqr import LocalOptimizer, fit_model
 from perceptjax.control.rollout import rollout, rollout_policy_fn
 from perceptjax.control.tvlg import Samples, init_policy
-from perceptjax.core.checks import check_at_least
+from perceptjax.core.checks import Count, Positive, check_at_least
 from perceptjax.core.learner import Learner
 from perceptjax.envs.base import ControlEnv
 
@@ -51,11 +51,11 @@ class PriorConfig(NamedTuple):
       strength: weight of the prior's normal-inverse-Wishart pseudo-counts.
     """
 
-    buffer: int = 20
-    max_clusters: int = 20
-    em_iters: int = 100
+    buffer: Count = 20
+    max_clusters: Count = 20
+    em_iters: Count = 100
     pool: bool = False
-    strength: float = 1.0
+    strength: Positive = 1.0
 
     def validate(self) -> "PriorConfig":
         check_at_least(self, ("buffer", "max_clusters", "em_iters"), 1)

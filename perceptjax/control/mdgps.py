@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import optax
 
 from perceptjax.control.tvlg import TVLGPolicy
-from perceptjax.core.checks import check_at_least
+from perceptjax.core.checks import Count, NonNegative, Positive, check_at_least
 from perceptjax.core.linalg import symmetrize
 from perceptjax.learning.networks import MLP
 
@@ -34,11 +34,11 @@ from perceptjax.learning.networks import MLP
 class MDGPSConfig(NamedTuple):
     """S-step settings (spec §3.10 choices)."""
 
-    hidden: tuple = (32, 32)
-    learning_rate: float = 1e-3
-    batch_size: int = 64
-    sgd_steps: int = 2000
-    weight_decay: float = 1e-4
+    hidden: tuple[Count, ...] = (32, 32)
+    learning_rate: Positive = 1e-3
+    batch_size: Count = 64
+    sgd_steps: Count = 2000
+    weight_decay: NonNegative = 1e-4
     normalize_observations: bool = False
 
     def validate(self) -> "MDGPSConfig":

@@ -55,6 +55,7 @@ from perceptjax.control.tvlg import (
     pad_dynamics,
     policy_action,
 )
+from perceptjax.core.checks import NonNegative, Positive
 
 ALGORITHMS = ("pilqr", "lqr_flm", "pi2")
 REPLAYS = ("single", "restart")
@@ -65,17 +66,17 @@ class PILQRConfig(NamedTuple):
     reads the fields it uses (PI²: ``pi2_*``, ``covariance_damping``; LQR-FLM: ``step_base``,
     ``classic_mu_bounds``; PILQR: all but ``classic_mu_bounds``)."""
 
-    pi2_epsilon: float = 1.0
-    pi2_eta_min: float = 1e-3
-    covariance_damping: float = 2.0
-    step_base: tuple = (0.4, 0.2)  # ε^base at t = 1 and t = T (nats per step)
-    rho_high: float = 0.2
-    rho_low: float = 0.05
-    step_shrink: float = 0.5
-    step_grow: float = 2.0
-    mu_min: tuple = (0.01, 0.5)
-    mu_max: tuple = (10.0, 5.0)
-    classic_mu_bounds: tuple = (0.01, 10.0)
+    pi2_epsilon: Positive = 1.0
+    pi2_eta_min: Positive = 1e-3
+    covariance_damping: NonNegative = 2.0  # 0: plain ML covariance
+    step_base: tuple[Positive, Positive] = (0.4, 0.2)  # ε^base at t = 1 and t = T (nats per step)
+    rho_high: NonNegative = 0.2  # thresholds on the ratio ρ_t >= 0
+    rho_low: NonNegative = 0.05
+    step_shrink: Positive = 0.5
+    step_grow: Positive = 2.0
+    mu_min: tuple[Positive, Positive] = (0.01, 0.5)
+    mu_max: tuple[Positive, Positive] = (10.0, 5.0)
+    classic_mu_bounds: tuple[Positive, Positive] = (0.01, 10.0)
     # The spec takes η_t from the total S and applies it to S̃. Where the model replay is
     # poor, S̃ spreads wider than S and those weights collapse onto one sample (KL = log N,
     # Σ shrinks by orders of magnitude in one step). With the cap, η_t is the larger of the
@@ -85,7 +86,7 @@ class PILQRConfig(NamedTuple):
     # unclipped, as in the spec). A fitted model that is unstable in some direction
     # otherwise carries the open-loop replay far outside the data (ρ ≈ 1e3 seen on the
     # pusher). [departure]
-    replay_margin: float | None = None
+    replay_margin: NonNegative | None = None
     # How Ŝ is simulated (spec §3.7): "single" replays each sample once from μ_{x,1} (public
     # GPS); "restart" starts a model replay at every real state x_{i,t} (the dissertation's
     # description, T replays per sample), so Ŝ_{i,t} carries no drift from before t and ρ_t

@@ -9,7 +9,7 @@ config objects of :class:`PILQRExperiment`.
 """
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, Literal
 
 import jax
 import numpy as np
@@ -18,7 +18,7 @@ from perceptjax.control.diagnostics import check_finite, step_rule_at_contact
 from perceptjax.control.gps import PriorConfig, evaluate_global
 from perceptjax.control.mdgps import MDGPSConfig
 from perceptjax.control.pilqr import ALGORITHMS, PILQRConfig
-from perceptjax.core.checks import check_at_least
+from perceptjax.core.checks import Count, NonNegInt, Positive, Range, check_at_least
 from perceptjax.core.learner import Learner, iteration
 from perceptjax.envs.tasks import TaskConfig
 from perceptjax.learning.baselines import SUBSTITUTES, BaselineSweep, episodes_to_reach
@@ -57,13 +57,13 @@ class PILQRExperiment:
 
     task: TaskConfig = TaskConfig()
     algorithms: tuple[Literal["pilqr", "lqr_flm", "pi2"], ...] = ALGORITHMS
-    iterations: int = 5
-    samples: int = 10
-    pi2_sample_multiplier: int = 1
-    sigma0: float = 0.5
-    seeds: int = 1
-    seed: int = 0
-    test_episodes: int = 300
+    iterations: Count = 5
+    samples: Annotated[int, Range(ge=2)] = 10  # PI²'s KL bound must be < log N
+    pi2_sample_multiplier: Count = 1
+    sigma0: Positive = 0.5
+    seeds: Count = 1
+    seed: NonNegInt = 0
+    test_episodes: Count = 300
     local: PILQRConfig = PILQRConfig()
     prior: PriorConfig = PriorConfig()
     mdgps: MDGPSConfig | None = None
@@ -81,12 +81,12 @@ class PILQRExperiment:
             raise ValueError("`algorithms` must name a local optimiser (or run baselines)")
         if not 0 < self.local.pi2_epsilon < np.log(self.samples):
             raise ValueError(
-                f"config key `local.pi2_epsilon` must lie in (0, log samples) = (0, "
+                f"`local.pi2_epsilon` must lie in (0, log samples) = (0, "
                 f"{np.log(self.samples):.3g}); got {self.local.pi2_epsilon}"
             )
         if self.baselines.algorithms and self.mdgps is None:
             raise ValueError(
-                "config key `baselines.algorithms` needs an `mdgps` network (e.g. mdgps=default)"
+                "`baselines.algorithms` needs an `mdgps` network (e.g. mdgps=default)"
             )
         return self
 

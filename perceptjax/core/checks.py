@@ -5,6 +5,8 @@ All checks read only static shapes, so they cost nothing at run time and fire wh
 """
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
@@ -69,3 +71,73 @@ def check_at_least(cfg, keys: Sequence[str], low: int) -> None:
     for key in keys:
         if getattr(cfg, key) < low:
             raise ValueError(f"`{key}` must be >= {low}; got {getattr(cfg, key)}.")
+
+
+@dataclass(frozen=True)
+class Range:
+    """A numeric range for config fields, read by :func:`perceptjax.io.parse_config`.
+
+    Use it in a field's annotation, ``Annotated[int, Range(ge=1)]`` (or one of the aliases
+    :data:`Count`, :data:`NonNegInt`, :data:`Positive`, :data:`NonNegative`,
+    :data:`Fraction`, :data:`Real`); ``Range()`` states that any finite value is valid.
+    Floats are always required to be finite unless ``finite=False``.
+    """
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    finite: bool = True
+
+    def describe(self) -> str:
+        """``">= 1"``, ``"> 0"``, ``"in [0, 1]"``, ``"finite"`` …"""
+        lo = (
+            ("[", self.ge)
+            if self.ge is not None
+            else ("(", self.gt)
+            if self.gt is not None
+            else None
+        )
+        hi = (
+            (self.le, "]")
+            if self.le is not None
+            else (self.lt, ")")
+            if self.lt is not None
+            else None
+        )
+        if lo and hi:
+            return f"in {lo[0]}{_num(lo[1])}, {_num(hi[0])}{hi[1]}"
+        if lo:
+            return f"{'>=' if lo[0] == '[' else '>'} {_num(lo[1])}"
+        if hi:
+            return f"{'<=' if hi[1] == ']' else '<'} {_num(hi[0])}"
+        return "finite" if self.finite else "any number"
+
+    def contains(self, value) -> bool:
+        v = float(value)
+        if np.isnan(v) or (self.finite and not np.isfinite(v)):
+            return False
+        return not (
+            (self.ge is not None and v < self.ge)
+            or (self.gt is not None and v <= self.gt)
+            or (self.le is not None and v > self.le)
+            or (self.lt is not None and v >= self.lt)
+        )
+
+
+def _num(x) -> str:
+    return str(int(x)) if float(x).is_integer() else str(x)
+
+
+#: an integer >= 1 (runs, samples, iterations, sizes)
+Count = Annotated[int, Range(ge=1)]
+#: an integer >= 0 (seeds, optional counts where 0 skips a stage)
+NonNegInt = Annotated[int, Range(ge=0)]
+#: a finite number > 0 (noise levels, step sizes, durations)
+Positive = Annotated[float, Range(gt=0)]
+#: a finite number >= 0
+NonNegative = Annotated[float, Range(ge=0)]
+#: a number in [0, 1] (probabilities, fractions)
+Fraction = Annotated[float, Range(ge=0, le=1)]
+#: any finite number (offsets, signed margins)
+Real = Annotated[float, Range()]

@@ -1,5 +1,7 @@
 """Environments that close the perception-action loop (MuJoCo scenes and a fast test env)."""
 
+# `_quiet` first: it imports MJX before the modules that use it
+from perceptjax.envs import _quiet  # noqa: F401  # isort: skip
 from perceptjax.envs import articulated, base, door, point_mass, pusher, reacher, tasks
 from perceptjax.envs.base import ControlEnv, make, register, registered
 from perceptjax.envs.tasks import TaskConfig

@@ -2,8 +2,9 @@
 fixed conditions, and its construction options, as one validated config object."""
 
 import warnings
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
+from perceptjax.core.checks import NonNegInt, Range
 from perceptjax.envs.base import ControlEnv, make, registered
 from perceptjax.envs.pusher import GOAL_RAMPS
 
@@ -25,8 +26,8 @@ class TaskConfig(NamedTuple):
     """
 
     name: str = "gripper_pusher"
-    conditions: tuple[int, ...] | None = None
-    horizon: int | None = None
+    conditions: tuple[NonNegInt, ...] | None = None
+    horizon: Annotated[int, Range(ge=2)] | None = None
     goal_ramp: str = "none"
 
     def validate(self) -> "TaskConfig":

@@ -7,6 +7,7 @@ from perceptjax.io.checkpoint import (
     save_checkpoint,
     settings_hash,
 )
+from perceptjax.io.cli import check_overrides, experiment_main
 from perceptjax.io.config import ConfigError, parse_config, to_dict
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
@@ -17,6 +18,8 @@ from perceptjax.io.runtime import configure_jax
 __all__ = [
     "ConfigError",
     "Experiment",
+    "check_overrides",
+    "experiment_main",
     "parse_config",
     "to_dict",
     "unit_key",

@@ -6,22 +6,52 @@ mappings, so a Hydra group ``local/`` maps one-to-one onto the library config in
 ``local`` and an override ``local.kl_step=0.2`` reaches it without a copy. Each leaf is
 checked against its annotation (``int``, ``float``, ``bool``, ``str``, ``Literal[...]``,
 ``tuple[...]``, ``X | None``) and a config object's own ``validate()`` runs once, here,
-where it is built. Every error is a ``ValueError`` that names the full dotted key.
+where it is built. A numeric leaf annotated ``Annotated[int, Range(ge=1)]`` (or an alias of
+:mod:`perceptjax.core.checks`: ``Count``, ``Positive``, ``Fraction`` …) has its range checked,
+list elements included. Every error is a :class:`ConfigError` (a ``ValueError``) whose
+message reads ``<dotted key>: <what was wrong>, expected <what>``.
 """
 
 import dataclasses
+import difflib
+import re
 import types
 import typing
-from collections.abc import Mapping
-from typing import Any, Literal, TypeVar, Union
+from collections.abc import Iterator, Mapping
+from typing import Annotated, Any, Literal, TypeVar, Union
+
+from perceptjax.core.checks import Range
 
 T = TypeVar("T")
 
-__all__ = ["ConfigError", "is_schema", "parse_config", "schema_fields", "to_dict"]
+__all__ = [
+    "ConfigError",
+    "closest_keys",
+    "config_leaves",
+    "is_schema",
+    "parse_config",
+    "schema_fields",
+    "to_dict",
+]
 
 
 class ConfigError(ValueError):
-    """A bad config key or value; the message names the dotted key."""
+    """A bad config key or value.
+
+    Attributes:
+      key: the dotted config key (``"sensor.gamma"``).
+      problem: what was wrong (``"got -3.0"``).
+      expected: what a valid value is (``"a number > 0"``), or None.
+
+    ``str(err)`` is ``"<key>: <problem>, expected <expected>"``.
+    """
+
+    def __init__(self, key: str, problem: str, expected: str | None = None):
+        self.key, self.problem, self.expected = key, problem, expected
+        super().__init__(f"{key}: {problem}" + (f", expected {expected}" if expected else ""))
+
+    def __reduce__(self):
+        return type(self), (self.key, self.problem, self.expected)
 
 
 def is_schema(tp) -> bool:
@@ -33,7 +63,7 @@ def is_schema(tp) -> bool:
 
 def schema_fields(schema) -> dict[str, tuple[Any, Any]]:
     """``{name: (annotation, default)}`` of a schema (``dataclasses.MISSING`` if none)."""
-    hints = typing.get_type_hints(schema)
+    hints = typing.get_type_hints(schema, include_extras=True)
     if dataclasses.is_dataclass(schema):
         out = {}
         for f in dataclasses.fields(schema):
@@ -49,7 +79,23 @@ def schema_fields(schema) -> dict[str, tuple[Any, Any]]:
     return {n: (hints.get(n, Any), defaults.get(n, dataclasses.MISSING)) for n in schema._fields}
 
 
+def _split_annotated(tp):
+    """``(base type, Range or None)`` of an annotation."""
+    if typing.get_origin(tp) is Annotated:
+        base, *extras = typing.get_args(tp)
+        ranges = [e for e in extras if isinstance(e, Range)]
+        return base, (ranges[0] if ranges else None)
+    return tp, None
+
+
 def _type_name(tp) -> str:
+    base, rng = _split_annotated(tp)
+    if rng is not None:
+        what = rng.describe()
+        if what in ("finite", "any number"):
+            return "a finite number" if what == "finite" else "a number"
+        return f"{_type_name(base)} {what}"
+    tp = base
     if tp is type(None):
         return "null"
     origin = typing.get_origin(tp)
@@ -58,6 +104,11 @@ def _type_name(tp) -> str:
     if origin in (Union, types.UnionType):
         return " or ".join(_type_name(a) for a in typing.get_args(tp))
     if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_type_name(args[0]).removeprefix('an ').removeprefix('a ')}s"
+        if args:
+            return f"a list of {len(args)} values"
         return "a list"
     if is_schema(tp):
         return "a mapping"
@@ -67,9 +118,7 @@ def _type_name(tp) -> str:
 
 
 def _fail(key: str, tp, value) -> ConfigError:
-    return ConfigError(
-        f"config key `{key}` must be {_type_name(tp)}; got {value!r} ({type(value).__name__})"
-    )
+    return ConfigError(key, f"got {value!r} ({type(value).__name__})", _type_name(tp))
 
 
 def _to_tuple(value):
@@ -80,6 +129,15 @@ def _to_tuple(value):
 
 def _coerce(key: str, tp, value):
     """``value`` checked (and converted: list → tuple, int → float) against ``tp``."""
+    base, rng = _split_annotated(tp)
+    if base is not tp:
+        try:
+            out = _coerce(key, base, value)
+        except ConfigError as e:
+            raise (_fail(key, tp, value) if e.key == key else e) from None
+        if rng is not None and not rng.contains(out):
+            raise ConfigError(key, f"got {value!r}", _type_name(tp))
+        return out
     if tp is Any or tp is object:
         return _to_tuple(value)
     origin = typing.get_origin(tp)
@@ -142,9 +200,7 @@ def _coerce(key: str, tp, value):
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(f"{key}[{i}]", args[0], v) for i, v in enumerate(value))
         if len(args) != len(value):
-            raise ConfigError(
-                f"config key `{key}` must be a list of {len(args)} values; got {value!r}"
-            )
+            raise ConfigError(key, f"got {value!r}", f"a list of {len(args)} values")
         return tuple(
             _coerce(f"{key}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value, strict=True))
         )
@@ -164,28 +220,23 @@ def parse_config(raw: Mapping, schema: type[T], prefix: str = "") -> T:
       prefix: dotted path of ``raw`` inside the outer config (for messages).
     """
     if not isinstance(raw, Mapping):
-        raise ConfigError(
-            f"config `{prefix.rstrip('.') or '<root>'}` must be a mapping; got {raw!r}"
-        )
+        raise ConfigError(prefix.rstrip(".") or "<root>", f"got {raw!r}", "a mapping")
     fields = schema_fields(schema)
     unknown = sorted(set(raw) - set(fields))
     if unknown:
-        raise ConfigError(
-            f"unknown config key(s) {[prefix + k for k in unknown]}; expected keys: "
-            f"{sorted(prefix + k for k in fields)}"
-        )
+        raise unknown_key(prefix + unknown[0], schema, prefix)
     kwargs = {}
     for name, (tp, default) in fields.items():
         if name in raw:
             kwargs[name] = _coerce(prefix + name, tp, raw[name])
         elif default is dataclasses.MISSING:
-            raise ConfigError(f"config key `{prefix}{name}` is required")
+            raise ConfigError(prefix + name, "missing", _type_name(tp))
     try:
         cfg = schema(**kwargs)
     except (TypeError, ValueError) as e:
         if isinstance(e, ConfigError):
             raise
-        raise ConfigError(f"config `{prefix.rstrip('.') or schema.__name__}`: {e}") from e
+        raise ConfigError(prefix.rstrip(".") or schema.__name__, str(e)) from e
     validate = getattr(cfg, "validate", None)
     if callable(validate):
         try:
@@ -193,16 +244,64 @@ def parse_config(raw: Mapping, schema: type[T], prefix: str = "") -> T:
         except ConfigError:
             raise
         except ValueError as e:
-            raise ConfigError(_qualify(str(e), fields, prefix)) from e
+            raise _qualify(str(e), fields, prefix) from e
         cfg = out if out is not None else cfg
     return cfg
 
 
-def _qualify(message: str, fields, prefix: str) -> str:
-    """A ``validate()`` message with its backticked field names made dotted config keys."""
-    for name in fields:
-        message = message.replace(f"`{name}`", f"config key `{prefix}{name}`")
-    return message
+def _qualify(message: str, fields, prefix: str) -> ConfigError:
+    """A ``validate()`` message as a :class:`ConfigError` on the first field it names in
+    backticks (the others made dotted keys too)."""
+    names = [m for m in re.findall(r"`([^`]+)`", message) if m.split(".")[0] in fields]
+    key = prefix + names[0] if names else prefix.rstrip(".") or "<root>"
+    if names and message.startswith(f"`{names[0]}`"):
+        message = message[len(names[0]) + 2 :].lstrip(" :")
+    for name in dict.fromkeys(names):
+        message = message.replace(f"`{name}`", f"`{prefix}{name}`")
+    return ConfigError(key, message.rstrip("."))
+
+
+def config_leaves(schema, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """``(dotted key, annotation)`` of every leaf of a (nested) schema."""
+    for name, (tp, _) in schema_fields(schema).items():
+        nested = [a for a in _members(tp) if is_schema(a)]
+        if nested:
+            yield from config_leaves(nested[0], prefix + name + ".")
+        else:
+            yield prefix + name, tp
+
+
+def _members(tp):
+    base, _ = _split_annotated(tp)
+    if typing.get_origin(base) in (Union, types.UnionType):
+        return typing.get_args(base)
+    return (base,)
+
+
+def closest_keys(key: str, candidates, n: int = 3) -> list[str]:
+    """The valid dotted keys closest to a misspelt ``key`` (by the full key and by its
+    last component)."""
+    candidates = list(candidates)
+    tail = key.rsplit(".", 1)[-1]
+    by_tail: dict[str, list[str]] = {}
+    for c in candidates:
+        by_tail.setdefault(c.rsplit(".", 1)[-1], []).append(c)
+    near = difflib.get_close_matches(tail, list(by_tail), n=n, cutoff=0.7)
+    full = difflib.get_close_matches(key, candidates, n=n, cutoff=0.85)
+    return list(dict.fromkeys([c for t in near for c in by_tail[t]] + full))[:n]
+
+
+def unknown_key(key: str, schema, prefix: str = "") -> ConfigError:
+    """The error for a key that ``schema`` (at ``prefix``) does not have, listing the
+    closest valid keys."""
+    here = [prefix + k for k in schema_fields(schema)]
+    near = closest_keys(key, here)
+    expected = (
+        (f"one of {', '.join(near)} (closest); " if near else "")
+        + "valid keys: "
+        + (", ".join(here))
+    )
+    return ConfigError(key, "no such config key", expected)
 
 
 def to_dict(cfg) -> dict:

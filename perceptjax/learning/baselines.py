@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import check_at_least
+from perceptjax.core.checks import Count, Positive, check_at_least
 
 ALGORITHMS = ("ppo", "sac")
 SUBSTITUTES = {"ppo": "TRPO", "sac": "DDPG"}  # the dissertation's algorithm each stands in for
@@ -177,13 +177,13 @@ class BaselineSweep:
     """
 
     algorithms: tuple[Literal["ppo", "sac"], ...] = ()
-    ppo_episodes: int = 72_000
-    sac_episodes: int = 12_000
-    learning_rates: tuple[float, ...] = (3e-4,)
-    batch_sizes: tuple[int, ...] = (64,)
-    seeds: int = 1
-    evals: int = 8
-    sac_grad_updates: int | None = None
+    ppo_episodes: Count = 72_000
+    sac_episodes: Count = 12_000
+    learning_rates: tuple[Positive, ...] = (3e-4,)
+    batch_sizes: tuple[Count, ...] = (64,)
+    seeds: Count = 1
+    evals: Count = 8
+    sac_grad_updates: Count | None = None
 
     def validate(self) -> "BaselineSweep":
         for a in self.algorithms:

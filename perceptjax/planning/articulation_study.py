@@ -13,13 +13,13 @@ The episodes run the MuJoCo scenes of :mod:`perceptjax.envs.articulated`: like t
 """
 
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Annotated, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import check_at_least
+from perceptjax.core.checks import Count, NonNegative, NonNegInt, Positive, Range, Real
 from perceptjax.envs import articulated as env
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
@@ -61,11 +61,11 @@ class SensorConfig:
     """The filter's sensor model (spec §2.4): visual stds (4.5), the manipulation model
     (4.6) and the free-body constant (``None`` = the scenario's own, spec §2.4)."""
 
-    sigma_t: float = 0.04
-    sigma_r_deg: float = 30.0
-    gamma: float = 3.0
+    sigma_t: Positive = 0.04
+    sigma_r_deg: Positive = 30.0
+    gamma: Positive = 3.0
     likelihood: str = "exp"
-    log_c_free: float | None = None
+    log_c_free: Real | None = None
 
     def validate(self) -> None:
         if self.likelihood not in ar.LIKELIHOODS:
@@ -93,9 +93,9 @@ class BeliefConfig:
     multiple of 4: one share per model type), roughening std ``jitter`` after each
     resampling, and which new poses each visual correction uses (spec 6.14)."""
 
-    particles: int = 500
-    mlesac_iterations: int = 3
-    jitter: float = 1e-3
+    particles: Count = 500
+    mlesac_iterations: Count = 3
+    jitter: NonNegative = 1e-3
     visual_poses: Literal["all", "latest"] = "all"
 
     def validate(self) -> None:
@@ -108,11 +108,7 @@ class TrackerConfig:
     """The simulated marker tracker: extra position std [m] along each marker's line of
     sight (:class:`perceptjax.envs.articulated.ArticulatedObject`'s ``depth_noise``)."""
 
-    depth_noise: float = 0.0
-
-    def validate(self) -> None:
-        if self.depth_noise < 0:
-            raise ValueError(f"`depth_noise` must be >= 0; got {self.depth_noise}.")
+    depth_noise: NonNegative = 0.0
 
 
 def _check_strategies(strategies) -> None:
@@ -130,13 +126,12 @@ class ComparisonConfig:
     dissertation's 30° rule)."""
 
     strategies: tuple[str, ...] = ("kl", "entropy", "random")
-    runs: int = 5
-    actions: int = 7
+    runs: NonNegInt = 5  # 0 = skip the comparison
+    actions: Count = 7
     mode: Mode = "threshold"
 
     def validate(self) -> None:
         _check_strategies(self.strategies)
-        check_at_least(self, ("runs", "actions"), 0)
 
 
 @dataclass(frozen=True)
@@ -145,8 +140,8 @@ class ScenarioConfig:
     ``actions`` actions each (one count per scene), selection by ``strategy``."""
 
     names: tuple[str, ...] = ("door", "eraser", "locked_drawer", "stapler")
-    actions: tuple[int, ...] = (4, 3, 4, 3)
-    runs: int = 5
+    actions: tuple[Count, ...] = (4, 3, 4, 3)
+    runs: NonNegInt = 5  # 0 = skip the scenarios
     mode: Mode = "physics"
     strategy: str = "kl"
 
@@ -157,7 +152,6 @@ class ScenarioConfig:
         if len(self.actions) != len(self.names):
             raise ValueError("`actions` needs one count per scenario.")
         asel.check_strategy(self.strategy)
-        check_at_least(self, ("runs",), 0)
 
 
 @dataclass(frozen=True)
@@ -165,11 +159,8 @@ class PassiveConfig:
     """R4 baseline: BIC over the best of ``iterations`` MLESAC fits per type, each refined
     by ``refine_steps`` damped-Newton steps (0 iterations = skip)."""
 
-    iterations: int = 300
-    refine_steps: int = 30
-
-    def validate(self) -> None:
-        check_at_least(self, ("iterations", "refine_steps"), 0)
+    iterations: NonNegInt = 300
+    refine_steps: NonNegInt = 30
 
 
 @dataclass(frozen=True)
@@ -178,7 +169,7 @@ class CalibrationConfig:
     to the true tangent every ``step_deg`` in each scene of ``scenarios`` (() = skip)."""
 
     scenarios: tuple[str, ...] = CALIBRATION_SCENARIOS
-    step_deg: float = 5.0
+    step_deg: Annotated[float, Range(gt=0, le=45)] = 5.0
 
     def validate(self) -> None:
         for s in self.scenarios:
@@ -186,8 +177,6 @@ class CalibrationConfig:
                 raise ValueError(
                     f"`scenarios`: {s!r} has no joint; expected values in {CALIBRATION_SCENARIOS}"
                 )
-        if not 0 < self.step_deg <= 45:
-            raise ValueError("`step_deg` must lie in (0, 45].")
 
 
 @dataclass(frozen=True)
@@ -195,7 +184,7 @@ class ArticulationStudyConfig:
     """``configs/articulation/articulation.yaml``: one config group per field that is a
     config."""
 
-    seed: int = 0
+    seed: NonNegInt = 0
     sensor: SensorConfig = field(default_factory=SensorConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

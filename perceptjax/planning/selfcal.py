@@ -24,7 +24,13 @@ import numpy as np
 import scipy.optimize
 
 from perceptjax.core.belief import GaussianBelief
-from perceptjax.core.checks import check_index_set, check_positive
+from perceptjax.core.checks import (
+    Count,
+    NonNegInt,
+    Positive,
+    check_index_set,
+    check_positive,
+)
 from perceptjax.core.rotations import quat_from_rotation_matrix
 from perceptjax.estimation.ekf import ImuGpsFilterConfig, imu_gps_error_state_ekf, run_filter
 from perceptjax.observability import observability_measure, taylor_observability_gramian
@@ -43,10 +49,10 @@ from perceptjax.trajectory import (
 class PhysicalLimits(NamedTuple):
     """Physical limits (spec §3.8)."""
 
-    max_thrust_to_weight: float = 1.5
-    max_body_rate: float = float(np.pi)
-    max_angular_acceleration: float = 5.0
-    min_thrust_to_weight: float = 0.1
+    max_thrust_to_weight: Positive = 1.5
+    max_body_rate: Positive = float(np.pi)
+    max_angular_acceleration: Positive = 5.0
+    min_thrust_to_weight: Positive = 0.1
 
 
 class Calibration(NamedTuple):
@@ -112,10 +118,10 @@ class SpaceConfig:
     """The self-calibration trajectory space of :func:`selfcal_space` (spec §2.8, §6.10):
     ``duration`` T (s), ``pieces`` q, polynomial ``degree`` and ``continuity`` C^k."""
 
-    duration: float = 30.0
-    pieces: int = 15
-    degree: int = 6
-    continuity: int = 4
+    duration: Positive = 30.0
+    pieces: Count = 15
+    degree: Count = 6
+    continuity: NonNegInt = 4  # C^k, k < degree (checked by the space)
 
     def space(self) -> PolynomialSpace:
         return selfcal_space(self.duration, self.pieces, self.degree, self.continuity)
@@ -127,11 +133,11 @@ class ProblemConfig:
     Taylor look-ahead ``horizon`` Δt (s) and ``order`` n, objective grid ``grid_dt`` (s),
     ``constraint_rate`` (Hz) and the IMU period ``trace_imu_dt`` (s) of the trace baseline."""
 
-    horizon: float = 0.1
-    order: int = 3
-    grid_dt: float = 0.05
-    constraint_rate: float = 20.0
-    trace_imu_dt: float = 0.01
+    horizon: Positive = 0.1
+    order: NonNegInt = 3
+    grid_dt: Positive = 0.05
+    constraint_rate: Positive = 20.0
+    trace_imu_dt: Positive = 0.01
 
     def validate(self) -> None:
         if self.order < 0:
@@ -157,8 +163,8 @@ class ProblemConfig:
 class SolverConfig:
     """SLSQP settings of :func:`optimize_trajectory`: iteration budget and ``ftol``."""
 
-    maxiter: int = 80
-    tol: float = 1e-6
+    maxiter: Count = 80
+    tol: Positive = 1e-6
 
     def validate(self) -> None:
         if int(self.maxiter) < 1:

@@ -9,10 +9,19 @@ optimised for S1, "trace" those optimised for the covariance-trace baseline.
 
 import hashlib
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 
-from perceptjax.core.checks import check_at_least
+from perceptjax.core.checks import (
+    Count,
+    Fraction,
+    NonNegative,
+    NonNegInt,
+    Range,
+    Real,
+    check_at_least,
+)
 from perceptjax.core.stats import welch
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
@@ -42,6 +51,9 @@ __all__ = [
 
 STATES = ("p", "p_ip", "b_a", "b_omega")
 
+#: a fraction strictly between 0 and 1
+OpenFraction = Annotated[float, Range(gt=0, lt=1)]
+
 
 @dataclass(frozen=True)
 class InitConfig:
@@ -50,12 +62,14 @@ class InitConfig:
     ``pl_feasible_fraction`` and peak utilisation ≥ ``pl_min_utilisation``; how many of
     each, and how many of the best of ours are re-optimised for the trace baseline."""
 
-    random_feasible_fraction: float = 0.9
-    pl_feasible_fraction: float = 0.2
-    pl_min_utilisation: float = 0.8
-    num_random_inits: int = 3
-    num_pl_inits: int = 3
-    num_trace_inits: int = 1
+    # target of a bisection on the feasible fraction: 0 or 1 would drive the scale to a bound
+    random_feasible_fraction: OpenFraction = 0.9
+    pl_feasible_fraction: OpenFraction = 0.2
+    # feasible samples have peak utilisation <= 1, so a threshold above 1 keeps none
+    pl_min_utilisation: Fraction = 0.8
+    num_random_inits: Count = 3
+    num_pl_inits: Count = 3
+    num_trace_inits: NonNegInt = 1  # 0: no covariance-trace baseline
 
     def validate(self) -> None:
         check_at_least(self, ("num_random_inits", "num_pl_inits"), 1)
@@ -66,8 +80,8 @@ class InitConfig:
 class EvaluationConfig:
     """Monte-Carlo EKF runs per Fig. 2.2/2.3 point and per Fig. 2.4 representative."""
 
-    fig22_runs: int = 5
-    mc_runs: int = 20
+    fig22_runs: Count = 5
+    mc_runs: Count = 20
 
     def validate(self) -> None:
         check_at_least(self, ("fig22_runs", "mc_runs"), 1)
@@ -80,18 +94,18 @@ class WaypointConfig:
     each trajectory evaluated with ``runs`` EKF runs."""
 
     enabled: bool = True
-    times: tuple[float, ...] = (0.0, 12.5, 25.0, 37.5, 50.0)
-    points: tuple[tuple[float, float, float], ...] = (
+    times: tuple[NonNegative, ...] = (0.0, 12.5, 25.0, 37.5, 50.0)
+    points: tuple[tuple[Real, Real, Real], ...] = (
         (0, 0, 10),
         (15, 0, 12),
         (15, 15, 10),
         (0, 15, 12),
         (5, 5, 10),
     )
-    pieces_per_segment: int = 4
-    restarts: int = 2
-    perturbation: float = 0.3
-    runs: int = 20
+    pieces_per_segment: Count = 4
+    restarts: Count = 2
+    perturbation: NonNegative = 0.3  # 0: every restart starts at min-snap itself
+    runs: Count = 20
 
     def space(self, trajectory: sc.SpaceConfig):
         """The waypoint space with the degree and continuity of ``trajectory``."""
@@ -108,7 +122,7 @@ class WaypointConfig:
 class SelfCalStudyConfig:
     """``configs/selfcal/selfcal.yaml``: one config group per field that is a config."""
 
-    seed: int = 0
+    seed: NonNegInt = 0
     trajectory: sc.SpaceConfig = field(default_factory=sc.SpaceConfig)
     problem: sc.ProblemConfig = field(default_factory=sc.ProblemConfig)
     limits: sc.PhysicalLimits = sc.PhysicalLimits()

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.core.belief import GaussianBelief
-from perceptjax.core.checks import check_positive, check_shape
+from perceptjax.core.checks import NonNegative, Real, check_positive, check_shape
 from perceptjax.core.linalg import psd_solve, symmetrize
 from perceptjax.core.optimize import projected_newton
 from perceptjax.estimation.ekf import availability_update
@@ -56,11 +56,11 @@ class TrackingCost(NamedTuple):
     binary measurement arrives and contributes the expected information
     ``δ̃ Hᵀ R⁻¹ H`` (equal for δ̃ ∈ {0, 1}; at δ̃ = 0.5 twice the gain form's)."""
 
-    alpha: float = 1e3
-    beta: float = 10.0
-    gamma: float = 1e-2
-    d_max: float = 0.5
-    ground: float = 0.0
+    alpha: NonNegative = 1e3
+    beta: NonNegative = 10.0
+    gamma: NonNegative = 1e-2
+    d_max: NonNegative = 0.5
+    ground: Real = 0.0
     information: str = "gain"
 
     def validate(self) -> TrackingCost:

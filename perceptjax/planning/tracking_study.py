@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import check_at_least
+from perceptjax.core.checks import Count, NonNegative, NonNegInt, Positive
 from perceptjax.core.stats import welch
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
@@ -78,27 +78,14 @@ class PlannerSettings:
     of the sampling baselines (0 = match ours' time per optimisation).
     """
 
-    kappa: float = 20.0
-    margin: float = 0.0
-    near_plane_margin: float = 0.0
-    altitude_floor: float = 0.5
+    kappa: Positive = 20.0
+    margin: NonNegative = 0.0
+    near_plane_margin: NonNegative = 0.0
+    altitude_floor: NonNegative = 0.5
     continuation: bool = True
-    max_iter: int = 20
-    ftol: float = 1e-5
-    samples: int = 0
-
-    def validate(self) -> PlannerSettings:
-        if self.max_iter < 1:
-            raise ValueError(f"`max_iter` must be >= 1; got {self.max_iter}")
-        for key in ("margin", "near_plane_margin", "altitude_floor"):
-            value = getattr(self, key)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"`{key}` must be a finite number >= 0; got {value}")
-        if self.kappa <= 0:
-            raise ValueError(f"`kappa` must be > 0; got {self.kappa}")
-        if self.samples < 0:
-            raise ValueError(f"`samples` must be >= 0 (0 = calibrate); got {self.samples}")
-        return self
+    max_iter: Count = 20
+    ftol: Positive = 1e-5
+    samples: NonNegInt = 0  # 0 = calibrate
 
     @property
     def z_min(self) -> float | None:
@@ -114,13 +101,8 @@ class EvaluationSettings:
     quadrotor below this altitude (m).
     """
 
-    timing_steps: int = 30
-    low_altitude: float = 0.3
-
-    def validate(self) -> EvaluationSettings:
-        if self.timing_steps < 1:
-            raise ValueError(f"`timing_steps` must be >= 1; got {self.timing_steps}")
-        return self
+    timing_steps: Count = 30
+    low_altitude: NonNegative = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,14 +114,14 @@ class TrackingStudyConfig:
     ``steps`` gives one episode length per entry of ``targets``.
     """
 
-    seed: int = 0
-    runs: int = 2
+    seed: NonNegInt = 0
+    runs: Count = 2
     targets: tuple[str, ...] = mr.TARGETS
-    steps: tuple[int, ...] = (150, 150, 150)
+    steps: tuple[Count, ...] = (150, 150, 150)
     methods: tuple[str, ...] = METHODS
-    horizon: int = 2
-    horizons: tuple[int, ...] = (2,)
-    team_sizes: tuple[int, ...] = (1, 3, 5)
+    horizon: Count = 2
+    horizons: tuple[Count, ...] = (2,)
+    team_sizes: tuple[Count, ...] = (1, 3, 5)
     scene: mr.TrackingScene = mr.TrackingScene()
     cost: tr.TrackingCost = tr.TrackingCost()
     planner: PlannerSettings = PlannerSettings()
@@ -158,10 +140,6 @@ class TrackingStudyConfig:
         for m in self.methods:
             if m not in METHODS:
                 raise ValueError(f"`methods` entries must be in {METHODS}; got {m!r}")
-        check_at_least(self, ("runs", "horizon"), 1)
-        for key in ("horizons", "team_sizes"):
-            if any(v < 1 for v in getattr(self, key)):
-                raise ValueError(f"`{key}` entries must be >= 1; got {getattr(self, key)}")
         return self
 
     @property

@@ -30,16 +30,20 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import check_shape
+from perceptjax.core.checks import Count, NonNegative, Positive, Range, Real, check_shape
 
 GLOBAL = -1  # observer index of the global camera
 _FAR = 1e6  # "no shadow" signed distance (m)
+
+
+#: a camera half-angle in (0, π/2) rad
+HalfAngle = Annotated[float, Range(gt=0, lt=math.pi / 2)]
 
 
 class TrackingScene(NamedTuple):
@@ -53,18 +57,18 @@ class TrackingScene(NamedTuple):
     acceleration 1 m/s².
     """
 
-    num_robots: int = 3
-    dt: float = 0.1
-    global_camera: tuple = (0.0, 0.0, 4.0)
-    s_min: float = 0.5
-    s_max: float = 3.0
-    half_angle_x: float = math.radians(28.5)
-    half_angle_y: float = math.radians(21.5)
-    occluder_radius: float = 0.25
-    sigma0: float = 0.02
-    d_ref: float = 1.0
-    velocity_std: float = 0.1
-    target_accel_std: float = 1.0
+    num_robots: Count = 3
+    dt: Positive = 0.1
+    global_camera: tuple[Real, Real, Real] = (0.0, 0.0, 4.0)
+    s_min: NonNegative = 0.5
+    s_max: Positive = 3.0
+    half_angle_x: HalfAngle = math.radians(28.5)
+    half_angle_y: HalfAngle = math.radians(21.5)
+    occluder_radius: NonNegative = 0.25
+    sigma0: Positive = 0.02
+    d_ref: Positive = 1.0
+    velocity_std: NonNegative = 0.1
+    target_accel_std: NonNegative = 1.0
     clamp_noise_at_near_plane: bool = False  # ablation, see block_noise_std
 
     def validate(self) -> TrackingScene:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from perceptjax.control.pilqr_study import PILQRExperiment
-from perceptjax.io.config import parse_config
+from perceptjax.io.config import ConfigError, parse_config
 
 CONFIGS = [
     "pilqr",
@@ -46,30 +46,31 @@ def test_group_overrides_reach_the_library_objects(shipped_config):
 
 
 @pytest.mark.parametrize(
-    "raw, match",
+    "raw, key",
     [
         ({"sample": 3}, "sample"),
-        ({"iterations": "abc"}, "`iterations`"),
-        ({"task": {"name": "hockey"}}, "`task.name`"),
-        ({"algorithms": ["trpo"]}, "`algorithms"),
-        ({"samples": 1}, "`samples`"),
-        ({"sigma0": 0.0}, "`sigma0`"),
-        ({"samples": 3, "local": {"pi2_epsilon": 1.2}}, "`local.pi2_epsilon`"),
-        ({"local": {"replay": "twice"}}, "`local.replay`"),
-        ({"baselines": {"sac_grad_updates": 0}}, "`baselines.sac_grad_updates`"),
-        ({"task": {"goal_ramp": "cubic"}}, "`task.goal_ramp`"),
-        ({"local": {"step_base": [0.4]}}, "`local.step_base`"),
-        ({"local": {"step_base": [0.4, 0.0]}}, "`local.step_base`"),
-        ({"local": {"covariance_damping": -1.0}}, "`local.covariance_damping`"),
-        ({"baselines": {"evals": 0}}, "`baselines.evals`"),
-        ({"prior": {"em_iters": 0}}, "`prior.em_iters`"),
-        ({"mdgps": {"hidden": []}}, "`mdgps.hidden`"),
-        ({"baselines": {"algorithms": ["ppo"]}}, "mdgps"),
+        ({"iterations": "abc"}, "iterations"),
+        ({"task": {"name": "hockey"}}, "task.name"),
+        ({"algorithms": ["trpo"]}, "algorithms[0]"),
+        ({"samples": 1}, "samples"),
+        ({"sigma0": 0.0}, "sigma0"),
+        ({"samples": 3, "local": {"pi2_epsilon": 1.2}}, "local.pi2_epsilon"),
+        ({"local": {"replay": "twice"}}, "local.replay"),
+        ({"baselines": {"sac_grad_updates": 0}}, "baselines.sac_grad_updates"),
+        ({"task": {"goal_ramp": "cubic"}}, "task.goal_ramp"),
+        ({"local": {"step_base": [0.4]}}, "local.step_base"),
+        ({"local": {"step_base": [0.4, 0.0]}}, "local.step_base[1]"),
+        ({"local": {"covariance_damping": -1.0}}, "local.covariance_damping"),
+        ({"baselines": {"evals": 0}}, "baselines.evals"),
+        ({"prior": {"em_iters": 0}}, "prior.em_iters"),
+        ({"mdgps": {"hidden": []}}, "mdgps.hidden"),
+        ({"baselines": {"algorithms": ["ppo"]}}, "baselines.algorithms"),
     ],
 )
-def test_bad_config_is_named(raw, match):
-    with pytest.raises(ValueError, match=match):
+def test_bad_config_is_named(raw, key):
+    with pytest.raises(ConfigError) as err:
         parse_config(raw, PILQRExperiment)
+    assert err.value.key == key and str(err.value).startswith(f"{key}: ")
 
 
 def test_goal_ramp_outside_the_pusher_warns():
