@@ -83,6 +83,10 @@ def _composition_error(exc: Exception, overrides: Sequence[str], schema) -> Conf
     if isinstance(cause, ConfigAttributeError | ConfigKeyError) or "Could not override" in str(exc):
         key = getattr(cause, "full_key", None) or str(exc).split("'")[1]
         leaves = [k for k, _ in config_leaves(schema)]
+        if key in leaves:  # a schema key that the config files leave at its default
+            return ConfigError(
+                key, "is not in the config files (it keeps its default)", f"+{key}=<value>"
+            )
         near = closest_keys(key, leaves)
         expected = (
             f"one of {', '.join(near)} (closest)"
