@@ -35,15 +35,17 @@ def run(cfg: study.ArticulationStudyConfig, outdir: str) -> dict:
     configure_jax(cfg.compilation_cache)
     units = study.plan_units(cfg)
     exp = Experiment(outdir, "articulation", total=len(units), progress=cfg.progress)
+    keys = [study.episode_key(cfg, u) for u in units]
+    exp.expect(keys)
     episode = study.episode_runner(cfg)
     runs = [
         exp.unit(
-            study.episode_key(cfg, u),
+            key,
             lambda u=u: episode(u),
             name=u.label,
             describe=study.describe_episode,
         )
-        for u in units
+        for u, key in zip(units, keys, strict=True)
     ]
     comparison, scenarios = study.stack_runs(units, runs)
     passive = study.passive_baseline(cfg)

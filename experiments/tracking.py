@@ -46,6 +46,7 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
 
     units = ts.episode_units(cfg, samples)
     exp = Experiment(outdir, "tracking", total=len(units), progress=cfg.progress)
+    exp.expect(ts.episode_key(cfg, u) for u in units)
     batches = {
         u.name: exp.unit(
             ts.episode_key(cfg, u),

@@ -65,7 +65,9 @@ def settings_hash(settings, exclude=()) -> str:
 
 class ResultStore:
     """Completed units of an experiment (a dict of pytrees by name), checkpointed with
-    orbax after each one, so an interrupted run resumes without redoing them.
+    orbax after each one, so an interrupted run resumes without redoing them. (What is
+    restored is reported by :class:`perceptjax.io.Experiment`, which knows which stored
+    units the run asks for.)
 
     Arguments:
       directory: checkpoint folder.
@@ -77,8 +79,7 @@ class ResultStore:
         step, state = self.mgr.restore_latest()
         self.data = dict(state) if state is not None else {}
         self.step = step or 0
-        if self.data:
-            print(f"[{label}] resuming: {len(self.data)} completed units restored")
+        self.label = label
 
     def get_or_run(self, key: str, fn):
         """``data[key]``, computing ``fn()`` and checkpointing first if it is missing."""

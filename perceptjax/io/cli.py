@@ -180,13 +180,18 @@ def experiment_main(
     here = os.path.dirname(os.path.abspath(run.__code__.co_filename))
     config_dir = os.path.normpath(os.path.join(here, config_path))
 
-    @hydra.main(config_path=config_dir, config_name=config_name, version_base="1.3")
     def task(raw: DictConfig) -> None:
         try:
             cfg = parse_config(OmegaConf.to_container(raw, resolve=True), schema)
         except ConfigError as e:
             _fail(e)
         run(cfg, HydraConfig.get().runtime.output_dir)
+
+    # Hydra names the job (hydra.job.name, the log file) after the task function's file:
+    # make that the experiment script, not this module.
+    task.__module__ = run.__module__
+    task.__code__ = task.__code__.replace(co_filename=run.__code__.co_filename)
+    task = hydra.main(config_path=config_dir, config_name=config_name, version_base="1.3")(task)
 
     def main() -> None:
         from hydra._internal.utils import get_args_parser

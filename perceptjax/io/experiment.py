@@ -93,6 +93,24 @@ class Experiment:
         self.progress.update(message=msg)
         return result
 
+    def expect(self, keys) -> int:
+        """Announces a resume before any unit runs: how many of the run's unit ``keys``
+        this folder's checkpoints hold (restored), how many are computed, and how many
+        stored units belong to other settings (kept, not used). Returns the restored
+        count; prints nothing in a fresh folder."""
+        keys = list(dict.fromkeys(keys))
+        stored = set(self.store.data)
+        hits = sum(k in stored for k in keys)
+        if stored:
+            other = len(stored - set(keys))
+            print(
+                f"[{self.label}] resuming: {hits} of {len(keys)} units restored from "
+                f"checkpoints, {len(keys) - hits} to compute"
+                + (f" ({other} stored units of other settings not used)" if other else ""),
+                flush=True,
+            )
+        return hits
+
     # -- iterative units -----------------------------------------------------------------
     def train(
         self,
@@ -186,6 +204,12 @@ class Experiment:
         with open(self._clock_path(), "w") as fh:
             json.dump({"seconds": total}, fh)
         path = write_outputs(self.outdir, self.label, results, table)
+        if self.restored:
+            print(
+                f"[{self.label}] units: {self.restored} restored from checkpoints, "
+                f"{self.computed} computed",
+                flush=True,
+            )
         self.close()
         return path
 

@@ -42,3 +42,30 @@ def run_main():
         return proc
 
     return run
+
+
+@pytest.fixture(scope="session")
+def kill_main():
+    """``kill_main("pilqr", outdir, "iteration 2", *overrides)``: runs the entry point with
+    progress lines on and SIGKILLs it as soon as a stdout line contains ``after`` (the work
+    reported by that line is checkpointed by then); returns the lines read."""
+
+    def run(name: str, outdir, after: str, *overrides) -> list[str]:
+        cmd = [sys.executable, f"{ROOT}/experiments/{name}.py", f"hydra.run.dir={outdir}"]
+        cmd += [*overrides, "progress=true"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        lines = []
+        try:
+            for line in proc.stdout:
+                lines.append(line)
+                if after in line:
+                    proc.kill()
+                    break
+        finally:
+            proc.kill()
+            proc.wait()
+            proc.stdout.close()
+        assert any(after in line for line in lines), f"{cmd} ended before {after!r}"
+        return lines
+
+    return run

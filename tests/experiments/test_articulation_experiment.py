@@ -95,15 +95,15 @@ TINY = [
 ]
 
 
-def test_tiny_run_writes_results_and_resumes(tmp_path, run_main):
-    out = str(tmp_path)
+def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
+    out, killed = str(tmp_path / "full"), str(tmp_path / "killed")
 
-    def results():
-        with open(os.path.join(out, "results.json")) as fh:
+    def results(folder):
+        with open(os.path.join(folder, "results.json")) as fh:
             return json.load(fh)
 
     run_main("articulation", out, *TINY)
-    saved = results()
+    saved = results(out)
     assert set(saved["checks"]) >= {"E2", "E6_gamma_calibration"}
     cal = saved["gamma_calibration"]
     assert cal["angles_deg"] == [0, 15, 30, 45, 60, 75, 90]
@@ -117,16 +117,22 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, run_main):
     assert len(outcomes) == 1 and len(outcomes[0]) == 1
     assert saved["config"]["belief"]["particles"] == 40
     assert (saved["units_computed"], saved["units_restored"]) == (2, 0)
-    # same folder: restored from the orbax checkpoint, not recomputed
-    proc = run_main("articulation", out, *TINY)
-    assert "resuming: 2 completed units restored" in proc.stdout
-    again = results()
-    assert (again["units_computed"], again["units_restored"]) == (0, 2)
+    # killed after its first unit, then re-run in the same folder: that unit is restored,
+    # the other computed, and the results equal the uninterrupted run's
+    kill_main("articulation", killed, "[articulation] 1/2", *TINY)
+    proc = run_main("articulation", killed, *TINY)
+    assert "resuming: 1 of 2 units restored from checkpoints, 1 to compute" in proc.stdout
+    again = results(killed)
+    assert (again["units_computed"], again["units_restored"]) == (1, 1)
     assert again["scenarios"] == saved["scenarios"]
+    assert again["comparison"] == saved["comparison"]
+    assert again["seconds"] >= again["seconds_this_run"]
     # other settings in the same folder: recomputed, never restored from the stale runs
-    run_main("articulation", out, *TINY, "sensor.gamma=2.0")
-    assert (results()["units_computed"], results()["units_restored"]) == (2, 0)
-    store = ResultStore(os.path.join(out, "checkpoints", "units"), "check")
+    proc = run_main("articulation", killed, *TINY, "sensor.gamma=2.0")
+    assert "resuming: 0 of 2 units restored from checkpoints, 2 to compute" in proc.stdout
+    assert "(2 stored units of other settings not used)" in proc.stdout
+    assert (results(killed)["units_computed"], results(killed)["units_restored"]) == (2, 0)
+    store = ResultStore(os.path.join(killed, "checkpoints", "units"), "check")
     assert len(store.data) == 4  # two units per setting, none shared
     store.close()
 

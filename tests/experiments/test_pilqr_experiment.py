@@ -78,21 +78,29 @@ def test_goal_ramp_outside_the_pusher_warns():
         parse_config({"task": {"name": "reacher", "goal_ramp": "quadratic"}}, PILQRExperiment)
 
 
-def test_tiny_run_writes_results_and_resumes(tmp_path, run_main):
+def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
     args = [*POINT_MASS, "task.conditions=[0,1]", "samples=6", "progress=true"]
-    run_main("pilqr", tmp_path, *args, "iterations=2")
-    first = json.loads((tmp_path / "results.json").read_text())
-    assert first["summary"]["pilqr"]["episodes_per_condition"] == 12
-    assert (tmp_path / "learning_curves.png").stat().st_size > 0
-    assert (tmp_path / "step_rule.png").stat().st_size > 0
-    # Extending the run resumes after iteration 2 and keeps the first two iterations.
-    proc = run_main("pilqr", tmp_path, *args, "iterations=3")
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    run_main("pilqr", full, *args, "iterations=3")
+    first = json.loads((full / "results.json").read_text())
+    assert first["summary"]["pilqr"]["episodes_per_condition"] == 18
+    assert (full / "learning_curves.png").stat().st_size > 0
+    assert (full / "step_rule.png").stat().st_size > 0
+    # Killed after iteration 2 (checkpointed), the re-run resumes there and ends where the
+    # uninterrupted run did.
+    kill_main("pilqr", killed, "iteration 2", *args, "iterations=3")
+    proc = run_main("pilqr", killed, *args, "iterations=3")
     assert "resuming after iteration 2" in proc.stdout
-    again = json.loads((tmp_path / "results.json").read_text())
+    again = json.loads((killed / "results.json").read_text())
     h1, h2 = first["history"]["pilqr"][0], again["history"]["pilqr"][0]
-    np.testing.assert_allclose(np.asarray(h2["final_distance"])[:2], h1["final_distance"])
+    np.testing.assert_array_equal(h2["final_distance"], h1["final_distance"])
     assert np.asarray(h2["final_distance"]).shape == (3, 2)
-    assert again["seconds"] >= first["seconds"] + again["seconds_this_run"] - 1e-6
+    assert again["seconds"] >= again["seconds_this_run"]
+    # Extending a finished run resumes after its last iteration.
+    proc = run_main("pilqr", killed, *args, "iterations=4")
+    assert "resuming after iteration 3" in proc.stdout
+    longer = json.loads((killed / "results.json").read_text())["history"]["pilqr"][0]
+    np.testing.assert_array_equal(np.asarray(longer["final_distance"])[:3], h1["final_distance"])
 
 
 def test_mdgps_network_learns_point_mass_from_random_starts(tmp_path, run_main):
