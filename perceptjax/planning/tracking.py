@@ -564,6 +564,8 @@ def simulate(
     target_states: jax.Array,
     robots0: jax.Array,
     belief0: GaussianBelief | None = None,
+    report: Callable[[jax.Array], None] | None = None,
+    report_every: int = 25,
 ) -> EpisodeHistory:
     """Closed-loop episode of ``T = len(target_states) − 1`` steps (§3.8, one MPC step):
     move the true quadrotors with the applied control plus velocity noise, deliver the
@@ -572,6 +574,9 @@ def simulate(
 
     Arguments:
       key: PRNG key; target_states: [T + 1, 4] scripted target; robots0: [n, 3].
+      report: optional ``steps_done -> None`` host callback, called (through
+        ``jax.debug.callback``, also under jit) after every ``report_every`` steps and at
+        the end; for progress lines, it does not change the results.
     """
     n = scene.num_robots
     check_shape("robots0", robots0, (n, 3))
@@ -594,9 +599,20 @@ def simulate(
     key, k0 = jax.random.split(key)
     u0, pstate0, _ = planner.plan(planner.init(), belief0, k0)
 
+    num_steps = target_states.shape[0] - 1
+    every = max(int(report_every), 1)
+
     def step(carry, inp):
         robots, belief, pstate, u, key = carry
-        target = inp
+        t, target = inp
+        if report is not None:
+            done = t + 1
+            jax.lax.cond(
+                (done % every == 0) | (done == num_steps),
+                lambda d: jax.debug.callback(report, d),
+                lambda d: None,
+                done,
+            )
         key, k_move, k_meas, k_plan = jax.random.split(key, 4)
         w = scene.velocity_std * jax.random.normal(k_move, (n, 3))
         robots = robots + scene.dt * (u.reshape(n, 3) + w)
@@ -624,5 +640,7 @@ def simulate(
         )
         return (robots, post, pstate, u_next, key), rec
 
-    _, recs = jax.lax.scan(step, (robots0, belief0, pstate0, u0, key), target_states[1:])
+    steps = jnp.arange(num_steps)
+    carry0 = (robots0, belief0, pstate0, u0, key)
+    _, recs = jax.lax.scan(step, carry0, (steps, target_states[1:]))
     return EpisodeHistory(*recs)

@@ -234,9 +234,29 @@ def episode_batch(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> dict:
     traj = jnp.asarray(mr.target_trajectory(unit.target, unit.steps, scene.dt, seed=cfg.seed))
     r0 = jnp.asarray(mr.initial_robot_positions(unit.num_robots))
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.runs)
+    report = None
+    if cfg.progress:
+        t0, seen = time.perf_counter(), {"run": 0, "last": 0}
+
+        def report(steps):  # episodes run one after another (lax.map below)
+            steps = int(steps)
+            if steps <= seen["last"]:
+                seen["run"] += 1
+            seen["last"] = steps
+            print(
+                f"[tracking] {unit.name}: run {seen['run'] + 1}/{cfg.runs}, "
+                f"MPC step {steps}/{unit.steps}, {time.perf_counter() - t0:.0f}s",
+                flush=True,
+            )
+
+    every = max(unit.steps // 4, 1)
+
+    def episode(k):
+        return tr.simulate(k, planner, scene, traj, r0, report=report, report_every=every)
+
     # runs one after another (lax.map), not vmap: with 5 robots the vmapped closed loop
     # deadlocks XLA's CPU runtime (jax 0.10.2; all threads idle), 1 and 3 robots do not
-    sim = jax.jit(lambda ks: jax.lax.map(lambda k: tr.simulate(k, planner, scene, traj, r0), ks))
+    sim = jax.jit(lambda ks: jax.lax.map(episode, ks))
     h = jax.block_until_ready(sim(keys))
     return {
         "error_sq": np.asarray(h.error_sq),

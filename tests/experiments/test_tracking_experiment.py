@@ -187,3 +187,25 @@ def test_end_to_end_at_toy_scale_and_resume(tmp_path, run_main):
     again = json.loads((tmp_path / "results.json").read_text())
     assert again["units_restored"] == 3 and again["units_computed"] == 0
     assert again["summary"] == res["summary"]
+
+
+def test_long_units_report_progress_inside_without_changing_results(capsys):
+    """A tracking unit prints MPC-step progress from inside the compiled closed loop; the
+    records are bit-identical to a run without progress."""
+    cfg = ts.TrackingStudyConfig(
+        runs=2,
+        targets=("figure_eight",),
+        steps=(8,),
+        methods=("random",),
+        planner=ts.PlannerSettings(samples=16),
+        progress=True,
+    )
+    unit = ts.episode_units(cfg, 16)[0]
+    loud = ts.episode_batch(cfg, unit)
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if unit.name in ln]
+    assert len(lines) == 8  # every 2 steps of 8, two runs
+    assert "run 1/2, MPC step 2/8" in lines[0] and "run 2/2, MPC step 8/8" in lines[-1]
+    quiet = ts.episode_batch(dataclasses.replace(cfg, progress=False), unit)
+    assert capsys.readouterr().out == ""
+    for k in loud:
+        np.testing.assert_array_equal(loud[k], quiet[k], err_msg=k)
