@@ -357,7 +357,7 @@ def sampling_planner(
         cands = sample(key)
         if z_min is not None:
             lower, upper = control_bounds(belief.mean, scene, horizon, u_max, z_min)
-            cands = jnp.clip(cands, lower, upper)
+            cands = jnp.clip(cands, lower[None], upper[None])
         costs = jax.vmap(
             lambda c: planning_cost(c, belief, scene, cost, kappa, True, None, margin)
         )(cands)
