@@ -85,9 +85,7 @@ class PILQRExperiment:
                 f"{np.log(self.samples):.3g}); got {self.local.pi2_epsilon}"
             )
         if self.baselines.algorithms and self.mdgps is None:
-            raise ValueError(
-                "`baselines.algorithms` needs an `mdgps` network (e.g. mdgps=default)"
-            )
+            raise ValueError("`baselines.algorithms` needs an `mdgps` network (e.g. mdgps=default)")
         return self
 
     def samples_for(self, algorithm: str) -> int:

@@ -141,3 +141,58 @@ NonNegative = Annotated[float, Range(ge=0)]
 Fraction = Annotated[float, Range(ge=0, le=1)]
 #: any finite number (offsets, signed margins)
 Real = Annotated[float, Range()]
+
+
+def is_concrete(x) -> bool:
+    """Whether ``x`` holds values now (not a tracer inside ``jit`` / ``vmap`` / ``grad``)."""
+    import jax
+
+    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))
+
+
+def check_finite(name: str, x) -> None:
+    """Raises ``ValueError`` if a concrete array ``x`` holds NaN or ±inf (tracers pass)."""
+    if x is None or not is_concrete(x):
+        return
+    a = np.asarray(x)
+    if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+        bad = int(np.size(a) - np.count_nonzero(np.isfinite(a)))
+        raise ValueError(f"`{name}` must be finite; got {bad} NaN or infinite entries.")
+
+
+def check_covariance(name: str, cov, size: int | None = None, definite: bool = False) -> None:
+    """Raises ``ValueError`` unless a concrete ``cov`` is a finite, symmetric, positive
+    semidefinite (``definite=True``: positive definite) ``[size, size]`` matrix.
+
+    Tracers (inside ``jit``) are checked for shape only; use the filters' ``checked`` mode
+    for values computed inside a compiled loop. Tolerances scale with the dtype's
+    precision and the matrix's magnitude.
+    """
+    shape = tuple(np.shape(cov))
+    if len(shape) != 2 or shape[0] != shape[1] or (size is not None and shape[0] != size):
+        want = f"({size}, {size})" if size is not None else "(n, n)"
+        raise ValueError(f"`{name}` must be a square covariance of shape {want}; got {shape}.")
+    if not is_concrete(cov):
+        return
+    a = np.asarray(cov)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"`{name}` must be a real matrix; got dtype {a.dtype}.")
+    a = a.astype(np.float64 if a.dtype.itemsize >= 8 else np.float32)
+    check_finite(name, a)
+    if a.size == 0:
+        return
+    eps = float(np.finfo(a.dtype).eps)
+    scale = max(float(np.max(np.abs(a))), np.finfo(a.dtype).tiny)
+    asym = float(np.max(np.abs(a - a.T)))
+    if asym > 1e3 * eps * scale:
+        raise ValueError(
+            f"`{name}` must be symmetric; got max |C - Cᵀ| = {asym:.3g} (max |C| = {scale:.3g})."
+        )
+    low = float(np.linalg.eigvalsh(0.5 * (a + a.T)).min())
+    tol = 1e3 * eps * scale * a.shape[0]
+    if definite and low <= tol:
+        raise ValueError(f"`{name}` must be positive definite; got smallest eigenvalue {low:.3g}.")
+    if low < -tol:
+        raise ValueError(
+            f"`{name}` must be positive semidefinite; got smallest eigenvalue {low:.3g}."
+        )

@@ -25,6 +25,7 @@ from perceptjax.estimation.information import (
     scott_bandwidth,
 )
 from perceptjax.estimation.particle import (
+    INVALID_INDEX,
     ParticleBelief,
     ParticleFilter,
     effective_sample_size,
@@ -46,6 +47,7 @@ __all__ = [
     "run_filter",
     "availability_update",
     "sequential_update",
+    "INVALID_INDEX",
     "ParticleBelief",
     "ParticleFilter",
     "effective_sample_size",

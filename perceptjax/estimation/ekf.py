@@ -24,9 +24,16 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from perceptjax.core.belief import GaussianBelief
-from perceptjax.core.checks import check_nonnegative_int, check_shape
+from perceptjax.core.checks import (
+    check_covariance,
+    check_finite,
+    check_nonnegative_int,
+    check_rank,
+    check_shape,
+)
 from perceptjax.core.linalg import joseph_update, psd_solve, symmetrize
 from perceptjax.systems import quadrotor_imu_gps as quad
 
@@ -56,16 +63,22 @@ class FilterHistory(NamedTuple):
 
 
 def _init(mean, cov) -> GaussianBelief:
+    """The initial belief; ``cov`` must be symmetric positive semidefinite (checked when
+    concrete), ``mean`` a finite vector."""
     mean = jnp.asarray(mean)
     cov = jnp.asarray(cov)
-    check_shape("cov", cov, (cov.shape[0], cov.shape[0]))
+    check_rank("mean", mean, 1)
+    check_finite("mean", mean)
+    check_covariance("cov", cov)
     return GaussianBelief(mean, symmetrize(cov))
 
 
 def ekf_predict(belief: GaussianBelief, f, q: jax.Array, u: jax.Array) -> GaussianBelief:
     """EKF time update with discrete dynamics ``f(x, u) -> x_next`` and noise [n, n] ``q``."""
     x, p = belief
+    check_covariance("q", q, x.shape[0])
     fx, f_jac = f(x, u), jax.jacfwd(f)(x, u)
+    check_shape("f(x, u)", fx, x.shape)
     return GaussianBelief(fx, symmetrize(f_jac @ p @ f_jac.T + q))
 
 
@@ -92,7 +105,7 @@ def ekf_update(
     Arguments:
       belief: prior ``N(x̂⁻, P⁻)`` with mean [n], cov [n, n].
       h: measurement function ``x -> z`` [p].
-      r: [p, p] measurement noise covariance.
+      r: [p, p] measurement noise covariance (positive definite; checked when concrete).
       z: [p] measurement.
       mask: optional [p] booleans; False rows are ignored.
       num_iter: number of linearisations (>= 1).
@@ -100,6 +113,8 @@ def ekf_update(
     x_prior, p = belief
     if num_iter < 1:
         raise ValueError(f"`num_iter` must be >= 1; got {num_iter}.")
+    check_covariance("r", r, np.shape(z)[0] if np.ndim(z) == 1 else None, definite=True)
+    check_shape("z", z, (np.shape(r)[0],))
 
     def gain_at(x_i):
         hx, h_jac = h(x_i), jax.jacfwd(h)(x_i)
@@ -142,7 +157,7 @@ def availability_update(
     hx, h_jac = h(x), jax.jacfwd(h)(x)
     m = hx.shape[0]
     r = r(x) if callable(r) else jnp.asarray(r)
-    check_shape("r", r, (m, m))
+    check_covariance("r", r, m, definite=True)
     check_shape("z", z, (m,))
     delta = jnp.asarray(delta, dtype=p.dtype)
     check_shape("delta", delta, (m,))
@@ -173,12 +188,13 @@ def extended_kalman_filter(f, h, q: jax.Array, r: jax.Array, num_iter: int = 1) 
     Arguments:
       f: discrete dynamics ``(x [n], u [m]) -> x_next [n]``.
       h: measurement ``x [n] -> z [p]``.
-      q: [n, n] process noise; r: [p, p] measurement noise.
+      q: [n, n] process noise (positive semidefinite); r: [p, p] measurement noise
+        (positive definite); both checked here when concrete.
       num_iter: iterated-EKF linearisations per update.
     """
     q, r = jnp.asarray(q), jnp.asarray(r)
-    check_shape("q", q, (q.shape[0], q.shape[0]))
-    check_shape("r", r, (r.shape[0], r.shape[0]))
+    check_covariance("q", q)
+    check_covariance("r", r, definite=True)
 
     def update(belief, u_t, z_t, mask_t=None):
         check_shape("belief.mean", belief.mean, (q.shape[0],))
@@ -193,8 +209,19 @@ def kalman_filter(a, b, c, q, r) -> Filter:
     """Linear-Gaussian Kalman filter ``x_t = A x + B u + w``, ``z = C x + v`` (closed form).
 
     Written without autodiff so it serves as an independent reference for the EKF.
+
+    Arguments:
+      a: [n, n]; b: [n, m]; c: [p, n]; q: [n, n] positive semidefinite; r: [p, p]
+        positive definite (checked here when concrete).
     """
     a, b, c, q, r = map(jnp.asarray, (a, b, c, q, r))
+    check_rank("a", a, 2)
+    n = a.shape[0]
+    check_shape("a", a, (n, n))
+    check_shape("b", b, (n, None))
+    check_shape("c", c, (None, n))
+    check_covariance("q", q, n)
+    check_covariance("r", r, c.shape[0], definite=True)
 
     def update(belief, u_t, z_t, mask_t=None):
         x, p = belief
@@ -210,13 +237,23 @@ def kalman_filter(a, b, c, q, r) -> Filter:
 
 
 def run_filter(
-    filt: Filter, belief0: GaussianBelief, us: jax.Array, zs: jax.Array, masks=None
+    filt: Filter,
+    belief0: GaussianBelief,
+    us: jax.Array,
+    zs: jax.Array,
+    masks=None,
+    checked: bool = False,
 ) -> FilterHistory:
     """Runs ``filt.update`` over time with ``lax.scan``.
 
     Arguments:
       belief0: initial belief.
       us: [T, ...] inputs; zs: [T, p] measurements; masks: optional [T, p] or [T] masks.
+      checked: report the first step whose posterior mean or covariance is not finite, as
+        ``ValueError``-like ``JaxRuntimeError: non-finite belief after step t`` (through
+        ``jax.experimental.checkify``; costs one reduction per step). Eagerly it raises
+        at once; under an outer ``jit``, wrap that function with ``checkify.checkify`` and
+        call ``err.throw()`` on its error.
 
     Returns:
       :class:`FilterHistory` with [T, ...] posteriors after each step.
@@ -232,8 +269,41 @@ def run_filter(
         return belief, belief
 
     xs = (us, zs, masks)
-    _, hist = jax.lax.scan(step, belief0, xs)
+    scan = checked_scan if checked else lambda f, c, x, _: jax.lax.scan(f, c, x)
+    _, hist = scan(step, belief0, xs, "belief")
     return FilterHistory(hist.mean, hist.cov)
+
+
+def checked_scan(step, carry0, xs, what: str, finite=None):
+    """``lax.scan(step, carry0, xs)`` that raises (``jax.experimental.checkify``) at the
+    first step whose new carry fails ``finite(carry) -> bool[]`` (default: every floating
+    leaf is finite), with the message ``non-finite <what> after step t``."""
+    from jax.experimental import checkify
+
+    num = jax.tree_util.tree_leaves(xs)[0].shape[0]
+
+    def all_finite(carry):
+        leaves = [
+            jnp.all(jnp.isfinite(v))
+            for v in jax.tree_util.tree_leaves(carry)
+            if jnp.issubdtype(jnp.asarray(v).dtype, jnp.inexact)
+        ]
+        return jnp.all(jnp.stack(leaves)) if leaves else jnp.asarray(True)
+
+    test = finite or all_finite
+
+    def body(carry, inp):
+        t, x = inp
+        carry, out = step(carry, x)
+        checkify.check(test(carry), f"non-finite {what} after step {{t}}", t=t)
+        return carry, out
+
+    def run(carry0, xs):
+        return jax.lax.scan(body, carry0, (jnp.arange(num), xs))
+
+    err, out = checkify.checkify(run)(carry0, xs)
+    checkify.check_error(err)
+    return out
 
 
 class ImuGpsFilterConfig(NamedTuple):

@@ -14,6 +14,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from perceptjax.core.checks import is_concrete
 
 SCHEMES = ("multinomial", "stratified", "systematic", "residual")
 
@@ -64,7 +67,22 @@ def _check_log_weights(log_weights, n: int) -> jax.Array:
             f"`log_weights` must have shape ({n},) to match the {n} particles; got "
             f"{log_weights.shape}."
         )
+    if not jnp.issubdtype(log_weights.dtype, jnp.floating):
+        raise ValueError(f"`log_weights` must be floating point; got dtype {log_weights.dtype}.")
+    check_log_weights_values(log_weights)
     return log_weights
+
+
+def check_log_weights_values(log_weights) -> None:
+    """Raises ``ValueError`` if concrete log-weights hold NaN or +inf, or are all −inf (no
+    particle has any weight); −inf entries (zero-weight particles) are allowed."""
+    if not is_concrete(log_weights):
+        return
+    lw = np.asarray(log_weights)
+    if np.any(np.isnan(lw)) or np.any(lw == np.inf):
+        raise ValueError("`log_weights` must not hold NaN or +inf.")
+    if lw.size and np.all(lw == -np.inf):
+        raise ValueError("`log_weights` are all -inf: no particle has any weight.")
 
 
 def normalize_log_weights(log_weights: jax.Array) -> jax.Array:
@@ -84,18 +102,35 @@ def _inverse_cdf(sorted_uniforms: jax.Array, weights: jax.Array) -> jax.Array:
     return jnp.searchsorted(cdf, sorted_uniforms, side="right").astype(jnp.int32)
 
 
+#: the ancestor index :func:`resample` returns for every slot when the weights are not
+#: finite (a NaN or +inf log-weight, or all −inf) inside ``jit``
+INVALID_INDEX = -1
+
+
 def resample(key: jax.Array, log_weights: jax.Array, scheme: str = "systematic") -> jax.Array:
     """Ancestor indices [N] (int32) drawn from the normalised weights.
 
     Arguments:
       key: PRNG key.
-      log_weights: [N] (need not be normalised).
+      log_weights: [N] (need not be normalised); −inf marks zero-weight particles.
       scheme: one of :data:`SCHEMES`.
+
+    Non-finite weights (a NaN or +inf log-weight, or all −inf) raise ``ValueError`` when
+    ``log_weights`` is concrete; inside ``jit`` every index is :data:`INVALID_INDEX`
+    (−1), never a silent draw of particle 0.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"`scheme` must be one of {list(SCHEMES)}; got {scheme!r}.")
     if jnp.ndim(log_weights) != 1:
         raise ValueError(f"`log_weights` must be 1-D [N]; got shape {jnp.shape(log_weights)}.")
+    check_log_weights_values(log_weights)
+    idx = _resample(key, jnp.asarray(log_weights), scheme)
+    ok = ~jnp.any(jnp.isnan(log_weights) | (log_weights == jnp.inf))
+    ok = ok & jnp.any(log_weights > -jnp.inf)
+    return jnp.where(ok, idx, jnp.int32(INVALID_INDEX))
+
+
+def _resample(key: jax.Array, log_weights: jax.Array, scheme: str) -> jax.Array:
     n = log_weights.shape[0]
     w = jnp.exp(normalize_log_weights(log_weights))
     dtype = w.dtype
@@ -179,12 +214,21 @@ def weighted_mean(belief: ParticleBelief):
 
 
 def run_particle_filter(
-    filt: ParticleFilter, belief0: ParticleBelief, us, zs, key: jax.Array
+    filt: ParticleFilter,
+    belief0: ParticleBelief,
+    us,
+    zs,
+    key: jax.Array,
+    checked: bool = False,
 ) -> tuple[ParticleBelief, object]:
     """Runs ``filt.update`` over time with ``lax.scan``.
 
     Arguments:
       us: [T, ...] inputs; zs: [T, ...] measurements; key: PRNG key.
+      checked: report the first step whose weights or particles are not finite (every
+        likelihood −inf, a NaN likelihood, a diverging propagation) as ``non-finite
+        particle belief after step t`` (``jax.experimental.checkify``; see
+        :func:`perceptjax.estimation.run_filter`).
 
     Returns:
       ``(final belief, weighted means [T, ...] per leaf)``.
@@ -198,4 +242,17 @@ def run_particle_filter(
         belief = filt.update(belief, u, z, k)
         return belief, weighted_mean(belief)
 
-    return jax.lax.scan(step, belief0, (us, zs, jax.random.split(key, t)))
+    xs = (us, zs, jax.random.split(key, t))
+    if not checked:
+        return jax.lax.scan(step, belief0, xs)
+    from perceptjax.estimation.ekf import checked_scan
+
+    def finite(belief):  # −inf log-weights are zero-weight particles, not an error
+        lw = belief.log_weights
+        ok = ~jnp.any(jnp.isnan(lw) | (lw == jnp.inf)) & jnp.any(lw > -jnp.inf)
+        for leaf in jax.tree_util.tree_leaves(belief.particles):
+            if jnp.issubdtype(leaf.dtype, jnp.inexact):
+                ok = ok & jnp.all(jnp.isfinite(leaf))
+        return ok
+
+    return checked_scan(step, belief0, xs, "particle belief", finite)
