@@ -105,9 +105,10 @@ TOY = [
 
 
 @pytest.mark.slow
-def test_experiment_end_to_end_at_toy_scale(tmp_path, run_main):
-    """The whole protocol on a 6 s trajectory: writes results.json, the table and plots,
-    and a second run in the same folder resumes every optimisation from the checkpoint."""
+def test_experiment_end_to_end_at_toy_scale(tmp_path, run_main, kill_main):
+    """The whole protocol on a 6 s trajectory: writes results.json, the table and plots;
+    a second run in the same folder resumes every optimisation from the checkpoint, and a
+    run killed after its first optimisation resumes to the uninterrupted results."""
     out = tmp_path / "run"
     run_main("selfcal", out, *TOY)
     for name in ("results.json", "table.txt", "rmse_over_time.png", "comparison_bars.png"):
@@ -123,3 +124,11 @@ def test_experiment_end_to_end_at_toy_scale(tmp_path, run_main):
     again = json.loads((out / "results.json").read_text())
     assert again["units_restored"] == expected and again["units_computed"] == 0
     assert again["fig24"] == back["fig24"]
+
+    killed = tmp_path / "killed"
+    kill_main("selfcal", killed, "[selfcal] 1/", *TOY)
+    proc = run_main("selfcal", killed, *TOY)
+    resumed = json.loads((killed / "results.json").read_text())
+    assert resumed["units_restored"] == 1 and resumed["units_computed"] == expected - 1
+    assert f"units: 1 restored from checkpoints, {expected - 1} computed" in proc.stdout
+    assert resumed["fig24"] == back["fig24"]

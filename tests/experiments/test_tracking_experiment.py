@@ -161,7 +161,7 @@ def test_units_resume_through_the_harness(tmp_path):
 
 
 @pytest.mark.slow
-def test_end_to_end_at_toy_scale_and_resume(tmp_path, run_main):
+def test_end_to_end_at_toy_scale_and_resume(tmp_path, run_main, kill_main):
     """The whole protocol on 4-step episodes: results.json, table and plots, and a second
     run in the same folder restores every episode batch."""
     args = [
@@ -187,6 +187,13 @@ def test_end_to_end_at_toy_scale_and_resume(tmp_path, run_main):
     again = json.loads((tmp_path / "results.json").read_text())
     assert again["units_restored"] == 3 and again["units_computed"] == 0
     assert again["summary"] == res["summary"]
+    # killed after its first unit: the re-run restores it and ends with the same results
+    killed = tmp_path / "killed"
+    kill_main("tracking", killed, "[tracking] 1/3", *args)
+    proc = run_main("tracking", killed, *args)
+    assert "resuming: 1 of 3 units restored from checkpoints, 2 to compute" in proc.stdout
+    resumed = json.loads((killed / "results.json").read_text())
+    assert resumed["units_restored"] == 1 and resumed["summary"] == res["summary"]
 
 
 def test_long_units_report_progress_inside_without_changing_results(capsys):
