@@ -196,3 +196,31 @@ def check_covariance(name: str, cov, size: int | None = None, definite: bool = F
         raise ValueError(
             f"`{name}` must be positive semidefinite; got smallest eigenvalue {low:.3g}."
         )
+
+
+def as_array(name: str, x):
+    """``x`` as a JAX array of real numbers (integers and booleans become the default float
+    dtype), or ``TypeError`` naming the argument for strings, objects, complex values,
+    ``None`` and ragged lists. Tracers pass through with a dtype check."""
+    import jax
+    import jax.numpy as jnp
+
+    if isinstance(x, jax.Array):
+        kind = np.dtype(x.dtype).kind
+        if kind not in "biuf":
+            raise TypeError(f"`{name}` must be an array of real numbers; got dtype {x.dtype}.")
+        return x if kind == "f" else x.astype(jnp.result_type(float))
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"`{name}` must be an array of real numbers; got {_short(x)}.") from err
+    if a.dtype.kind not in "biuf":
+        raise TypeError(f"`{name}` must be an array of real numbers; got {_short(x)}.")
+    if a.dtype.kind != "f":
+        return jnp.asarray(a, dtype=jnp.result_type(float))
+    return jnp.asarray(a)
+
+
+def _short(x) -> str:
+    text = repr(x)
+    return text if len(text) <= 60 else text[:57] + "..."

@@ -28,6 +28,7 @@ import numpy as np
 
 from perceptjax.core.belief import GaussianBelief
 from perceptjax.core.checks import (
+    as_array,
     check_covariance,
     check_finite,
     check_nonnegative_int,
@@ -65,19 +66,36 @@ class FilterHistory(NamedTuple):
 def _init(mean, cov) -> GaussianBelief:
     """The initial belief; ``cov`` must be symmetric positive semidefinite (checked when
     concrete), ``mean`` a finite vector."""
-    mean = jnp.asarray(mean)
-    cov = jnp.asarray(cov)
+    mean = as_array("mean", mean)
+    cov = as_array("cov", cov)
     check_rank("mean", mean, 1)
     check_finite("mean", mean)
     check_covariance("cov", cov)
     return GaussianBelief(mean, symmetrize(cov))
 
 
+def _call(name: str, fn, *args):
+    """``fn(*args)``, with a user function's shape or type error re-raised naming it."""
+    if not callable(fn):
+        raise TypeError(f"`{name}` must be callable; got {fn!r}.")
+    try:
+        return fn(*args)
+    except (TypeError, ValueError, IndexError) as err:
+        shapes = ", ".join(str(tuple(np.shape(a))) for a in args)
+        raise ValueError(f"`{name}` failed on arguments of shapes {shapes}: {err}") from err
+
+
+def _jacobian(name: str, fn, *args):
+    return _call(name, jax.jacfwd(fn) if callable(fn) else fn, *args)
+
+
 def ekf_predict(belief: GaussianBelief, f, q: jax.Array, u: jax.Array) -> GaussianBelief:
     """EKF time update with discrete dynamics ``f(x, u) -> x_next`` and noise [n, n] ``q``."""
     x, p = belief
+    q = as_array("q", q)
     check_covariance("q", q, x.shape[0])
-    fx, f_jac = f(x, u), jax.jacfwd(f)(x, u)
+    u = as_array("u", u)
+    fx, f_jac = _call("f", f, x, u), _jacobian("f", f, x, u)
     check_shape("f(x, u)", fx, x.shape)
     return GaussianBelief(fx, symmetrize(f_jac @ p @ f_jac.T + q))
 
@@ -113,11 +131,13 @@ def ekf_update(
     x_prior, p = belief
     if num_iter < 1:
         raise ValueError(f"`num_iter` must be >= 1; got {num_iter}.")
+    r, z = as_array("r", r), as_array("z", z)
     check_covariance("r", r, np.shape(z)[0] if np.ndim(z) == 1 else None, definite=True)
     check_shape("z", z, (np.shape(r)[0],))
 
     def gain_at(x_i):
-        hx, h_jac = h(x_i), jax.jacfwd(h)(x_i)
+        hx, h_jac = _call("h", h, x_i), _jacobian("h", h, x_i)
+        check_shape("h(x)", hx, z.shape)
         resid = z - hx - h_jac @ (x_prior - x_i)
         h_m, r_m, resid = _masked(hx, h_jac, r, resid, mask)
         s = h_m @ p @ h_m.T + r_m
@@ -154,12 +174,14 @@ def availability_update(
     x, p = belief
     n = x.shape[0]
     check_shape("belief.cov", p, (n, n))
-    hx, h_jac = h(x), jax.jacfwd(h)(x)
+    hx, h_jac = _call("h", h, x), _jacobian("h", h, x)
+    check_rank("h(x)", hx, 1)
     m = hx.shape[0]
-    r = r(x) if callable(r) else jnp.asarray(r)
+    r = as_array("r", r(x) if callable(r) else r)
     check_covariance("r", r, m, definite=True)
+    z = as_array("z", z)
     check_shape("z", z, (m,))
-    delta = jnp.asarray(delta, dtype=p.dtype)
+    delta = as_array("delta", delta).astype(p.dtype)
     check_shape("delta", delta, (m,))
     h_d = delta[:, None] * h_jac
     s = h_d @ p @ h_d.T + r
@@ -192,11 +214,12 @@ def extended_kalman_filter(f, h, q: jax.Array, r: jax.Array, num_iter: int = 1) 
         (positive definite); both checked here when concrete.
       num_iter: iterated-EKF linearisations per update.
     """
-    q, r = jnp.asarray(q), jnp.asarray(r)
+    q, r = as_array("q", q), as_array("r", r)
     check_covariance("q", q)
     check_covariance("r", r, definite=True)
 
     def update(belief, u_t, z_t, mask_t=None):
+        u_t, z_t = as_array("u_t", u_t), as_array("z_t", z_t)
         check_shape("belief.mean", belief.mean, (q.shape[0],))
         check_shape("z_t", z_t, (r.shape[0],))
         pred = ekf_predict(belief, f, q, u_t)
@@ -214,7 +237,7 @@ def kalman_filter(a, b, c, q, r) -> Filter:
       a: [n, n]; b: [n, m]; c: [p, n]; q: [n, n] positive semidefinite; r: [p, p]
         positive definite (checked here when concrete).
     """
-    a, b, c, q, r = map(jnp.asarray, (a, b, c, q, r))
+    a, b, c, q, r = (as_array(k, v) for k, v in zip("abcqr", (a, b, c, q, r), strict=True))
     check_rank("a", a, 2)
     n = a.shape[0]
     check_shape("a", a, (n, n))
@@ -225,6 +248,10 @@ def kalman_filter(a, b, c, q, r) -> Filter:
 
     def update(belief, u_t, z_t, mask_t=None):
         x, p = belief
+        u_t, z_t = as_array("u_t", u_t), as_array("z_t", z_t)
+        check_shape("belief.mean", x, (n,))
+        check_shape("u_t", u_t, (b.shape[1],))
+        check_shape("z_t", z_t, (c.shape[0],))
         x = a @ x + b @ u_t
         p = a @ p @ a.T + q
         cm, rm, resid = _masked(c @ x, c, r, z_t - c @ x, mask_t)

@@ -8,18 +8,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from perceptjax.core.checks import as_array, check_rank
+
 
 def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
 def _check_weights(name: str, w, n: int | None = None) -> jax.Array:
-    w = jnp.asarray(w)
+    w = as_array(name, w)
     if w.ndim != 1 or (n is not None and w.shape[0] != n):
         want = f"({n},)" if n is not None else "1-D [N]"
         raise ValueError(f"`{name}` must have shape {want}; got {w.shape}.")
-    if _is_concrete(w) and bool(jnp.any(w < 0)):
-        raise ValueError(f"`{name}` must be non-negative.")
+    if w.shape[0] == 0:
+        raise ValueError(f"`{name}` must have at least one entry.")
+    if _is_concrete(w):
+        if not bool(jnp.all(jnp.isfinite(w))):
+            raise ValueError(f"`{name}` must be finite.")
+        if bool(jnp.any(w < 0)):
+            raise ValueError(f"`{name}` must be non-negative.")
+        if not bool(jnp.sum(w) > 0):
+            raise ValueError(f"`{name}` must not be all zero.")
     return w
 
 
@@ -46,7 +55,7 @@ def kl_divergence(p: jax.Array, q: jax.Array) -> jax.Array:
 
 
 def _check_covariance(name: str, cov) -> jax.Array:
-    cov = jnp.asarray(cov)
+    cov = as_array(name, cov)
     if cov.ndim != 2 or cov.shape[0] != cov.shape[1]:
         raise ValueError(f"`{name}` must be a square [d, d] matrix; got shape {cov.shape}.")
     if _is_concrete(cov):
@@ -72,7 +81,7 @@ def gaussian_kl(mean0, cov0, mean1, cov1) -> jax.Array:
     cov0 = _check_covariance("cov0", cov0)
     cov1 = _check_covariance("cov1", cov1)
     d = cov0.shape[0]
-    mean0, mean1 = jnp.asarray(mean0), jnp.asarray(mean1)
+    mean0, mean1 = as_array("mean0", mean0), as_array("mean1", mean1)
     for name, m in (("mean0", mean0), ("mean1", mean1)):
         if m.shape != (d,):
             raise ValueError(f"`{name}` must have shape ({d},); got {m.shape}.")
@@ -87,8 +96,11 @@ def gaussian_kl(mean0, cov0, mean1, cov1) -> jax.Array:
 def scott_bandwidth(samples: jax.Array, weights: jax.Array | None = None) -> jax.Array:
     """Scott's-rule kernel covariance [d, d]: ``n_eff^(−2/(d+4)) · Cov_w(samples)``,
     with ``n_eff = (Σw)²/Σw²`` (as ``scipy.stats.gaussian_kde``)."""
-    x = jnp.asarray(samples)
+    x = as_array("samples", samples)
+    check_rank("samples", x, 2)
     n, d = x.shape
+    if weights is not None:
+        weights = _check_weights("weights", weights, n)
     w = jnp.full((n,), 1.0 / n, x.dtype) if weights is None else weights / jnp.sum(weights)
     n_eff = 1.0 / jnp.sum(w**2)
     mean = w @ x
@@ -111,7 +123,7 @@ def kde_entropy(samples: jax.Array, weights: jax.Array | None = None, bandwidth=
     Returns:
       [] entropy in nats.
     """
-    x = jnp.asarray(samples)
+    x = as_array("samples", samples)
     if x.ndim == 1:
         x = x[:, None]
     if x.ndim != 2:
@@ -121,7 +133,7 @@ def kde_entropy(samples: jax.Array, weights: jax.Array | None = None, bandwidth=
         weights = _check_weights("weights", weights, n)
     if bandwidth is None:
         h = scott_bandwidth(x, weights)
-    elif jnp.ndim(bandwidth) == 0:
+    elif jnp.ndim(as_array("bandwidth", bandwidth)) == 0:
         if _is_concrete(bandwidth) and not float(bandwidth) > 0:
             raise ValueError(f"`bandwidth` must be > 0; got {bandwidth}.")
         h = jnp.eye(d, dtype=x.dtype) * jnp.asarray(bandwidth, x.dtype) ** 2
@@ -142,7 +154,7 @@ def kde_entropy(samples: jax.Array, weights: jax.Array | None = None, bandwidth=
 
 def binary_entropy(p: jax.Array) -> jax.Array:
     """``h(p) = −p ln p − (1 − p) ln(1 − p)`` [nats], elementwise."""
-    p = jnp.asarray(p)
+    p = as_array("p", p)
     return -_xlogy(p, p) - _xlogy(1.0 - p, 1.0 - p)
 
 
@@ -170,7 +182,7 @@ def mixed_kde_entropy(
     Labels with ``d_M = 0`` (point masses) or fewer than two particles contribute only
     ``−W_M ln W_M``.
     """
-    x = jnp.asarray(samples)
+    x = as_array("samples", samples)
     if x.ndim != 2 or x.shape[1] < max(dims):
         raise ValueError(
             f"`samples` must have shape [N, D] with D ≥ {max(dims)}; got {jnp.shape(samples)}."

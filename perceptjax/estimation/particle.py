@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import is_concrete
+from perceptjax.core.checks import as_array, is_concrete
 
 SCHEMES = ("multinomial", "stratified", "systematic", "residual")
 
@@ -61,14 +61,12 @@ def num_particles(particles) -> int:
 
 
 def _check_log_weights(log_weights, n: int) -> jax.Array:
-    log_weights = jnp.asarray(log_weights)
+    log_weights = as_array("log_weights", log_weights)
     if log_weights.shape != (n,):
         raise ValueError(
             f"`log_weights` must have shape ({n},) to match the {n} particles; got "
             f"{log_weights.shape}."
         )
-    if not jnp.issubdtype(log_weights.dtype, jnp.floating):
-        raise ValueError(f"`log_weights` must be floating point; got dtype {log_weights.dtype}.")
     check_log_weights_values(log_weights)
     return log_weights
 
@@ -121,6 +119,7 @@ def resample(key: jax.Array, log_weights: jax.Array, scheme: str = "systematic")
     """
     if scheme not in SCHEMES:
         raise ValueError(f"`scheme` must be one of {list(SCHEMES)}; got {scheme!r}.")
+    log_weights = as_array("log_weights", log_weights)
     if jnp.ndim(log_weights) != 1:
         raise ValueError(f"`log_weights` must be 1-D [N]; got shape {jnp.shape(log_weights)}.")
     check_log_weights_values(log_weights)
