@@ -19,7 +19,8 @@ def check_shape(name: str, x, expected: Sequence[int | None]) -> None:
         e is None or int(e) == s for s, e in zip(shape, expected, strict=False)
     )
     if not ok:
-        pretty = "(" + ", ".join("*" if e is None else str(e) for e in expected) + ")"
+        pretty = "(" + ", ".join("*" if e is None else str(e) for e in expected)
+        pretty += ",)" if len(expected) == 1 else ")"
         raise ValueError(f"`{name}` must have shape {pretty}; got shape {shape}.")
 
 
@@ -114,8 +115,12 @@ class Range:
         return "finite" if self.finite else "any number"
 
     def contains(self, value) -> bool:
-        v = float(value)
-        if np.isnan(v) or (self.finite and not np.isfinite(v)):
+        if isinstance(value, int | np.integer):  # exact, also beyond the float range
+            v = int(value)
+        else:
+            v = float(value)
+
+        if isinstance(v, float) and (np.isnan(v) or (self.finite and not np.isfinite(v))):
             return False
         return not (
             (self.ge is not None and v < self.ge)

@@ -95,6 +95,9 @@ def _composition_error(exc: Exception, overrides: Sequence[str], schema) -> Conf
             + ", ".join(sorted({k.split(".")[0] for k in leaves}))
         )
         return ConfigError(key, "no such config key", expected)
+    if "Config group override must be" in str(exc):  # group=null
+        key = next((_override_key(o) for o in overrides if o.endswith("=null")), "<group>")
+        return ConfigError(key, "null cannot select a config-group option", f"~{key} to drop it")
     if isinstance(exc, MissingConfigException) and exc.missing_cfg_file:
         group, _, option = str(exc.missing_cfg_file).rpartition("/")
         options = "one of " + ", ".join(exc.options) if exc.options else "an existing option"
@@ -153,7 +156,7 @@ def check_overrides(
         for ov in variants:
             try:
                 raw = compose(config_name, ov)
-            except HydraException as e:
+            except (HydraException, ValueError, TypeError) as e:
                 raise _composition_error(e, ov, schema) from e
             out.append(parse_config(OmegaConf.to_container(raw, resolve=True), schema))
     GlobalHydra.instance().clear()

@@ -180,7 +180,12 @@ def _coerce(key: str, tp, value):
         raise _fail(key, tp, value)
     if tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:
+                raise ConfigError(
+                    key, f"got {value!r}", "a number within the float range"
+                ) from None
         if isinstance(value, str):  # YAML 1.1 reads "3e-4" as a string
             try:
                 return float(value)
@@ -222,6 +227,13 @@ def parse_config(raw: Mapping, schema: type[T], prefix: str = "") -> T:
     if not isinstance(raw, Mapping):
         raise ConfigError(prefix.rstrip(".") or "<root>", f"got {raw!r}", "a mapping")
     fields = schema_fields(schema)
+    for k in raw:
+        if not isinstance(k, str):
+            raise ConfigError(
+                prefix.rstrip(".") or "<root>",
+                f"has a key {k!r} ({type(k).__name__})",
+                "string keys",
+            )
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         raise unknown_key(prefix + unknown[0], schema, prefix)

@@ -17,15 +17,77 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from perceptjax.core.checks import check_index_set, check_positive, check_rank
+from perceptjax.core.checks import check_nonnegative_int, check_positive, check_rank
 from perceptjax.core.linalg import symmetrize
 from perceptjax.observability.lie import (
     Model,
     Retract,
+    _as_real_array,
+    _call,
+    _check_callable,
+    _dynamics,
+    _index_set,
+    _measurement,
     _resolve_error_dim,
+    _retraction,
+    _state,
     taylor_sensitivity,
 )
+
+
+def _inputs(name: str, us) -> jax.Array:
+    """An input sequence [T, m] with T >= 1."""
+    us = _as_real_array(name, us)
+    check_rank(name, us, 2)
+    if us.shape[0] == 0:
+        raise ValueError(f"`{name}` must hold at least one sample; got shape {us.shape}.")
+    return us
+
+
+def _count(name: str, value) -> int:
+    """An integer >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"`{name}` must be an integer >= 1; got {value!r}.")
+    return int(value)
+
+
+def _step(name: str, value):
+    """A number > 0, returned unchanged (a traced one is checked for its shape only)."""
+    if isinstance(value, jax.core.Tracer):
+        if value.shape != ():
+            raise ValueError(f"`{name}` must be a scalar; got shape {value.shape}.")
+        return value
+    if isinstance(value, str) or np.ndim(value) != 0:
+        raise ValueError(f"`{name}` must be a positive number; got {value!r}.")
+    check_positive(name, value)
+    return value
+
+
+def _positive(name: str, value) -> float:
+    """A (concrete) number > 0 as a float; strings are rejected, not parsed."""
+    if isinstance(value, str) or np.ndim(value) != 0:
+        raise ValueError(f"`{name}` must be a positive number; got {value!r}.")
+    return check_positive(name, value)
+
+
+def _projection(normalize):
+    """``normalize`` checked to return a state of the state's shape."""
+    if normalize is None:
+        return None
+    _check_callable("normalize", normalize)
+
+    def checked(x):
+        y = jnp.asarray(_call("normalize", normalize, x))
+        if y.shape != x.shape:
+            raise ValueError(
+                f"`normalize` must return a state of the state's shape {x.shape}; got shape "
+                f"{y.shape}."
+            )
+        return y
+
+    return checked
 
 
 def _trapezoid_weights(num: int, dt: float, dtype) -> jax.Array:
@@ -54,23 +116,28 @@ def simulate(
     """Integrates ``ẋ = f(x, u)`` with RK4 and a zero-order hold on ``us``.
 
     Arguments:
-      f: continuous-time dynamics.
-      x0: [n] initial state.
-      us: [T, m] inputs; ``us[k]`` is held on ``[t_k, t_k + dt)``.
-      dt: sample spacing (> 0).
-      substeps: RK4 steps per sample interval.
+      f: continuous-time dynamics ``(x [n], u [m]) -> ẋ [n]``.
+      x0: [n] initial state (n >= 1); the states keep its dtype.
+      us: [T, m] inputs (T >= 1); ``us[k]`` is held on ``[t_k, t_k + dt)``.
+      dt: sample spacing (> 0; may be traced).
+      substeps: RK4 steps per sample interval (an integer >= 1).
       normalize: optional projection applied after each step (e.g. quaternion norm).
 
     Returns:
       [T, n] states at the sample times, starting with ``x0``.
     """
-    check_rank("x0", x0, 1)
-    check_rank("us", us, 2)
+    x0 = _state("x0", x0)
+    us = _inputs("us", us)
+    dt = _step("dt", dt)
+    substeps = _count("substeps", substeps)
+    f = _dynamics(f)
+    normalize = _projection(normalize)
     h = dt / substeps
 
     def substep(_, x, u):
         x = _rk4(f, x, u, h)
-        return x if normalize is None else normalize(x)
+        x = x if normalize is None else normalize(x)
+        return x.astype(x0.dtype)
 
     def step(x, u):
         x = jax.lax.fori_loop(0, substeps, lambda i, x_: substep(i, x_, u), x)
@@ -98,19 +165,23 @@ def local_observability_gramian(
     trajectory, with the time-varying inputs applied.
 
     Arguments:
-      f, h: model; x0: [n]; us: [T, m]; dt: grid step; retract/error_dim: see module doc.
-      substeps: RK4 steps per grid interval.
+      f, h: model (``h`` returns a non-empty [p]); x0: [n] (n >= 1); us: [T, m] (T >= 1);
+      dt: grid step (> 0); retract/error_dim: see module doc.
+      substeps: RK4 steps per grid interval (an integer >= 1).
 
     Returns:
       [N, N] symmetric PSD Gramian.
     """
-    check_rank("x0", x0, 1)
-    check_rank("us", us, 2)
-    dt = check_positive("dt", dt)
-    n_err = _resolve_error_dim(x0, retract, error_dim)
+    x0 = _state("x0", x0)
+    us = _inputs("us", us)
+    dt = _positive("dt", dt)
+    substeps = _count("substeps", substeps)
+    n_err = _resolve_error_dim(x0.shape[0], retract, error_dim)
+    _check_callable("f", f)  # simulate checks what it returns
+    h, plus = _measurement(h), _retraction(retract)
 
     def outputs(dx):
-        x_init = x0 + dx if retract is None else retract(x0, dx)
+        x_init = plus(x0, dx)
         xs = simulate(f, x_init, us, dt, substeps)
         return jax.vmap(h)(xs, us)  # [T, p]
 
@@ -145,12 +216,14 @@ def empirical_observability_gramian(
     Returns:
       [N, N] symmetric PSD Gramian.
     """
-    check_rank("x0", x0, 1)
-    check_rank("us", us, 2)
-    dt = check_positive("dt", dt)
-    eps = check_positive("eps", eps)
-    n_err = _resolve_error_dim(x0, retract, error_dim)
-    plus = retract if retract is not None else (lambda x, dx: x + dx)
+    x0 = _state("x0", x0)
+    us = _inputs("us", us)
+    dt = _positive("dt", dt)
+    eps = _positive("eps", eps)
+    substeps = _count("substeps", substeps)
+    n_err = _resolve_error_dim(x0.shape[0], retract, error_dim)
+    _check_callable("f", f)  # simulate checks what it returns
+    h, plus = _measurement(h), _retraction(retract)
     dirs = jnp.eye(n_err, dtype=x0.dtype) * eps
 
     if propagate:
@@ -186,11 +259,11 @@ def taylor_observability_gramian(
     ``W ≈ Σ_k w_k K_{t_k}(t_k+Δt)ᵀ K_{t_k}(t_k+Δt)`` with trapezoid weights ``w_k``.
 
     Arguments:
-      xs: [T, n] states on the grid (e.g. from differential flatness).
+      xs: [T, n] states on the grid (e.g. from differential flatness; T, n >= 1).
       us: [T, m] inputs on the grid (frozen at each expansion point).
       dt: grid spacing (> 0).
-      horizon: look-ahead Δt of the expansion.
-      order: Taylor order n (>= 0).
+      horizon: look-ahead Δt of the expansion (a finite real scalar).
+      order: Taylor order n (an integer >= 0).
       indices: optional state subset S; then only the [|S|, |S|] block ``E_Sᵀ W E_S`` is
         formed, computing just |S| forward-mode tangents per sample (same values as
         slicing the full Gramian, at a fraction of the cost).
@@ -198,15 +271,20 @@ def taylor_observability_gramian(
     Returns:
       [N, N] (or [|S|, |S|]) symmetric PSD Gramian.
     """
+    xs = _as_real_array("xs", xs)
     check_rank("xs", xs, 2)
+    us = _as_real_array("us", us)
     check_rank("us", us, 2)
     if xs.shape[0] != us.shape[0]:
         raise ValueError(
             f"`xs` and `us` must have the same number of samples; got {xs.shape[0]} and "
             f"{us.shape[0]}."
         )
-    dt = check_positive("dt", dt)
-    n_err = _resolve_error_dim(xs[0], retract, error_dim)
+    if xs.shape[0] == 0 or xs.shape[1] == 0:
+        raise ValueError(f"`xs` must hold at least one non-empty state; got shape {xs.shape}.")
+    dt = _positive("dt", dt)
+    order = check_nonnegative_int("order", order)
+    n_err = _resolve_error_dim(xs.shape[1], retract, error_dim)
     k = jax.vmap(
         lambda x, u: taylor_sensitivity(f, h, x, u, horizon, order, retract, n_err, indices)
     )(xs, us)  # [T, p, N or |S|]
@@ -241,7 +319,7 @@ def observability_measure(
     """Scalar measure of a Gramian sub-block ``W_S = E_Sᵀ W E_S``.
 
     Arguments:
-      w: [N, N] symmetric PSD Gramian.
+      w: [N, N] symmetric PSD Gramian (N >= 1).
       indices: static state indices S (default: all). Out-of-range or repeated indices
         raise ``ValueError``.
       kind: ``"min_singular_value"`` (= ``"min_eigenvalue"`` for PSD, the dissertation's
@@ -249,15 +327,18 @@ def observability_measure(
         ``"log_det"``.
 
     Returns:
-      Scalar measure (larger is more observable except for the condition number).
+      Scalar measure (larger is more observable except for the condition number). A
+      singular ``W_S`` has condition number ``inf`` (or NaN for ``W_S = 0``) and log-det
+      ``-inf``: the values are not checked (that would need a device sync under ``jit``).
     """
+    w = _as_real_array("w", w)
     check_rank("w", w, 2)
-    if w.shape[0] != w.shape[1]:
-        raise ValueError(f"`w` must be square; got shape {w.shape}.")
-    if kind not in MEASURES:
+    if w.shape[0] != w.shape[1] or w.shape[0] == 0:
+        raise ValueError(f"`w` must be square and non-empty; got shape {w.shape}.")
+    if not isinstance(kind, str) or kind not in MEASURES:
         raise ValueError(f"`kind` must be one of {MEASURES}; got {kind!r}.")
     if indices is not None:
-        idx = check_index_set("indices", indices, w.shape[0])
+        idx = _index_set("indices", indices, w.shape[0])
         w = w[jnp.asarray(idx)][:, jnp.asarray(idx)]
     w = symmetrize(w)
     if kind in ("min_singular_value", "min_eigenvalue"):

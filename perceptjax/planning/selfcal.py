@@ -356,13 +356,20 @@ def covariance_trace_objective(problem: SelfCalProblem, lam: jax.Array) -> jax.A
 class OptimizationResult(NamedTuple):
     """Outcome of :func:`optimize_trajectory`.
 
+    If SLSQP ends infeasible, the best feasible iterate it visited is returned instead.
+
     Attributes:
-      lam: [M] optimised weights; cost: final objective; initial_cost: at ``lam0``;
-      iterations, evaluations: SLSQP counts; wall_time: seconds (after compilation);
-      compile_time: seconds to compile objective and constraint Jacobians;
-      success, message: solver status; max_violation: max normalised (aggregated)
-      constraint value of the returned weights (<= 0 is feasible). If SLSQP ends
-      infeasible, the best feasible iterate it visited is returned instead.
+      lam: [M] optimised weights.
+      cost: final objective.
+      initial_cost: objective at ``lam0``.
+      iterations: SLSQP iterations.
+      evaluations: objective evaluations.
+      wall_time: seconds (after compilation).
+      success: solver status flag.
+      message: solver status message.
+      max_violation: max normalised (aggregated) constraint value of the returned
+        weights (<= 0 is feasible).
+      compile_time: seconds to compile objective and constraint Jacobians.
     """
 
     lam: np.ndarray

@@ -105,10 +105,12 @@ def covariance_update(
     :func:`perceptjax.estimation.availability_update`'s covariance (tested).
 
     Arguments:
-      cov: [d, d] prior covariance; h: [m, d] measurement matrix; delta: [m] row
-      availabilities in [0, 1]; std: [m] row noise standard deviations; information:
-      ``"gain"`` weighs row i by ``δ_i²`` (the above), ``"expected"`` by ``δ_i`` (see
-      :class:`TrackingCost`).
+      cov: [d, d] prior covariance.
+      h: [m, d] measurement matrix.
+      delta: [m] row availabilities in [0, 1].
+      std: [m] row noise standard deviations.
+      information: ``"gain"`` weighs row i by ``δ_i²`` (the above), ``"expected"`` by
+        ``δ_i`` (see :class:`TrackingCost`).
     """
     eye = jnp.eye(cov.shape[0], dtype=cov.dtype)
     weight = (delta / std) ** 2 if information == "gain" else delta / std**2

@@ -17,6 +17,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from perceptjax.core.checks import as_array, check_shape
+
 GRAVITY = 9.81
 
 
@@ -65,12 +67,13 @@ def flat_state(pos_derivs: jax.Array, yaw_derivs: jax.Array) -> FlatState:
       yaw_derivs: [3] ψ, ψ̇, ψ̈.
 
     Returns:
-      :class:`FlatState` (vmap over time for a trajectory).
+      :class:`FlatState` (vmap over time for a trajectory). Singular (non-finite) where
+      the thrust ``a + g e₃`` vanishes (free fall) or is parallel to the heading ``x_C``.
     """
-    if pos_derivs.shape != (5, 3):
-        raise ValueError(f"`pos_derivs` must have shape (5, 3); got {pos_derivs.shape}.")
-    if yaw_derivs.shape != (3,):
-        raise ValueError(f"`yaw_derivs` must have shape (3,); got {yaw_derivs.shape}.")
+    pos_derivs = as_array("pos_derivs", pos_derivs)
+    yaw_derivs = as_array("yaw_derivs", yaw_derivs)
+    check_shape("pos_derivs", pos_derivs, (5, 3))
+    check_shape("yaw_derivs", yaw_derivs, (3,))
     p, v, a, j, s = pos_derivs
     psi, psi_d, psi_dd = yaw_derivs
     (r, c, w), (_, _, w_dot) = jax.jvp(
@@ -80,7 +83,11 @@ def flat_state(pos_derivs: jax.Array, yaw_derivs: jax.Array) -> FlatState:
 
 
 def roll_pitch(rotation: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Z-X-Y Euler roll and pitch of ``R = R_z(ψ) R_x(φ) R_y(θ)``."""
+    """Z-X-Y Euler roll and pitch of ``R = R_z(ψ) R_x(φ) R_y(θ)``; ``rotation`` is
+    [..., 3, 3] and both angles are [...]."""
+    rotation = as_array("rotation", rotation)
+    if rotation.ndim < 2 or rotation.shape[-2:] != (3, 3):
+        raise ValueError(f"`rotation` must have shape [..., 3, 3]; got shape {rotation.shape}.")
     phi = jnp.arcsin(jnp.clip(rotation[..., 2, 1], -1.0, 1.0))
     theta = jnp.arctan2(-rotation[..., 2, 0], rotation[..., 2, 2])
     return phi, theta
@@ -90,7 +97,24 @@ def imu_readings(state: FlatState, b_a: jax.Array, b_omega: jax.Array) -> jax.Ar
     """Noise-free IMU readings ``u = [a_m, ω_m]`` [6] implied by a flat state.
 
     ``a_m = Rᵀ(a + g e₃) + b_a = [0, 0, c] + b_a``, ``ω_m = ω + b_ω``.
+
+    Arguments:
+      state: one :class:`FlatState` (vmap over time for a trajectory).
+      b_a, b_omega: [3] accelerometer and gyroscope biases.
     """
+    if not isinstance(state, FlatState):
+        raise TypeError(
+            f"`state` must be a FlatState (from flat_state); got {type(state).__name__}."
+        )
+    if jnp.shape(state.thrust) != () or jnp.shape(state.omega) != (3,):
+        raise ValueError(
+            "`state` must be a single FlatState (vmap over time); got thrust of shape "
+            f"{jnp.shape(state.thrust)} and omega of shape {jnp.shape(state.omega)}."
+        )
+    b_a = as_array("b_a", b_a)
+    b_omega = as_array("b_omega", b_omega)
+    check_shape("b_a", b_a, (3,))
+    check_shape("b_omega", b_omega, (3,))
     zero = jnp.zeros_like(state.thrust)
     a_m = jnp.stack([zero, zero, state.thrust]) + b_a
     return jnp.concatenate([a_m, state.omega + b_omega])

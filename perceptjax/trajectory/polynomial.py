@@ -27,11 +27,55 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import check_nonnegative_int, check_rank
+from perceptjax.core.checks import as_array, check_nonnegative_int, check_rank, check_shape
+
+
+def _float64(name: str, value) -> np.ndarray:
+    """``value`` as a NumPy float64 array (construction runs in float64), or ``TypeError``
+    naming it for strings, None, objects, complex values, ragged lists and tracers."""
+    try:
+        arr = None if isinstance(value, str) else np.asarray(value)
+    except (TypeError, ValueError, jax.errors.TracerArrayConversionError):
+        arr = None
+    if arr is None or arr.dtype.kind not in "biuf":
+        text = repr(value)
+        text = text if len(text) <= 60 else text[:57] + "..."
+        raise TypeError(f"`{name}` must be a (static) array of real numbers; got {text}.")
+    return arr.astype(np.float64)
+
+
+def _check_space(space) -> None:
+    if not isinstance(space, PolynomialSpace):
+        raise TypeError(
+            f"`space` must be a PolynomialSpace (from constrained_space); got "
+            f"{type(space).__name__}."
+        )
+
+
+def _times(name: str, t) -> np.ndarray:
+    """Static, finite times [T]."""
+    t = _float64(name, t)
+    check_rank(name, t, 1)
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"`{name}` must be finite; got {t.tolist()}.")
+    return t
 
 
 def monomial_derivative_basis(tau, degree: int, order: int, xp=jnp):
-    """``𝐭⁽ʲ⁾(τ)``: entries ``l!/(l−j)! τ^(l−j)`` (0 for l < j), shape [..., d+1]."""
+    """``𝐭⁽ʲ⁾(τ)``: entries ``l!/(l−j)! τ^(l−j)`` (0 for l < j), shape [..., d+1].
+
+    Arguments:
+      tau: [...] real local times; degree: d >= 0; order: derivative j >= 0;
+      xp: the array namespace, ``jax.numpy`` (default) or ``numpy``.
+    """
+    degree = check_nonnegative_int("degree", degree)
+    order = check_nonnegative_int("order", order)
+    if not all(hasattr(xp, a) for a in ("asarray", "zeros_like", "stack")):
+        raise TypeError(f"`xp` must be an array namespace (numpy or jax.numpy); got {xp!r}.")
+    if isinstance(tau, jax.Array):  # tracers included
+        as_array("tau", tau)  # dtype check only
+    else:
+        _float64("tau", tau)
     tau = xp.asarray(tau)
     cols = []
     for l in range(degree + 1):
@@ -103,12 +147,14 @@ class PolynomialSpace:
 def _as_condition_array(name, value, k, max_order):
     if value is None:
         return np.full((k, 0), np.nan)
-    arr = np.asarray(value, dtype=np.float64)
+    arr = _float64(name, value)
     if arr.ndim != 2 or arr.shape[0] != k or arr.shape[1] > max_order + 1:
         raise ValueError(
             f"`{name}` must have shape ({k}, J) with J <= {max_order + 1} (derivative orders "
             f"0..J-1 per output, NaN = free); got shape {arr.shape}."
         )
+    if np.any(np.isinf(arr)):
+        raise ValueError(f"`{name}` must hold finite values or NaN (free); got {arr.tolist()}.")
     return arr
 
 
@@ -124,37 +170,59 @@ def constrained_space(
     """Builds the null-space parameterisation of a constrained piecewise polynomial.
 
     Arguments:
-      knots: [q+1] strictly increasing knot times (s).
-      degree: d; continuity: r (derivatives 0..r continuous at interior knots, r < d).
-      num_outputs: k.
+      knots: [q+1] finite, strictly increasing knot times (s).
+      degree: d >= 0; continuity: r >= 0 (derivatives 0..r continuous at interior knots,
+        r < d).
+      num_outputs: k >= 1.
       start, end: [k, J] values of derivatives 0..J−1 at the first/last knot, in
-        physical units; NaN leaves an entry free.
-      waypoints: ``{knot_index: [k] values}`` position constraints at interior knots
-        (NaN = free).
+        physical units (J <= d+1); NaN leaves an entry free (±inf is an error).
+      waypoints: ``{knot_index: [k] values}`` (or ``(knot_index, values)`` pairs)
+        position constraints at interior knots (NaN = free).
 
     Returns:
       A :class:`PolynomialSpace`.
+
+    Raises ``ValueError`` / ``TypeError`` naming the argument, also when the constraints
+    cannot all hold (e.g. more boundary conditions than the degree allows).
     """
-    knots = np.asarray(knots, dtype=np.float64)
+    knots = _float64("knots", knots)
     check_rank("knots", knots, 1)
-    if knots.size < 2 or np.any(np.diff(knots) <= 0):
-        raise ValueError(f"`knots` must be >= 2 strictly increasing times; got {knots}.")
+    if knots.size < 2 or not np.all(np.isfinite(knots)) or np.any(np.diff(knots) <= 0):
+        raise ValueError(
+            f"`knots` must be >= 2 finite, strictly increasing times; got {knots.tolist()}."
+        )
     degree = check_nonnegative_int("degree", degree)
     continuity = check_nonnegative_int("continuity", continuity)
     if continuity >= degree:
         raise ValueError(f"`continuity` must be < `degree` ({degree}); got {continuity}.")
     k = check_nonnegative_int("num_outputs", num_outputs)
+    if k == 0:
+        raise ValueError("`num_outputs` must be an integer >= 1; got 0.")
     start = _as_condition_array("start", start, k, degree)
     end = _as_condition_array("end", end, k, degree)
-    waypoints = dict(waypoints or {})
+    try:
+        waypoints = dict(waypoints or {})  # a mapping, or (index, values) pairs
+    except (TypeError, ValueError) as err:
+        raise TypeError(
+            f"`waypoints` must be a mapping {{knot index: [{k}] values}}; got "
+            f"{type(waypoints).__name__}."
+        ) from err
     q = knots.size - 1
+    checked = {}
     for idx, val in waypoints.items():
-        if not (isinstance(idx, int | np.integer) and 0 < idx < q):
+        if isinstance(idx, bool) or not (isinstance(idx, int | np.integer) and 0 < idx < q):
             raise ValueError(
                 f"`waypoints` keys must be interior knot indices in [1, {q - 1}]; got {idx!r}."
             )
-        if np.shape(val) != (k,):
-            raise ValueError(f"`waypoints[{idx}]` must have shape ({k},); got {np.shape(val)}.")
+        val = _float64(f"waypoints[{idx}]", val)
+        if val.shape != (k,):
+            raise ValueError(f"`waypoints[{idx}]` must have shape ({k},); got {val.shape}.")
+        if np.any(np.isinf(val)):
+            raise ValueError(
+                f"`waypoints[{idx}]` must hold finite values or NaN (free); got {val.tolist()}."
+            )
+        checked[int(idx)] = val
+    waypoints = checked
 
     d1 = degree + 1
     durations = np.diff(knots)
@@ -180,7 +248,7 @@ def constrained_space(
                 rhs.append(alpha**j * val)
                 pc.append((knots[-1], j, val))
         for idx in sorted(waypoints):
-            val = float(np.asarray(waypoints[idx])[ell])
+            val = float(waypoints[idx][ell])
             if np.isfinite(val):
                 rows.append(row(idx, 0.0, 0))
                 rhs.append(val)
@@ -194,7 +262,11 @@ def constrained_space(
         u, s, vt = np.linalg.svd(a)
         rank = int(np.sum(s > s[0] * max(a.shape) * np.finfo(float).eps)) if s.size else 0
         if rank < a.shape[0] and not np.allclose(a @ np.linalg.pinv(a) @ b, b, atol=1e-9):
-            raise ValueError(f"The constraints of output {ell} are inconsistent.")
+            raise ValueError(
+                f"The `start`, `end` and `waypoints` constraints of output {ell} are "
+                f"inconsistent: no piecewise polynomial of `degree` {degree} with "
+                f"`continuity` {continuity} meets them all."
+            )
         particular.append(np.linalg.pinv(a) @ b)
         bases.append(vt[rank:].T.copy())
         constraints.append((a, b))
@@ -212,7 +284,11 @@ def constrained_space(
 
 
 def coefficients(space: PolynomialSpace, lam: jax.Array) -> jax.Array:
-    """Null-space weights λ [Σ m_ℓ] -> coefficients [k, q, d+1] (scaled local time)."""
+    """Null-space weights λ [Σ m_ℓ] -> coefficients [k, q, d+1] (scaled local time).
+
+    Integer weights are made float (the default float dtype)."""
+    _check_space(space)
+    lam = as_array("lam", lam)
     check_rank("lam", lam, 1)
     if lam.shape[0] != space.num_params:
         raise ValueError(
@@ -242,12 +318,17 @@ def evaluate(space: PolynomialSpace, coeffs: jax.Array, t, max_order: int) -> ja
 
     Arguments:
       coeffs: [k, q, d+1] from :func:`coefficients`.
-      t: [T] static evaluation times (NumPy; the piece lookup is precomputed).
-      max_order: highest derivative.
+      t: [T] static, finite evaluation times (NumPy; the piece lookup is precomputed).
+      max_order: highest derivative (an integer >= 0).
 
     Returns:
       [max_order+1, T, k] array ``y⁽ʲ⁾(t)``.
     """
+    _check_space(space)
+    coeffs = as_array("coeffs", coeffs)
+    check_shape("coeffs", coeffs, (space.num_outputs, space.num_pieces, space.degree + 1))
+    t = _times("t", t)
+    max_order = check_nonnegative_int("max_order", max_order)
     idx, tau = _locate(space, t)
     gathered = coeffs[:, idx, :]  # [k, T, d+1]
     out = []
@@ -263,7 +344,7 @@ def constraint_residual(space: PolynomialSpace, lam: jax.Array) -> float:
     Boundary/waypoint values are checked with :func:`evaluate`; continuity of
     derivatives 0..r is checked by evaluating both adjacent pieces at each interior knot.
     """
-    coeffs = np.asarray(coefficients(space, jnp.asarray(lam)))
+    coeffs = np.asarray(coefficients(space, lam))
     worst = 0.0
     d = space.degree
     a = space.alpha
@@ -281,7 +362,10 @@ def constraint_residual(space: PolynomialSpace, lam: jax.Array) -> float:
 
 
 def snap_cost_matrix(space: PolynomialSpace, order: int = 4) -> np.ndarray:
-    """Hessian ``Q`` [q·(d+1), q·(d+1)] of ``∫ (y⁽ᵒʳᵈᵉʳ⁾(t))² dt`` for one output."""
+    """Hessian ``Q`` [q·(d+1), q·(d+1)] of ``∫ (y⁽ᵒʳᵈᵉʳ⁾(t))² dt`` for one output
+    (``order`` an integer >= 0)."""
+    _check_space(space)
+    order = check_nonnegative_int("order", order)
     d1 = space.degree + 1
     q = space.num_pieces
     a = space.alpha
@@ -303,9 +387,14 @@ def minimum_snap(space: PolynomialSpace, outputs=(0, 1, 2), order: int = 4) -> n
     """Minimum-snap weights (Mellinger & Kumar): minimises ``Σ_ℓ ∫ (y_ℓ⁽⁴⁾)² dt`` over λ
     for the listed outputs; the others keep λ_ℓ = 0 (the particular solution).
 
+    ``outputs`` is a collection of integer output indices; indices the space does not have
+    are ignored (the default suits the quadrotor's ``[x, y, z, ψ]``).
+
     Returns:
       [Σ m_ℓ] NumPy weights λ.
     """
+    _check_space(space)
+    outputs = _output_set(outputs)
     qmat = snap_cost_matrix(space, order)
     lam = []
     for ell, b in enumerate(space.bases):
@@ -318,21 +407,37 @@ def minimum_snap(space: PolynomialSpace, outputs=(0, 1, 2), order: int = 4) -> n
     return np.concatenate(lam)
 
 
+def _output_set(outputs) -> frozenset[int]:
+    """Output indices as a set of ints (a 1-D collection of integers)."""
+    try:
+        arr = None if isinstance(outputs, str) else np.asarray(outputs)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or (arr.size and (arr.ndim != 1 or arr.dtype.kind not in "iu")):
+        raise ValueError(
+            f"`outputs` must be a sequence of integer output indices; got {outputs!r}."
+        )
+    return frozenset(int(o) for o in arr.reshape(-1))
+
+
 def fit_to_samples(space: PolynomialSpace, t, targets) -> np.ndarray:
     """Least-squares projection of a curve onto the space: argmin_λ Σ ‖y(t_s) − target_s‖².
 
     Arguments:
-      t: [S] sample times; targets: [S, k] target values (positions / yaw).
+      t: [S] finite sample times; targets: [S, k] finite target values (positions / yaw).
 
     Returns:
       [Σ m_ℓ] NumPy weights λ (the constraints hold exactly by construction).
     """
-    targets = np.asarray(targets, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
+    _check_space(space)
+    t = _times("t", t)
+    targets = _float64("targets", targets)
     if targets.shape != (t.size, space.num_outputs):
         raise ValueError(
             f"`targets` must have shape ({t.size}, {space.num_outputs}); got {targets.shape}."
         )
+    if not np.all(np.isfinite(targets)):
+        raise ValueError("`targets` must be finite.")
     idx, tau = _locate(space, t)
     d1 = space.degree + 1
     e = np.zeros((t.size, space.num_pieces * d1))

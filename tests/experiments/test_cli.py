@@ -55,6 +55,7 @@ BAD = [
     ("pilqr", ["sample=3"], "sample", "samples"),
     # config groups and syntax
     ("pilqr", ["task=hockey"], "task", "gripper_pusher"),
+    ("pilqr", ["mdgps=default", "mdgps=null"], "mdgps", "~mdgps to drop it"),
     ("tracking", ["planner.kappa=[1"], "planner.kappa", "cannot parse"),
     # a sweep: every value is checked
     ("articulation", ["sensor.gamma=1,2,-3"], "sensor.gamma", "got -3"),

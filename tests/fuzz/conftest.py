@@ -14,10 +14,12 @@ Settings: the profile ``fuzz`` (loaded here) keeps the suite bounded and reprodu
 few examples per test, no deadline (XLA compiles per new shape), ``derandomize=True`` and no
 example database, so CI runs the same examples every time (the profile is global to the
 pytest session; no other test uses hypothesis). Tests that compile a lot lower
-``max_examples`` with ``@settings``.
+``max_examples`` with ``@settings``. ``PERCEPTJAX_FUZZ_PROFILE=fuzz-random`` draws fresh
+random examples each run (a wider search, for local use).
 """
 
 import dataclasses
+import os
 import types
 
 import jax
@@ -37,15 +39,30 @@ settings.register_profile(
     print_blob=False,
     suppress_health_check=_SUPPRESS,
 )
-settings.load_profile("fuzz")
+# the same search with fresh random examples each run (PERCEPTJAX_FUZZ_PROFILE=fuzz-random)
+settings.register_profile("fuzz-random", settings.get_profile("fuzz"), derandomize=False)
+settings.load_profile(os.environ.get("PERCEPTJAX_FUZZ_PROFILE", "fuzz"))
 
 
 # --------------------------------------------------------------------------- checks
 
 
+def note(label: str) -> None:
+    """``hypothesis.event`` (shown by ``--hypothesis-show-statistics``) when inside a
+    hypothesis test, else nothing."""
+    import hypothesis
+    from hypothesis.errors import InvalidArgument
+
+    try:
+        hypothesis.event(label)
+    except InvalidArgument:
+        pass
+
+
 def named(err: BaseException, names) -> bool:
-    """Whether ``str(err)`` names one of ``names`` in backticks."""
-    return any(f"`{n}`" in str(err) for n in names)
+    """Whether ``str(err)`` names one of ``names`` in backticks (``"`x`"``, or an entry of
+    it: ``"`waypoints[2]`"``)."""
+    return any(f"`{n}`" in str(err) or f"`{n}[" in str(err) for n in names)
 
 
 def assert_finite(tree, what="result") -> None:
@@ -64,7 +81,9 @@ def assert_finite(tree, what="result") -> None:
             )
 
 
-def assert_named_or_finite(fn, *args, names, must_raise=False, allow_nonfinite=False, **kw):
+def assert_named_or_finite(
+    fn, *args, names, must_raise=False, allow_nonfinite=False, compiled=False, **kw
+):
     """Calls ``fn(*args, **kw)``.
 
     On an exception: it must be a ``ValueError`` or ``TypeError`` whose message names one
@@ -72,17 +91,25 @@ def assert_named_or_finite(fn, *args, names, must_raise=False, allow_nonfinite=F
     every floating leaf of the result pytree must be finite (unless ``allow_nonfinite``),
     and ``must_raise`` (the input was known to be bad) fails the test.
 
+    ``compiled=True`` makes the call inside a zero-argument ``jax.jit`` that closes over
+    the arguments: they reach ``fn`` unchanged (lists stay lists, nothing is traced), so
+    the checks see exactly what an eager call sees, but XLA compiles one fused program
+    (~0.1 s) instead of one per primitive and shape (~1 s for a Lie-derivative Jacobian of
+    a new shape, eagerly). Only for functions that return arrays.
+
     Returns the result, or the caught exception.
     """
     names = (names,) if isinstance(names, str) else tuple(names)
     try:
-        out = fn(*args, **kw)
+        out = jax.jit(lambda: fn(*args, **kw))() if compiled else fn(*args, **kw)
     except (ValueError, TypeError) as err:
+        note(f"{getattr(fn, '__name__', 'fn')}: raised")
         assert named(err, names), (
             f"{type(err).__name__} from {getattr(fn, '__name__', fn)} names none of "
             f"{names} in backticks: {err}"
         )
         return err
+    note(f"{getattr(fn, '__name__', 'fn')}: returned")
     assert not must_raise, (
         f"{getattr(fn, '__name__', fn)} accepted a bad input (expected an error naming one "
         f"of {names}); returned {out!r}"
@@ -138,7 +165,7 @@ def float_values(draw, shape, lim=3.0, kind="np64"):
     if kind == "int":
         elems = st.integers(-int(lim), int(lim)).map(float)
     else:
-        elems = st.floats(-lim, lim, allow_nan=False, allow_infinity=False, width=32)
+        elems = st.floats(-lim, lim, allow_nan=False, allow_infinity=False)
     vals = draw(st.lists(elems, min_size=size, max_size=size))
     return np.asarray(vals, dtype=np.float64).reshape(shape)
 
@@ -218,9 +245,9 @@ class Model:
 
 
 def _sphere_fix(vals):
+    """Directions (rows) of norm >= 0.5: ``retract`` divides by the norm."""
     vals = np.array(vals, dtype=np.float64, copy=True)
-    if np.linalg.norm(vals) < 0.5:
-        vals[..., -1] += 1.0
+    vals[..., -1] += np.where(np.linalg.norm(vals, axis=-1) < 0.5, 1.0, 0.0)
     return vals
 
 
@@ -324,8 +351,13 @@ def states(draw, model: Model, lim=2.0, kinds=KINDS):
     return x, u
 
 
+class _Namespace(types.SimpleNamespace):
+    def __repr__(self):  # hypothesis prints the fixture with a falsifying example
+        return "fz"
+
+
 @pytest.fixture(scope="session")
 def fz():
     """The helpers of this module as a namespace (test modules cannot import it)."""
     public = {k: v for k, v in globals().items() if not k.startswith("_")}
-    return types.SimpleNamespace(**public)
+    return _Namespace(**public)

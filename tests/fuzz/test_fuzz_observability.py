@@ -60,22 +60,23 @@ class Case(types.SimpleNamespace):
         if must:
             self.musts |= set(names)
 
-    def only(self, *names, **extra):
+    def only(self, *names):
         """A copy restricted to the arguments ``names`` of one function."""
         keep = set(names)
-        return Case(
-            **{**vars(self), "blame": self.blame & keep, "musts": self.musts & keep, **extra}
-        )
+        return Case(**{**vars(self), "blame": self.blame & keep, "musts": self.musts & keep})
 
 
 def check(fz, fn, case, *args, allow_nonfinite=False, **kw):
-    """``fz.assert_named_or_finite`` with the case's blame: a valid case must succeed."""
+    """``fz.assert_named_or_finite`` with the case's blame: a valid case must succeed.
+    The call is compiled as one program (``compiled=True``, see conftest): the arguments
+    reach the function exactly as in an eager call."""
     return fz.assert_named_or_finite(
         fn,
         *args,
         names=tuple(sorted(case.blame)) or ("<valid input>",),
         must_raise=bool(case.musts),
         allow_nonfinite=allow_nonfinite,
+        compiled=True,
         **kw,
     )
 
@@ -85,59 +86,60 @@ def identity_retract(x, dx):
 
 
 @st.composite
-def model_case(draw, fz, calls_f=True, calls_h=True, bad=True):
-    """A (possibly broken) model with its ``retract`` / ``error_dim`` arguments."""
+def model_case(draw, fz, target=None, calls_f=True, calls_h=True):
+    """A model with its ``retract`` / ``error_dim`` arguments; ``target="model"`` breaks
+    the model (``h`` of the wrong rank, ``f`` of the wrong shape …), ``"error_dim"`` the
+    ``retract`` / ``error_dim`` pair; any other target leaves them valid. ``calls_f`` /
+    ``calls_h``: whether the function under test evaluates them (a broken ``f`` then must
+    be reported)."""
     case = Case()
-    if bad and draw(st.integers(0, 3)) == 0:
+    if target == "model":
         model = draw(fz.bad_models())
-        if model.bad == "f":
-            case.blame_on("f", must=calls_f)
-        elif model.bad == "h":
-            case.blame_on("h", must=calls_h)
+        case.blame_on(model.bad, must=calls_f if model.bad == "f" else calls_h)
     else:
         model = draw(fz.models())
     case.model = model
     retract, error_dim = model.retract, model.error_dim
-    choice = draw(
-        st.sampled_from(["model"] * 4 + (["n", "identity", "ed_bad", "r_bad"] if bad else []))
-    )
-    if choice == "n" and retract is None:
-        error_dim = model.n
-    elif choice in ("identity", "n") and retract is not None:
-        retract, error_dim = None, None  # the sphere model in ambient coordinates
-    elif choice == "identity":
-        retract, error_dim = identity_retract, model.n
-    elif choice == "ed_bad":
-        if retract is None:
-            error_dim = draw(st.sampled_from([model.n + 1, "3", -1, [model.n]]))
+    if target == "error_dim":
+        if draw(st.booleans()):
+            if retract is None:
+                error_dim = draw(st.sampled_from([model.n + 1, "3", -1, [model.n]]))
+            else:
+                error_dim = draw(st.sampled_from([None, 0, -1, "2", 2.5, True]))
+            case.blame_on("error_dim")
         else:
-            error_dim = draw(st.sampled_from([None, 0, -1, "2", 2.5, True]))
-        case.blame_on("error_dim")
-    elif choice == "r_bad":
-        if retract is None:
-            error_dim = model.n
-        retract = draw(
-            st.sampled_from(
-                [
-                    "retract",
-                    3.0,
-                    lambda x, dx: jnp.concatenate([x, x[:1]]),
-                    lambda x, dx: jnp.sum(x),
-                ]
+            error_dim = model.n_err
+            retract = draw(
+                st.sampled_from(
+                    [
+                        "retract",
+                        3.0,
+                        lambda x, dx: jnp.concatenate([x, x[:1]]),
+                        lambda x, dx: jnp.sum(x),
+                    ]
+                )
             )
-        )
-        case.blame_on("retract")
+            case.blame_on("retract")
+    else:
+        choice = draw(st.sampled_from(["model", "n", "identity"]))
+        if choice != "model" and retract is not None:
+            retract, error_dim = None, None  # the sphere model in ambient coordinates
+        elif choice == "n":
+            error_dim = model.n
+        elif choice == "identity":
+            retract, error_dim = identity_retract, model.n
     case.retract, case.error_dim = retract, error_dim
     case.n_err = model.n if error_dim is None or retract is None else error_dim
     return case
 
 
-def break_array(draw, fz, case, name, shape, model_names=("f", "h", "retract", "error_dim")):
-    """``None`` (leave the argument alone), or a broken value for the array argument
-    ``name`` of ``shape`` (whose last axis the model reads), with the blame recorded."""
-    how = draw(st.sampled_from(["ok"] * 7 + ["bad", "rank", "size"]))
-    if how == "ok":
-        return None
+MODEL_NAMES = ("f", "h", "retract", "error_dim")
+
+
+def break_array(draw, fz, case, name, shape):
+    """A broken value for the array argument ``name`` of ``shape`` (whose last axis the
+    model reads: a wrong *size* there may be blamed on the model), blame recorded."""
+    how = draw(st.sampled_from(["bad", "rank", "size"]))
     if how == "bad":
         case.blame_on(name)
         return draw(fz.bad_value())
@@ -146,88 +148,123 @@ def break_array(draw, fz, case, name, shape, model_names=("f", "h", "retract", "
         rank = draw(st.sampled_from([r for r in range(4) if r != len(shape)]))
         return np.ones(shape[:rank] + (2,) * max(rank - len(shape), 0))
     size = shape[-1] + draw(st.sampled_from([-1, 1])) if shape[-1] else 1
-    case.blame_on(name, *model_names, must=False)
+    case.blame_on(name, *MODEL_NAMES, must=False)
     if size == 0 and name in ("x", "x0", "xs"):
         case.blame_on(name)  # an empty state
     return np.full(shape[:-1] + (size,), 0.5)
 
 
 @st.composite
-def xu_case(draw, fz, calls_f=True, calls_h=True, bad=True):
-    """A model case with a state ``x`` [n] and an input ``u`` [m], possibly broken."""
-    case = draw(model_case(fz, calls_f, calls_h, bad))
+def xu_case(draw, fz, target=None, calls_f=True, calls_h=True):
+    """A model case with a state ``x`` [n] and an input ``u`` [m]; ``target`` one of
+    ``"model"``, ``"error_dim"``, ``"x"``, ``"u"`` or None."""
+    case = draw(model_case(fz, target, calls_f, calls_h))
     model = case.model
     case.x, case.u = draw(fz.states(model))
-    if bad:
-        for name in draw(st.sampled_from([("x",), ("u",)])):
-            value = break_array(draw, fz, case, name, (model.n,) if name == "x" else (model.m,))
-            if value is not None:
-                setattr(case, name, value)
+    if target in ("x", "u"):
+        size = model.n if target == "x" else model.m
+        setattr(case, target, break_array(draw, fz, case, target, (size,)))
     return case
 
 
 @st.composite
-def traj_case(draw, fz, xname="x0", calls_f=True, bad=True):
+def traj_case(draw, fz, target=None, xname="x0", calls_f=True):
     """A model case with a state argument (``x0`` [n], or ``xs`` [T, n] for
-    ``xname="xs"``) and inputs ``us`` [T, m], possibly broken."""
-    case = draw(model_case(fz, calls_f, True, bad))
+    ``xname="xs"``) and inputs ``us`` [T, m]; ``target`` one of ``"model"``, ``"error_dim"``,
+    ``xname``, ``"us"``, ``"T"`` (no samples, or one state more than inputs) or None."""
+    case = draw(model_case(fz, target, calls_f, True))
     model = case.model
-    t = draw(st.integers(1, 4))
-    case.t = t
+    case.t = t = draw(st.integers(1, 4))
     x, _ = draw(fz.states(model))
     if xname == "xs":
+        kind = draw(st.sampled_from(fz.KINDS))
         x = np.asarray(x, np.float64)[None] + draw(fz.float_values((t, model.n), 0.2))
-        x = fz.as_kind(x if model.fix is None else model.fix(x), draw(st.sampled_from(fz.KINDS)))
+        x = np.rint(x) if kind == "int" else x
+        x = fz.as_kind(x if model.fix is None else model.fix(x), kind)
     case.x = x
     case.us = draw(fz.arrays((t, model.m), 1.0))
-    if not bad:
-        return case
-    xshape = (t, model.n) if xname == "xs" else (model.n,)
-    which = draw(st.sampled_from([xname, "us", "T"]))
-    if which == "T":
-        if draw(st.booleans()) or xname != "xs":
+    if target == "T":
+        if xname != "xs" or draw(st.booleans()):
             case.us = np.zeros((0, model.m))
             case.blame_on("us")
         else:
             case.x = np.concatenate([np.asarray(case.x), np.asarray(case.x)[:1]])
             case.blame_on("xs", "us")
-        return case
-    shape = xshape if which == xname else (t, model.m)
-    value = break_array(draw, fz, case, which, shape)
-    if value is not None:
-        setattr(case, "x" if which == xname else "us", value)
+    elif target == xname:
+        case.x = break_array(draw, fz, case, xname, (t, model.n) if xname == "xs" else (model.n,))
+    elif target == "us":
+        case.us = break_array(draw, fz, case, "us", (t, model.m))
     return case
 
 
-def valid_order(bad=True):
-    good = st.one_of(st.integers(0, 3), st.sampled_from([np.int64(2)]))
-    return st.one_of(good, st.sampled_from([-1, 1.5, 2.0, "2", None, True])) if bad else good
+def targets(*names):
+    """``None`` (a valid call) about half the time, else one argument to break."""
+    return st.sampled_from((None,) * len(names) + names)
+
+
+def orders(bad=False):
+    if bad:
+        return st.sampled_from([-1, 1.5, 2.0, "2", None, True])
+    return st.one_of(st.integers(0, 3), st.just(np.int64(2)))
+
+
+def horizons(bad=False):
+    if bad:
+        return st.sampled_from(["0.1", None, np.nan, np.inf, [0.1, 0.2], jnp.ones(2), 1j])
+    return st.one_of(
+        st.floats(-1.0, 2.0, allow_nan=False),
+        st.sampled_from([0, 1, np.float32(0.1), jnp.asarray(0.25)]),
+    )
+
+
+@st.composite
+def index_sets(draw, size, bad=False):
+    """State indices for a state of dimension ``size`` (None = all)."""
+    if bad:
+        return draw(st.sampled_from([[], [size], [-1], [0, 0], "a", [0.5], [True]]))
+    if draw(st.booleans()):
+        return None
+    sub = draw(st.lists(st.integers(0, size - 1), min_size=1, max_size=size, unique=True))
+    return draw(st.sampled_from([tuple, list, np.asarray]))(sub)
+
+
+def time_steps(bad=False):
+    if bad:
+        return st.sampled_from([0, 0.0, -0.1, np.nan, np.inf, "0.1", None, [0.1]])
+    return st.sampled_from([0.05, 0.1, 0.3, np.float32(0.2), 1])
+
+
+def substep_values(bad=False):
+    return st.sampled_from([0, -1, 1.5, "2", None, True] if bad else [1, 2])
+
+
+def normalizers(bad=False):
+    if bad:
+        return st.sampled_from(["normalize", lambda x: x[:-1], lambda x: jnp.sum(x)])
+    return st.sampled_from([None, lambda x: x / jnp.maximum(1.0, jnp.linalg.norm(x))])
 
 
 def is_int_order(order):
     return isinstance(order, int | np.integer) and not isinstance(order, bool) and order >= 0
 
 
-LIE = ("f", "h", "x", "u", "order", "retract", "error_dim")
-
-
 @settings(max_examples=20)
 @given(data=st.data())
 def test_lie_derivatives(fz, data):
-    order = data.draw(valid_order())
-    case = data.draw(xu_case(fz, calls_f=False, calls_h=False))
+    target = data.draw(targets("model", "x", "u", "order"))
+    order = data.draw(orders(bad=target == "order"))
+    case = data.draw(xu_case(fz, target, calls_f=False, calls_h=False))
     model = case.model
-    order_ok = is_int_order(order)
     out = fz.assert_named_or_finite(
         obs.lie_derivatives,
         model.f,
         model.h,
         order,
         names=("order", "f", "h"),
-        must_raise=not order_ok,
+        must_raise=target == "order",
     )
     if fz.raised(out):
-        assert not order_ok or model.bad is not None
+        assert target in ("order", "model")
         return
     assert len(out) == int(order) + 1 and all(callable(d) for d in out)
     for i, deriv in enumerate(out):
@@ -242,57 +279,32 @@ def test_lie_derivatives(fz, data):
 @settings(max_examples=20)
 @given(data=st.data())
 def test_observability_matrix_and_rank(fz, data):
-    order = data.draw(valid_order(bad=False))
-    case = data.draw(xu_case(fz, calls_f=order >= 1))
+    target = data.draw(targets("model", "error_dim", "x", "u", "rtol"))
+    order = data.draw(orders())
+    case = data.draw(xu_case(fz, target, calls_f=order >= 1))
     args = (case.model.f, case.model.h, case.x, case.u, order, case.retract, case.error_dim)
-    o = check(fz, obs.observability_matrix, case.only(*LIE), *args)
+    o = check(fz, obs.observability_matrix, case, *args)
     if not fz.raised(o):
         assert o.shape == ((order + 1) * case.model.p, case.n_err)
     rtol = data.draw(st.sampled_from([None, 0.0, 1e-8, 0.5]))
-    if data.draw(st.integers(0, 5)) == 0:
-        rtol = data.draw(st.sampled_from(["a", -1.0, np.nan, [1e-3]]))
+    if target == "rtol":
+        rtol = data.draw(st.sampled_from(["a", -1.0, np.nan, [1e-3], 1j]))
         case.blame_on("rtol")
-    r = check(fz, obs.observability_rank, case.only(*LIE, "rtol"), *args, rtol=rtol)
+    r = check(fz, obs.observability_rank, case, *args, rtol=rtol)
     if not fz.raised(r):
         assert 0 <= int(r) <= min(o.shape)
-
-
-def horizons(bad=True):
-    good = st.one_of(
-        st.floats(-1.0, 2.0, allow_nan=False),
-        st.sampled_from([0, 1, np.float32(0.1), jnp.asarray(0.25)]),
-    )
-    if not bad:
-        return good.map(lambda h: (h, False))
-    badh = st.sampled_from(["0.1", None, np.nan, np.inf, [0.1, 0.2], jnp.ones(2), 1j])
-    return st.one_of(good.map(lambda h: (h, False)), badh.map(lambda h: (h, True)))
-
-
-@st.composite
-def index_sets(draw, size):
-    """``(indices, is_bad)`` for a state of dimension ``size``."""
-    if draw(st.integers(0, 4)) == 0:
-        return draw(st.sampled_from([[], [size], [-1], [0, 0], "a", [0.5], None])), True
-    if draw(st.booleans()):
-        return None, False
-    sub = draw(st.lists(st.integers(0, size - 1), min_size=1, max_size=size, unique=True))
-    container = draw(st.sampled_from([tuple, list, np.asarray]))
-    return container(sub), False
 
 
 @settings(max_examples=20)
 @given(data=st.data())
 def test_taylor_sensitivity(fz, data):
-    order = data.draw(valid_order())
-    case = data.draw(xu_case(fz, calls_f=is_int_order(order) and order >= 1))
-    if not is_int_order(order):
-        case.blame_on("order")
-    horizon, bad_h = data.draw(horizons())
-    if bad_h:
-        case.blame_on("horizon")
-    indices, bad_i = data.draw(index_sets(max(case.n_err, 1)))
-    if bad_i and indices is not None:
-        case.blame_on("indices")
+    target = data.draw(targets("model", "error_dim", "x", "u", "order", "horizon", "indices"))
+    order = data.draw(orders(bad=target == "order"))
+    case = data.draw(xu_case(fz, target, calls_f=is_int_order(order) and order >= 1))
+    horizon = data.draw(horizons(bad=target == "horizon"))
+    indices = data.draw(index_sets(max(case.n_err, 1), bad=target == "indices"))
+    if target in ("order", "horizon", "indices"):
+        case.blame_on(target)
     k = check(
         fz,
         obs.taylor_sensitivity,
@@ -315,58 +327,30 @@ def test_taylor_sensitivity(fz, data):
 # --------------------------------------------------------------------------- trajectories
 
 
-def time_steps(bad=True):
-    good = st.sampled_from([0.05, 0.1, 0.3, np.float32(0.2), 1])
-    if not bad:
-        return good.map(lambda v: (v, False))
-    return st.one_of(
-        good.map(lambda v: (v, False)),
-        st.sampled_from([0, 0.0, -0.1, np.nan, np.inf, "0.1", None, [0.1]]).map(
-            lambda v: (v, True)
-        ),
-    )
-
-
-def normalizers(bad=True):
-    good = st.sampled_from([None, lambda x: x / jnp.maximum(1.0, jnp.linalg.norm(x))])
-    if not bad:
-        return good.map(lambda v: (v, False))
-    badn = st.sampled_from(["normalize", lambda x: x[:-1], lambda x: jnp.sum(x)])
-    return st.one_of(good.map(lambda v: (v, False)), badn.map(lambda v: (v, True)))
-
-
 @settings(max_examples=15)
 @given(data=st.data())
 def test_simulate(fz, data):
-    case = data.draw(traj_case(fz)).only("f", "x0", "us")
-    dt, bad_dt = data.draw(time_steps())
-    if bad_dt:
-        case.blame_on("dt")
-    substeps = data.draw(st.sampled_from([1, 2, 1, 2, 0, -1, 1.5, "2", None]))
-    if substeps not in (1, 2):
-        case.blame_on("substeps")
-    normalize, bad_n = data.draw(normalizers())
-    if bad_n:
-        case.blame_on("normalize")
+    target = data.draw(targets("model", "x0", "us", "T", "dt", "substeps", "normalize"))
+    case = data.draw(traj_case(fz, target)).only("f", "x0", "us")
+    dt = data.draw(time_steps(bad=target == "dt"))
+    substeps = data.draw(substep_values(bad=target == "substeps"))
+    normalize = data.draw(normalizers(bad=target == "normalize"))
+    if target in ("dt", "substeps", "normalize"):
+        case.blame_on(target)
     xs = check(fz, obs.simulate, case, case.model.f, case.x, case.us, dt, substeps, normalize)
     if not fz.raised(xs):
         assert xs.shape == (case.t, case.model.n)
 
 
-def substep_values():
-    return st.sampled_from([1, 2, 1, 0, 1.5])
-
-
 @settings(max_examples=12)
 @given(data=st.data())
 def test_local_observability_gramian(fz, data):
-    case = data.draw(traj_case(fz))
-    dt, bad_dt = data.draw(time_steps())
-    if bad_dt:
-        case.blame_on("dt")
-    substeps = data.draw(substep_values())
-    if substeps not in (1, 2):
-        case.blame_on("substeps")
+    target = data.draw(targets("model", "error_dim", "x0", "us", "T", "dt", "substeps"))
+    case = data.draw(traj_case(fz, target))
+    dt = data.draw(time_steps(bad=target == "dt"))
+    substeps = data.draw(substep_values(bad=target == "substeps"))
+    if target in ("dt", "substeps"):
+        case.blame_on(target)
     w = check(
         fz,
         obs.local_observability_gramian,
@@ -388,17 +372,15 @@ def test_local_observability_gramian(fz, data):
 @settings(max_examples=12)
 @given(data=st.data())
 def test_empirical_observability_gramian(fz, data):
-    case = data.draw(traj_case(fz))
-    dt, bad_dt = data.draw(time_steps())
-    if bad_dt:
-        case.blame_on("dt")
-    eps = data.draw(st.sampled_from([1e-4, 1e-3, 0.01, 1e-4, 0.0, -1e-3, np.nan, "e"]))
-    if not (isinstance(eps, float) and eps > 0):
-        case.blame_on("eps")
-    substeps = data.draw(substep_values())
-    if substeps not in (1, 2):
-        case.blame_on("substeps")
-    propagate = data.draw(st.booleans())
+    target = data.draw(targets("model", "error_dim", "x0", "us", "T", "dt", "eps", "substeps"))
+    case = data.draw(traj_case(fz, target))
+    dt = data.draw(time_steps(bad=target == "dt"))
+    substeps = data.draw(substep_values(bad=target == "substeps"))
+    eps = data.draw(
+        st.sampled_from([0.0, -1e-3, np.nan, "1e-3", None] if target == "eps" else [1e-4, 1e-3])
+    )
+    if target in ("dt", "eps", "substeps"):
+        case.blame_on(target)
     w = check(
         fz,
         obs.empirical_observability_gramian,
@@ -409,7 +391,7 @@ def test_empirical_observability_gramian(fz, data):
         case.us,
         dt,
         eps,
-        propagate,
+        data.draw(st.booleans()),  # propagate
         case.retract,
         case.error_dim,
         substeps,
@@ -421,26 +403,22 @@ def test_empirical_observability_gramian(fz, data):
 @settings(max_examples=15)
 @given(data=st.data())
 def test_taylor_observability_gramian(fz, data):
-    order = data.draw(valid_order())
-    case = data.draw(traj_case(fz, xname="xs", calls_f=is_int_order(order) and order >= 1))
-    if not is_int_order(order):
-        case.blame_on("order")
-    model = case.model
-    dt, bad_dt = data.draw(time_steps())
-    if bad_dt:
-        case.blame_on("dt")
-    horizon, bad_h = data.draw(horizons())
-    if bad_h:
-        case.blame_on("horizon")
-    indices, bad_i = data.draw(index_sets(max(case.n_err, 1)))
-    if bad_i and indices is not None:
-        case.blame_on("indices")
+    target = data.draw(
+        targets("model", "error_dim", "xs", "us", "T", "dt", "order", "horizon", "indices")
+    )
+    order = data.draw(orders(bad=target == "order"))
+    case = data.draw(traj_case(fz, target, "xs", calls_f=is_int_order(order) and order >= 1))
+    dt = data.draw(time_steps(bad=target == "dt"))
+    horizon = data.draw(horizons(bad=target == "horizon"))
+    indices = data.draw(index_sets(max(case.n_err, 1), bad=target == "indices"))
+    if target in ("dt", "order", "horizon", "indices"):
+        case.blame_on(target)
     w = check(
         fz,
         obs.taylor_observability_gramian,
         case,
-        model.f,
-        model.h,
+        case.model.f,
+        case.model.h,
         case.x,
         case.us,
         dt,
@@ -472,32 +450,27 @@ def _singular(w) -> bool:
 @settings(max_examples=25)
 @given(data=st.data())
 def test_observability_measure(fz, data):
+    target = data.draw(targets("w", "kind", "indices"))
     case = Case()
     size = data.draw(st.integers(1, 4))
-    kinds = tuple(k for k in fz.KINDS if k != "list")
-    w = data.draw(fz.arrays((size, size), 2.0, kinds))
-    psd = data.draw(st.booleans())
-    if psd:
-        w = fz.as_kind(np.asarray(w, np.float64) @ np.asarray(w, np.float64).T, "np64")
-    how = data.draw(st.sampled_from(["ok"] * 5 + ["bad", "rank", "square", "empty", "list"]))
-    if how == "bad":
-        w = data.draw(fz.bad_value())
-    elif how == "rank":
-        w = np.ones(data.draw(st.sampled_from([(), (size,), (size, size, 1)])))
-    elif how == "square":
-        w = np.ones((size, size + 1))
-    elif how == "empty":
-        w = np.zeros((0, 0))
-    elif how == "list":
+    w = data.draw(fz.arrays((size, size), 2.0, tuple(k for k in fz.KINDS if k != "list")))
+    if data.draw(st.booleans()):  # a PSD Gramian
+        w = np.asarray(w, np.float64) @ np.asarray(w, np.float64).T
+    if data.draw(st.booleans()):
         w = np.asarray(w, np.float64).tolist()
-    if how not in ("ok", "list"):
-        case.blame_on("w")
-    kind = data.draw(st.sampled_from(MEASURES + ("trace ", "det", None, 3, ["trace"])))
-    if kind not in MEASURES:
-        case.blame_on("kind")
-    indices, bad_i = data.draw(index_sets(size))
-    if bad_i and indices is not None:
-        case.blame_on("indices")
+    if target == "w":
+        how = data.draw(st.sampled_from(["bad", "rank", "square", "empty"]))
+        if how == "bad":
+            w = data.draw(fz.bad_value())
+        elif how == "rank":
+            w = np.ones(data.draw(st.sampled_from([(), (size,), (size, size, 1)])))
+        else:
+            w = np.ones((size, size + 1)) if how == "square" else np.zeros((0, 0))
+    bad_kinds = ("trace ", "det", None, 3, ["trace"], np.asarray(["trace", "det"]))
+    kind = data.draw(st.sampled_from(bad_kinds if target == "kind" else MEASURES))
+    indices = data.draw(index_sets(size, bad=target == "indices"))
+    if target:
+        case.blame_on(target)
     # a singular block has an infinite condition number / log-determinant (see _singular)
     sub = w
     if not case.blame and indices is not None:
@@ -524,7 +497,7 @@ def test_observability_measure(fz, data):
 def test_nonfinite_entries(fz, data):
     """NaN / inf entries in array arguments: a NaN output or a ValueError naming the
     argument (the checks are static, so values are not inspected)."""
-    case = data.draw(traj_case(fz, bad=False))
+    case = data.draw(traj_case(fz))
     f, h = case.model.f, case.model.h
     which = data.draw(st.sampled_from(["x", "us", "w"]))
     if which == "w":
@@ -546,7 +519,7 @@ def test_nonfinite_entries(fz, data):
     ]
     fn, args, kw = calls[data.draw(st.integers(0, len(calls) - 1))]
     names = ("x", "u", "x0", "us")
-    fz.assert_named_or_finite(fn, *args, names=names, allow_nonfinite=True, **kw)
+    fz.assert_named_or_finite(fn, *args, names=names, allow_nonfinite=True, compiled=True, **kw)
 
 
 # --------------------------------------------------------------------------- under jit
