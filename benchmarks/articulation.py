@@ -25,6 +25,8 @@ from perceptjax.envs import articulated as env
 from perceptjax.planning import action_selection as asel
 from perceptjax.systems import articulation as ar
 
+from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
+
 jax.config.update("jax_enable_x64", True)
 
 
@@ -129,6 +131,7 @@ def main(argv=None):
     ap.add_argument("--particles", type=int, nargs="+", default=[500])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--entropy", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
     args = ap.parse_args(argv)
     print(f"jax {jax.__version__} on {jax.devices()[0].device_kind}")
     sensor = ar.SensorParams()
@@ -141,6 +144,8 @@ def main(argv=None):
     print(
         f"{'N':>6} {'criterion':>10} {'ours [s]':>10} {'numpy [s]':>10} {'ratio':>8} {'max |Δ|':>9}"
     )
+    rows = []
+    part = "one action-selection step, 7 candidates (door belief)"
     for n in args.particles:
         b = jax.jit(lambda k, n=n: asel.visual_correction(asel.init_belief(k, track, n), track))(
             jax.random.PRNGKey(0)
@@ -160,6 +165,7 @@ def main(argv=None):
         t_np = timeit(numpy_step, args.repeats, *np_args)
         err = float(np.max(np.abs(np.asarray(kl(b)) - ig_np)))
         print(f"{n:>6} {'KL':>10} {t_ours:>10.4f} {t_np:>10.4f} {t_np / t_ours:>7.0f}x {err:>9.1e}")
+        rows.append(_row(part, n, "KL", t_ours, t_np, err))
         if args.entropy:
             jax.block_until_ready(ent(b))
             t_ours = timeit(ent, args.repeats, b)
@@ -169,6 +175,21 @@ def main(argv=None):
                 f"{n:>6} {'entropy':>10} {t_ours:>10.4f} {t_np:>10.4f} "
                 f"{t_np / t_ours:>7.0f}x {err:>9.1e}"
             )
+            rows.append(_row(part, n, "entropy", t_ours, t_np, err))
+    if args.json:
+        write_json(args.json, __file__, argv, rows)
+
+
+def _row(part, n, criterion, t_ours, t_np, err):
+    return {
+        "part": part,
+        "particles": n,
+        "criterion": criterion,
+        "ours [s]": t_ours,
+        "numpy [s]": t_np,
+        "numpy / ours": t_np / t_ours,
+        "max |Δ|": err,
+    }
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ from perceptjax.control import gps, pilqr, rollout, tvlg
 from perceptjax.core import iteration
 from perceptjax.envs import make
 
+from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
+
 jax.config.update("jax_enable_x64", True)
 
 
@@ -107,6 +109,11 @@ def iteration_time(task, iterations, samples, conditions):
         f"\n{task}: one iteration, {len(conditions)} conditions × {samples} samples, "
         f"T = {env.horizon}, GMM prior ≤ 20 clusters / 100 EM steps"
     )
+    rows = []
+    part = (
+        f"{task}: one iteration, {len(conditions)} conditions × {samples} samples, "
+        f"T = {env.horizon}"
+    )
     for alg in ("pilqr", "lqr_flm", "pi2"):
         learner = gps.gps(env, pilqr.local_optimizer(alg), conditions, samples, prior=prior)
         iterate = jax.jit(iteration(learner))
@@ -126,9 +133,19 @@ def iteration_time(task, iterations, samples, conditions):
             f"then {np.median(times):6.2f} s per iteration (median of {iterations})",
             flush=True,
         )
+        rows.append(
+            {
+                "part": part,
+                "algorithm": alg,
+                "first call (compile + run) [s]": compile_s,
+                "s per iteration": float(np.median(times)),
+                "iterations": iterations,
+            }
+        )
+    return rows
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 256])
     ap.add_argument("--repeats", type=int, default=2)
@@ -136,12 +153,22 @@ def main():
     ap.add_argument("--iterations", type=int, default=2)
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--reacher", action="store_true")
-    args = ap.parse_args()
+    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
+    args = ap.parse_args(argv)
     print(f"jax {jax.__version__} on {jax.devices()[0].device_kind}; mujoco {mujoco.__version__}")
-    rollout_throughput(args.batches, args.repeats, args.c_episodes)
-    iteration_time("gripper_pusher", args.iterations, args.samples, (0, 1, 2, 3))
+    c_rate, batched = rollout_throughput(args.batches, args.repeats, args.c_episodes)
+    rows = [{"part": "rollout, gripper pusher", "engine": "MuJoCo C, sequential"}]
+    rows[0] |= {"batch": 1, "env steps/s": c_rate, "vs C": 1.0}
+    rows += [
+        {"part": "rollout, gripper pusher", "engine": "perceptjax MJX, vmap"}
+        | {"batch": b, "env steps/s": rate, "vs C": ratio}
+        for b, rate, ratio in batched
+    ]
+    rows += iteration_time("gripper_pusher", args.iterations, args.samples, (0, 1, 2, 3))
     if args.reacher:
-        iteration_time("reacher", args.iterations, 3, tuple(range(16)))
+        rows += iteration_time("reacher", args.iterations, 3, tuple(range(16)))
+    if args.json:
+        write_json(args.json, __file__, argv, rows)
 
 
 if __name__ == "__main__":

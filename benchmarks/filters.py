@@ -41,6 +41,8 @@ from perceptjax.estimation import (
 from perceptjax.io import format_table
 from perceptjax.systems import multirobot as mr
 
+from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
+
 
 def best_of(fn, repeats=3):
     best = np.inf
@@ -282,14 +284,21 @@ def main(argv=None):
     ap.add_argument("--pf-steps", type=int, default=50)
     ap.add_argument("--pf-max-time", type=float, default=300.0)
     ap.add_argument("--skip-pf", action="store_true")
+    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()})")
     ekf = bench_ekf(args.ekf_sizes, args.ekf_steps, args.filterpy_max)
     print(format_table(ekf, list(ekf[0]), floatfmt=".3g"))
+    rows = [{"part": f"EKF, chapter-3 joint model ({args.ekf_steps} steps)", **r} for r in ekf]
     if not args.skip_pf:
         pf = bench_pf(args.pf_sizes, args.pf_steps, args.pf_max_time)
         print(format_table(pf, list(pf[0]), floatfmt=".3g"))
+        rows += [
+            {"part": f"particle filter, growth model ({args.pf_steps} steps)", **r} for r in pf
+        ]
+    if args.json:
+        write_json(args.json, __file__, argv, rows)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,8 @@ from perceptjax.io import format_table
 from perceptjax.planning import selfcal as sc
 from perceptjax.systems import quadrotor_imu_gps as quad
 
+from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
+
 
 def timeit(fn, repeats):
     fn()  # warm (compiled)
@@ -169,6 +171,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, nargs="+", default=[1, 16, 128])
     ap.add_argument("--filterpy-runs", type=int, default=2)
     ap.add_argument("--skip-optimisation", action="store_true")
+    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     print(f"[bench] jax {jax.__version__} on {jax.devices()[0].device_kind}")
@@ -268,6 +271,24 @@ def main(argv=None):
     print(f"[bench] filterpy and perceptjax lever-arm estimates agree to {worst:.2e} m")
     for row in erows[:-1]:
         print(f"[bench] {row['filter']}: {per / row['s_per_run']:.1f}x filterpy throughput")
+    if args.json:
+        out = [{"part": "objective + gradient", **r} for r in rows]
+        out.append(
+            {"part": "ratios", "quantity": "covariance trace / observability, value+grad"}
+            | {"ratio": ratio_eval}
+        )
+        if not args.skip_optimisation:
+            out.append(
+                {"part": "ratios", "quantity": "covariance trace / observability, optimisation"}
+                | {"ratio": ratio_opt, "SLSQP iterations max": args.maxiter}
+            )
+        for r in erows:
+            ratio = per / r["s_per_run"]
+            out.append(
+                {"part": f"IMU-GPS error-state EKF ({steps} IMU steps per run)", **r}
+                | {"vs filterpy": ratio, "max |Δ p_ip| vs filterpy [m]": worst}
+            )
+        write_json(args.json, __file__, argv, out)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,8 @@ from perceptjax.planning import tracking as tr
 from perceptjax.planning.tracking_study import PlannerSettings
 from perceptjax.systems import multirobot as mr
 
+from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
+
 # the planner settings default to the experiment's (one source: configs/tracking/planner/)
 _CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "tracking", "planner")
 _DEFAULTS = parse_config(
@@ -80,6 +82,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--timeout", type=float, default=600.0, help="per vmapped batch [s]")
     ap.add_argument("--only-batch", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     z_min = args.altitude_floor if args.altitude_floor > 0 else None
@@ -124,6 +127,19 @@ def main(argv=None):
         )
         print(format_table(rows[-1:], list(rows[0]), floatfmt=".3g"), flush=True)
     print(format_table(rows, list(rows[0]), floatfmt=".3g"))
+    if args.json:
+        setting = (
+            f"{args.robots} robots, horizon {args.horizon}, altitude floor "
+            f"{args.altitude_floor} m, continuation {args.continuation}, {args.steps} steps"
+        )
+        one = {
+            "part": f"one scenario, no vmap ({setting})",
+            "s per MPC step": t1 / args.steps,
+            "dissertation s per step": 0.156,
+            "dissertation / ours": 0.156 / (t1 / args.steps),
+        }
+        batched = [{"part": f"vmapped scenarios ({setting})", **r} for r in rows]
+        write_json(args.json, __file__, argv, [one, *batched])
 
 
 if __name__ == "__main__":
