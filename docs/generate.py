@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 from collections.abc import Callable
 
@@ -40,10 +41,14 @@ def num(x, digits: int = 4) -> str:
             return "nan"
         if math.isinf(x):
             return "∞" if x > 0 else "−∞"
+        if 10**digits <= abs(x) < 1e9:  # no exponent for large numbers: 32768, not 3.277e+04
+            return f"{x:.0f}"
         return format(x, f".{digits}g")
     if isinstance(x, list):
         return "[" + ", ".join(num(v, 3) for v in x) + "]"
     if isinstance(x, dict):
+        if not x:
+            return "—"
         return ", ".join(f"{k}: {num(v, 3)}" for k, v in x.items())
     return str(x)
 
@@ -68,7 +73,10 @@ def table(rows: list[dict], columns: list[str] | None = None) -> str:
     """A markdown table of ``rows`` (dicts); columns default to the keys in first-seen order."""
     if columns is None:
         columns = list(dict.fromkeys(k for r in rows for k in r))
-    out = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+    out = [
+        "| " + " | ".join(map(cell, columns)) + " |",
+        "|" + "|".join("---" for _ in columns) + "|",
+    ]
     out += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(out)
 
@@ -99,7 +107,10 @@ def checks_section(checks: dict | None) -> list[str]:
 
 def header(name: str, r: dict) -> list[str]:
     seconds = r.get("seconds")
-    took = f", {num(seconds, 3)} s wall time" if isinstance(seconds, int | float) else ""
+    took = ""
+    if isinstance(seconds, int | float):
+        took = f", {seconds / 60:.0f} min" if seconds >= 120 else f", {seconds:.0f} s"
+        took += " wall time"
     versions = r.get("versions") or r.get("packages")
     pkgs = f"; {num(versions)}" if isinstance(versions, dict) else ""
     return [
@@ -115,17 +126,17 @@ def render_selfcal(r: dict) -> list[str]:
     out = []
     runs = r["config"]["evaluation"]["mc_runs"]
 
-    def stat(d, s):
-        return f"{num(d[s + '_mean'], 3)} ± {num(d[s + '_std'], 2)}"
+    def stat(d, s, decimals):  # fixed point, as the experiment's own table
+        return f"{d[s + '_mean']:.{decimals}f} ± {d[s + '_std']:.{decimals}f}"
 
     rows = [
         {
             "trajectory": name,
             "cost S1": s["cost_S1"],
-            "final p_ip RMSE [m]": stat(s["p_ip"], "final"),
-            "∫ p_ip RMSE [m s]": stat(s["p_ip"], "integrated"),
-            "final b_a RMSE [m/s²]": stat(s["b_a"], "final"),
-            "∫ b_a RMSE [m/s]": stat(s["b_a"], "integrated"),
+            "final p_ip RMSE [m]": stat(s["p_ip"], "final", 4),
+            "∫ p_ip RMSE [m s]": stat(s["p_ip"], "integrated", 3),
+            "final b_a RMSE [m/s²]": stat(s["b_a"], "final", 4),
+            "∫ b_a RMSE [m/s]": stat(s["b_a"], "integrated", 3),
         }
         for name, s in r["fig24"].items()
     ]
@@ -134,8 +145,8 @@ def render_selfcal(r: dict) -> list[str]:
     ours = r["fig24"]["ours"]["p_ip"]["final_mean"]
     base = min(v["p_ip"]["final_mean"] for k, v in r["fig24"].items() if k != "ours")
     out += [
-        f"Best baseline / ours, final p_ip RMSE: **{num(base / ours, 3)}×**. Mean NEES of ours "
-        f"after 5 s: {num(r['nees_mean_after_5s'], 3)} (error-state dimension "
+        f"Best baseline / ours, final p_ip RMSE: **{base / ours:.2f}×**. Mean NEES of ours "
+        f"after 5 s: {r['nees_mean_after_5s']:.2f} (error-state dimension "
         f"{r['error_state_dim']}).",
         "",
     ]
@@ -180,14 +191,20 @@ def render_selfcal(r: dict) -> list[str]:
         rows = [
             {
                 "quantity": f"{n} integrated RMSE",
-                "min-snap": stat(w["min-snap"][n], "integrated"),
-                "ours": stat(w["ours"][n], "integrated"),
+                "min-snap": stat(w["min-snap"][n], "integrated", 3),
+                "ours": stat(w["ours"][n], "integrated", 3),
                 "ratio": w[f"ratio_integrated_{n}"],
                 "Welch p": w[f"welch_p_{n}"],
             }
             for n in ("p", "p_ip")
         ]
         out += ["### Table 2.1: waypoint task", "", table(rows), ""]
+        out += [
+            f"Observability cost S1: min-snap {num(w['min_snap_cost'])} (feasible: "
+            f"{'yes' if w['min_snap_feasible'] else 'no'}), ours {num(w['ours_cost'])}; "
+            "ratio: min-snap / ours integrated RMSE; Welch p one-sided.",
+            "",
+        ]
     elif w:
         out += [f"Waypoint task: {w.get('error')}.", ""]
     return out
@@ -255,14 +272,21 @@ def render_tracking(r: dict) -> list[str]:
     if timing:
         rows = [
             {
-                "planner": k,
+                "planner": re.sub(r"^(\w+)_n(\d+)$", r"\1, \2 robots", k),
                 "MPC step [ms]": f"{1e3 * v['mean_s']:.1f} ± {1e3 * v['std_s']:.1f}",
             }
             for k, v in timing.items()
         ]
         out += ["### MPC step time (filter + optimisation; dissertation: 156 ms)", ""]
         out += [table(rows), ""]
-    out += [f"Sampling budget N_s of the sampling planners: {num(r['sampling_budget_Ns'])}.", ""]
+    budget = f"Sampling budget N_s of the sampling and lattice planners: {r['sampling_budget_Ns']}"
+    t_ours = r.get("ours_plan_time_at_calibration_s")
+    if isinstance(t_ours, int | float):
+        budget += (
+            f" (the largest power of two whose planning step is no slower than ours' "
+            f"{1e3 * t_ours:.1f} ms optimisation)"
+        )
+    out += [budget + ".", ""]
     return out
 
 
