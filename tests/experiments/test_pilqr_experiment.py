@@ -96,11 +96,6 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
     np.testing.assert_array_equal(h2["final_distance"], h1["final_distance"])
     assert np.asarray(h2["final_distance"]).shape == (3, 2)
     assert again["seconds"] >= again["seconds_this_run"]
-    # Extending a finished run resumes after its last iteration.
-    proc = run_main("pilqr", killed, *args, "iterations=4")
-    assert "resuming after iteration 3" in proc.stdout
-    longer = json.loads((killed / "results.json").read_text())["history"]["pilqr"][0]
-    np.testing.assert_array_equal(np.asarray(longer["final_distance"])[:3], h1["final_distance"])
 
 
 def test_mdgps_network_learns_point_mass_from_random_starts(tmp_path, run_main):

@@ -1,5 +1,6 @@
 import json
 
+import jax
 import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
@@ -56,3 +57,47 @@ def test_table_plot_and_progress(tmp_path, capsys):
     prog.update(message="one")
     prog.update(message="two")
     assert "2/2" in buf.getvalue()
+
+
+def _counter_step(state, key):
+    state = {"x": state["x"] + jax.random.uniform(key), "n": state["n"] + 1}
+    return state, {"x": state["x"], "n": state["n"]}
+
+
+def test_train_resumes_extends_and_cuts(tmp_path, capsys):
+    from perceptjax.io import Experiment
+
+    init = {"x": jnp.zeros(()), "n": jnp.zeros((), jnp.int32)}
+    key = jax.random.PRNGKey(0)
+    full = Experiment(str(tmp_path / "full"), "t", progress=False)
+    state4, hist4 = full.train("run", _counter_step, init, key, 4)
+    # an interrupted run (2 iterations checkpointed), extended to 4: the same history
+    part = Experiment(str(tmp_path / "part"), "t", progress=False)
+    part.train("run", _counter_step, init, key, 2)
+    again = Experiment(str(tmp_path / "part"), "t", progress=False)
+    state, hist = again.train("run", _counter_step, init, key, 4)
+    assert "run: resuming after iteration 2" in capsys.readouterr().out
+    np.testing.assert_array_equal(hist["x"], hist4["x"])
+    assert int(state["n"]) == 4 and float(state["x"]) == float(state4["x"])
+    # fewer iterations than stored: the history is cut, no state returned
+    state, hist = Experiment(str(tmp_path / "part"), "t", progress=False).train(
+        "run", _counter_step, init, key, 3
+    )
+    assert state is None and hist["n"].tolist() == [1, 2, 3]
+
+
+def test_expect_counts_restored_recomputed_and_other_units(tmp_path, capsys):
+    from perceptjax.io import Experiment
+
+    exp = Experiment(str(tmp_path), "t", progress=False)
+    for k in ("a", "b", "c"):
+        exp.unit(k, lambda k=k: {"v": np.asarray(len(k))})
+    exp.close()
+    capsys.readouterr()
+    again = Experiment(str(tmp_path), "t", progress=False)
+    assert again.expect(["a", "b", "d"]) == 2
+    line = capsys.readouterr().out
+    assert "resuming: 2 of 3 units restored from checkpoints, 1 to compute" in line
+    assert "(1 stored units of other settings not used)" in line
+    assert Experiment(str(tmp_path / "fresh"), "t", progress=False).expect(["a"]) == 0
+    assert capsys.readouterr().out == ""
