@@ -55,6 +55,30 @@ def check_nonnegative_int(name: str, value) -> int:
     return int(value)
 
 
+def check_count(name: str, value) -> int:
+    """Raises ``ValueError`` unless ``value`` is a (Python) integer >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"`{name}` must be an integer >= 1; got {value!r}.")
+    return int(value)
+
+
+def call_named(name: str, fn, *args):
+    """``fn(*args)`` for a user-supplied function argument ``name``: not callable is a
+    ``TypeError``, and a failure inside ``fn`` (e.g. a model written for another state
+    size) is re-raised as a ``ValueError`` naming ``name`` and the argument shapes."""
+    if not callable(fn):
+        raise TypeError(f"`{name}` must be callable; got {fn!r}.")
+    try:
+        return fn(*args)
+    except (TypeError, ValueError, IndexError) as err:
+        shapes = ", ".join(str(tuple(np.shape(a))) for a in args)
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise ValueError(
+            f"`{name}` raised {type(err).__name__} when called with arguments of shapes "
+            f"{shapes}: {first}"
+        ) from err
+
+
 def check_positive(name: str, value) -> float:
     """Raises ``ValueError`` unless ``value`` is a finite number > 0."""
     try:

@@ -29,9 +29,10 @@ import numpy as np
 from perceptjax.core.belief import GaussianBelief
 from perceptjax.core.checks import (
     as_array,
+    call_named,
+    check_count,
     check_covariance,
     check_finite,
-    check_nonnegative_int,
     check_rank,
     check_shape,
 )
@@ -74,19 +75,8 @@ def _init(mean, cov) -> GaussianBelief:
     return GaussianBelief(mean, symmetrize(cov))
 
 
-def _call(name: str, fn, *args):
-    """``fn(*args)``, with a user function's shape or type error re-raised naming it."""
-    if not callable(fn):
-        raise TypeError(f"`{name}` must be callable; got {fn!r}.")
-    try:
-        return fn(*args)
-    except (TypeError, ValueError, IndexError) as err:
-        shapes = ", ".join(str(tuple(np.shape(a))) for a in args)
-        raise ValueError(f"`{name}` failed on arguments of shapes {shapes}: {err}") from err
-
-
 def _jacobian(name: str, fn, *args):
-    return _call(name, jax.jacfwd(fn) if callable(fn) else fn, *args)
+    return call_named(name, jax.jacfwd(fn) if callable(fn) else fn, *args)
 
 
 def ekf_predict(belief: GaussianBelief, f, q: jax.Array, u: jax.Array) -> GaussianBelief:
@@ -95,7 +85,7 @@ def ekf_predict(belief: GaussianBelief, f, q: jax.Array, u: jax.Array) -> Gaussi
     q = as_array("q", q)
     check_covariance("q", q, x.shape[0])
     u = as_array("u", u)
-    fx, f_jac = _call("f", f, x, u), _jacobian("f", f, x, u)
+    fx, f_jac = call_named("f", f, x, u), _jacobian("f", f, x, u)
     check_shape("f(x, u)", fx, x.shape)
     return GaussianBelief(fx, symmetrize(f_jac @ p @ f_jac.T + q))
 
@@ -136,7 +126,7 @@ def ekf_update(
     check_shape("z", z, (np.shape(r)[0],))
 
     def gain_at(x_i):
-        hx, h_jac = _call("h", h, x_i), _jacobian("h", h, x_i)
+        hx, h_jac = call_named("h", h, x_i), _jacobian("h", h, x_i)
         check_shape("h(x)", hx, z.shape)
         resid = z - hx - h_jac @ (x_prior - x_i)
         h_m, r_m, resid = _masked(hx, h_jac, r, resid, mask)
@@ -174,7 +164,7 @@ def availability_update(
     x, p = belief
     n = x.shape[0]
     check_shape("belief.cov", p, (n, n))
-    hx, h_jac = _call("h", h, x), _jacobian("h", h, x)
+    hx, h_jac = call_named("h", h, x), _jacobian("h", h, x)
     check_rank("h(x)", hx, 1)
     m = hx.shape[0]
     r = as_array("r", r(x) if callable(r) else r)
@@ -373,9 +363,7 @@ def imu_gps_error_state_ekf(cfg: ImuGpsFilterConfig = ImuGpsFilterConfig()) -> F
     ``F_d = I + F Δτ + ½(F Δτ)²`` and ``Q_d = G Q_c Gᵀ Δτ``. Update: iterated
     Gauss-Newton in the error state, then ``x̂ ← x̂ ⊞ δx̂``.
     """
-    num_iter = check_nonnegative_int("cfg.num_iter", cfg.num_iter)
-    if num_iter < 1:
-        raise ValueError(f"`cfg.num_iter` must be >= 1; got {num_iter}.")
+    num_iter = check_count("cfg.num_iter", cfg.num_iter)
     dt = cfg.dt
 
     def predict(belief, u_t):

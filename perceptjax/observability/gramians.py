@@ -19,13 +19,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import check_nonnegative_int, check_positive, check_rank
+from perceptjax.core.checks import (
+    as_array,
+    call_named,
+    check_count,
+    check_nonnegative_int,
+    check_positive,
+    check_rank,
+)
 from perceptjax.core.linalg import symmetrize
 from perceptjax.observability.lie import (
     Model,
     Retract,
-    _as_real_array,
-    _call,
     _check_callable,
     _dynamics,
     _index_set,
@@ -39,18 +44,11 @@ from perceptjax.observability.lie import (
 
 def _inputs(name: str, us) -> jax.Array:
     """An input sequence [T, m] with T >= 1."""
-    us = _as_real_array(name, us)
+    us = as_array(name, us)
     check_rank(name, us, 2)
     if us.shape[0] == 0:
         raise ValueError(f"`{name}` must hold at least one sample; got shape {us.shape}.")
     return us
-
-
-def _count(name: str, value) -> int:
-    """An integer >= 1."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"`{name}` must be an integer >= 1; got {value!r}.")
-    return int(value)
 
 
 def _step(name: str, value):
@@ -79,7 +77,7 @@ def _projection(normalize):
     _check_callable("normalize", normalize)
 
     def checked(x):
-        y = jnp.asarray(_call("normalize", normalize, x))
+        y = jnp.asarray(call_named("normalize", normalize, x))
         if y.shape != x.shape:
             raise ValueError(
                 f"`normalize` must return a state of the state's shape {x.shape}; got shape "
@@ -129,7 +127,7 @@ def simulate(
     x0 = _state("x0", x0)
     us = _inputs("us", us)
     dt = _step("dt", dt)
-    substeps = _count("substeps", substeps)
+    substeps = check_count("substeps", substeps)
     f = _dynamics(f)
     normalize = _projection(normalize)
     h = dt / substeps
@@ -175,7 +173,7 @@ def local_observability_gramian(
     x0 = _state("x0", x0)
     us = _inputs("us", us)
     dt = _positive("dt", dt)
-    substeps = _count("substeps", substeps)
+    substeps = check_count("substeps", substeps)
     n_err = _resolve_error_dim(x0.shape[0], retract, error_dim)
     _check_callable("f", f)  # simulate checks what it returns
     h, plus = _measurement(h), _retraction(retract)
@@ -220,7 +218,7 @@ def empirical_observability_gramian(
     us = _inputs("us", us)
     dt = _positive("dt", dt)
     eps = _positive("eps", eps)
-    substeps = _count("substeps", substeps)
+    substeps = check_count("substeps", substeps)
     n_err = _resolve_error_dim(x0.shape[0], retract, error_dim)
     _check_callable("f", f)  # simulate checks what it returns
     h, plus = _measurement(h), _retraction(retract)
@@ -271,9 +269,9 @@ def taylor_observability_gramian(
     Returns:
       [N, N] (or [|S|, |S|]) symmetric PSD Gramian.
     """
-    xs = _as_real_array("xs", xs)
+    xs = as_array("xs", xs)
     check_rank("xs", xs, 2)
-    us = _as_real_array("us", us)
+    us = as_array("us", us)
     check_rank("us", us, 2)
     if xs.shape[0] != us.shape[0]:
         raise ValueError(
@@ -331,7 +329,7 @@ def observability_measure(
       singular ``W_S`` has condition number ``inf`` (or NaN for ``W_S = 0``) and log-det
       ``-inf``: the values are not checked (that would need a device sync under ``jit``).
     """
-    w = _as_real_array("w", w)
+    w = as_array("w", w)
     check_rank("w", w, 2)
     if w.shape[0] != w.shape[1] or w.shape[0] == 0:
         raise ValueError(f"`w` must be square and non-empty; got shape {w.shape}.")

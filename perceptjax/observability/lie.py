@@ -18,7 +18,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import as_array, check_index_set, check_nonnegative_int, check_rank
+from perceptjax.core.checks import (
+    as_array,
+    call_named,
+    check_index_set,
+    check_nonnegative_int,
+    check_rank,
+)
 
 Model = Callable[[jax.Array, jax.Array], jax.Array]
 Retract = Callable[[jax.Array, jax.Array], jax.Array]
@@ -29,16 +35,9 @@ Retract = Callable[[jax.Array, jax.Array], jax.Array]
 # ``jit`` traces and cost nothing at run time. They are shared with ``gramians``.
 
 
-def _as_real_array(name: str, value) -> jax.Array:
-    """``value`` as a JAX array of reals (:func:`perceptjax.core.checks.as_array`: integer
-    and boolean arrays and lists become the default float dtype; strings, None, complex
-    values and ragged lists are a ``TypeError`` naming the argument)."""
-    return as_array(name, value)
-
-
 def _state(name: str, value) -> jax.Array:
     """A non-empty state vector [n]."""
-    x = _as_real_array(name, value)
+    x = as_array(name, value)
     check_rank(name, x, 1)
     if x.shape[0] == 0:
         raise ValueError(f"`{name}` must have at least one entry; got shape {x.shape}.")
@@ -47,7 +46,7 @@ def _state(name: str, value) -> jax.Array:
 
 def _check_xu(x, u):
     x = _state("x", x)
-    u = _as_real_array("u", u)
+    u = as_array("u", u)
     check_rank("u", u, 1)
     return x, u
 
@@ -55,20 +54,6 @@ def _check_xu(x, u):
 def _check_callable(name: str, fn) -> None:
     if not callable(fn):
         raise TypeError(f"`{name}` must be callable; got {type(fn).__name__}.")
-
-
-def _call(name: str, fn, *args):
-    """``fn(*args)``; a failure inside ``fn`` (e.g. a model written for another state
-    size) is re-raised as a ``ValueError`` naming ``name``."""
-    try:
-        return fn(*args)
-    except (TypeError, ValueError, IndexError) as err:
-        shapes = ", ".join(str(tuple(np.shape(a))) for a in args)
-        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
-        raise ValueError(
-            f"`{name}` raised {type(err).__name__} when called with arguments of shapes "
-            f"{shapes}: {first}"
-        ) from err
 
 
 def _real_output(name: str, out, dtype):
@@ -88,7 +73,7 @@ def _dynamics(f: Model) -> Model:
     _check_callable("f", f)
 
     def checked(x, u):
-        dx = _real_output("f", _call("f", f, x, u), x.dtype)
+        dx = _real_output("f", call_named("f", f, x, u), x.dtype)
         if dx.shape != x.shape:
             raise ValueError(
                 f"`f` must return the state derivative, of the state's shape {x.shape}; "
@@ -104,7 +89,7 @@ def _measurement(h: Model) -> Model:
     _check_callable("h", h)
 
     def checked(x, u):
-        z = _real_output("h", _call("h", h, x, u), x.dtype)
+        z = _real_output("h", call_named("h", h, x, u), x.dtype)
         if z.ndim != 1 or z.shape[0] == 0:
             raise ValueError(
                 f"`h` must return a non-empty rank-1 measurement [p]; got shape {z.shape}."
@@ -121,7 +106,7 @@ def _retraction(retract: Retract | None) -> Retract:
     _check_callable("retract", retract)
 
     def checked(x, dx):
-        y = _real_output("retract", _call("retract", retract, x, dx), x.dtype)
+        y = _real_output("retract", call_named("retract", retract, x, dx), x.dtype)
         if y.shape != x.shape:
             raise ValueError(
                 f"`retract` must return a state of the state's shape {x.shape}; got shape "
