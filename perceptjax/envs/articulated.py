@@ -15,7 +15,8 @@ prismatic control. Each :class:`ArticulatedObject` provides
   ``connect`` equality and follows a minimum-jerk target for 1 s, holds 0.5 s; the outcome
   is 1 iff the marker moved ≥ 0.75 × 10 cm along the direction. ``mode="threshold"``: the
   dissertation's simulated rule (success iff the angle to the true tangent line is < 30°),
-  the joint then moved kinematically by ``0.10 cos φ̄``.
+  the joint then moved kinematically by ``0.10 cos φ̄`` — or, with ``still=True`` (the
+  authors' simulated runs), left where it is, the outcome alone reported.
 
 Physics is MuJoCo's (timestep 2 ms, implicitfast), stepped with the classic CPU engine:
 one action is 750 steps of a 4–10-DOF model with at most a few contacts, which the
@@ -38,6 +39,8 @@ TRACK_HZ = 10.0
 ACTION_LENGTH = 0.10
 SUCCESS_FRACTION = 0.75  # cos² 30°
 THRESHOLD_DEG = 30.0
+DOOR_POSES = 20  # door demonstration: poses of the opening (10 Hz)
+DOOR_OPENING_DEG = 22.0  # ... and its angle
 SCENARIOS = ("door", "eraser", "locked_drawer", "stapler", "drawer")
 
 _HAND = """
@@ -139,10 +142,16 @@ class ScenarioInfo:
     log_c_free: float  # spec §2.4 free-body constant used in this scenario
     systematic_noise: bool
     outward: tuple  # reference part's outward normal (reference frame), executed sign
+    # prior weight of the free body: "share" (a quarter, like every type) or "particle"
+    # (one particle's worth, 1/N, as the authors' code's single free-body particle)
+    free_prior: str = "share"
 
 
+# The door's constant (2.1) and free-body prior are calibrated to the starting belief of
+# the dissertation's Fig. 4.8 (free body 0.05-0.2, prismatic and rotational >= 0.3 each
+# after the default 20-pose, 22-degree demonstration).
 INFO = {
-    "door": ScenarioInfo("door", ar.ROTATIONAL, 2.0, False, (0.0, 0.0, 1.0)),
+    "door": ScenarioInfo("door", ar.ROTATIONAL, 2.1, False, (0.0, 0.0, 1.0), "particle"),
     "eraser": ScenarioInfo("eraser", ar.FREE, 2.0, False, (0.0, 0.0, 1.0)),
     "locked_drawer": ScenarioInfo("locked_drawer", ar.RIGID, 2.0, False, (0.0, 0.0, 1.0)),
     "stapler": ScenarioInfo("stapler", ar.ROTATIONAL, 0.2, True, (0.0, 0.0, 1.0)),
@@ -174,6 +183,13 @@ class ArticulatedObject:
       depth_noise: extra position noise std (m) along each marker's line of sight from
         the virtual camera (ablation, default 0): marker trackers are least precise in
         depth, which makes jitter-fitted axes cluster instead of spreading uniformly.
+      still: threshold mode only: the object stays where it is after a successful action
+        (the outcome is reported, the poses tracked are static), as in the authors'
+        simulated strategy comparison.
+      door_poses, door_opening_deg: the door demonstration, a short opening from closed
+        to ``door_opening_deg`` tracked at 10 Hz (``door_poses`` poses; the door stays
+        open). Default 20 poses of a 22° opening, calibrated to the starting belief of
+        the dissertation's Fig. 4.8 (prismatic and rotational both plausible).
     """
 
     def __init__(
@@ -184,6 +200,9 @@ class ArticulatedObject:
         position_noise: float = 0.005,
         rotation_noise_deg: float = 3.0,
         depth_noise: float = 0.0,
+        still: bool = False,
+        door_poses: int = DOOR_POSES,
+        door_opening_deg: float = DOOR_OPENING_DEG,
     ):
         if scenario not in SCENARIOS:
             raise ValueError(f"`scenario` must be one of {SCENARIOS}; got {scenario!r}.")
@@ -199,6 +218,12 @@ class ArticulatedObject:
         if depth_noise < 0:
             raise ValueError(f"`depth_noise` must be >= 0; got {depth_noise}.")
         self.depth_noise = depth_noise
+        if int(door_poses) != door_poses or door_poses < 3:
+            raise ValueError(f"`door_poses` must be an integer >= 3; got {door_poses}.")
+        if not 0 < door_opening_deg <= 100:
+            raise ValueError(f"`door_opening_deg` must lie in (0, 100]; got {door_opening_deg}.")
+        self.still = bool(still)
+        self.door_poses, self.door_opening = int(door_poses), float(door_opening_deg)
         body, grasp = {
             "door": (_DOOR, "door"),
             "eraser": (_ERASER, "eraser"),
@@ -282,17 +307,18 @@ class ArticulatedObject:
 
     def demonstration(self, rng: np.random.Generator) -> ar.Track:
         """The scenario's scripted demonstration tracked at 10 Hz (spec §5) as a Track of
-        numpy arrays: door 0→30°→0 in 6 s (60 poses); eraser 0.25 m along its long axis
-        (50); locked drawer 3 s static (30); stapler base on a smooth random path while
-        the arm opens to 40° twice (100); drawer 0→0.1 m→0 (40)."""
+        numpy arrays: door 0→``door_opening_deg`` (default 22°) in ``door_poses``
+        (default 20) poses, a half-cosine profile, the door left open; eraser 0.25 m
+        along its long axis (50); locked drawer 3 s static (30); stapler base on a
+        smooth random path while the arm opens to 40° twice (100); drawer 0→0.1 m→0
+        (40)."""
         d = self.data
         poses = []
         if self.name == "door":
-            for k in range(60):
-                t = k / TRACK_HZ
-                self._set_joint(np.deg2rad(15.0) * (1 - np.cos(2 * np.pi * t / 6.0)))
+            n, q1 = self.door_poses, np.deg2rad(self.door_opening)
+            for k in range(n):
+                self._set_joint(0.5 * q1 * (1 - np.cos(np.pi * k / (n - 1))))
                 poses.append(self.observe(rng))
-            self._set_joint(0.0)
         elif self.name == "drawer":
             for k in range(40):
                 t = k / TRACK_HZ
@@ -385,6 +411,12 @@ class ArticulatedObject:
         cos = abs(float(t @ u))
         if np.degrees(np.arccos(min(cos, 1.0))) >= THRESHOLD_DEG:
             return 0, self._static_track(rng, 10)
+        if self.still:  # the authors' runs: the outcome only, the object left in place
+            q0 = self.data.qpos[self._jq]
+            at_limit = self._range is not None and not (
+                self._range[0] < q0 + np.sign(t @ u) * 1e-6 < self._range[1]
+            )
+            return int(not at_limit), self._static_track(rng, 10)
         sign = np.sign(t @ u)
         q0 = self.data.qpos[self._jq]
         dq = sign * ACTION_LENGTH * cos / dpdq

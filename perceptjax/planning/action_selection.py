@@ -51,13 +51,25 @@ def init_belief(
     num_particles: int = 500,
     sensor: ar.SensorParams = ar.DEFAULT_SENSOR,
     iterations: int = 3,
+    free_mass: float | None = None,
 ) -> ArticulationBelief:
-    """MLESAC-initialised particles (spec §2.8) with uniform weights; the visual
-    correction with the demonstration is a separate :func:`visual_correction`."""
+    """MLESAC-initialised particles (spec §2.8); the visual correction with the
+    demonstration is a separate :func:`visual_correction`.
+
+    Prior weights: uniform (each type a quarter) by default; ``free_mass`` in (0, 1) sets
+    the free-body particles' total prior weight instead (the authors' code: a single
+    free-body particle, i.e. ``1/N``), the other particles sharing the rest equally."""
     particles = ar.initialize_particles(key, demonstration, num_particles, sensor, iterations)
     n = particles.model.shape[0]
     dt = particles.position.dtype
-    return ArticulationBelief(particles, jnp.full((n,), -jnp.log(n), dt))
+    if free_mass is None:
+        return ArticulationBelief(particles, jnp.full((n,), -jnp.log(n), dt))
+    if not 0.0 < free_mass < 1.0:
+        raise ValueError(f"`free_mass` must lie in (0, 1); got {free_mass}.")
+    per = n // 4  # free-body particles (initialize_particles: one quarter)
+    free = particles.model == ar.FREE
+    lw = jnp.where(free, jnp.log(free_mass / per), jnp.log((1.0 - free_mass) / (n - per)))
+    return ArticulationBelief(particles, lw.astype(dt))
 
 
 def visual_correction(
@@ -235,3 +247,31 @@ def parameter_spread(belief: ArticulationBelief, model: int, p_ref: jax.Array) -
     wm = wm / jnp.maximum(jnp.sum(wm), 1e-300)
     mean = wm @ canon
     return jnp.sqrt(jnp.maximum(wm @ (canon - mean[None]) ** 2, 0.0))
+
+
+def posterior_reference(
+    belief: ArticulationBelief,
+    model: int,
+    track: ar.Track,
+    p_ref: jax.Array,
+    sensor=ar.DEFAULT_SENSOR,
+    mask=None,
+    refine_steps: int = 30,
+) -> tuple[jax.Array, jax.Array]:
+    """Independent reference for :func:`parameter_spread`: the Laplace posterior std [9]
+    of type ``model``'s canonical parameters on the same poses (``track``, ``mask`` [T]:
+    those the corrections used), in the canonical coordinates of the belief's own
+    :func:`~perceptjax.systems.articulation.canonical_frame`. Expanded at the best fit:
+    the type's particle of highest visual likelihood on those poses, refined by
+    ``refine_steps`` damped-Newton steps (:func:`~perceptjax.systems.articulation.refine_fit`).
+    The manipulation outcomes are left out: with the folded-angle models their
+    log-likelihood is flat or kinked near the fit, not a curvature. Returns ``(std [9],
+    the fit's axis [3])``; NaN std when the belief holds no particle of ``model``."""
+    parts = belief.particles
+    frame = ar.canonical_frame(parts, jnp.exp(belief.log_weights))
+    ll = jax.vmap(lambda a: ar.visual_log_likelihood(a, track, sensor, mask))(parts)
+    ll = jnp.where(parts.model == model, ll, -jnp.inf)
+    best = jax.tree.map(lambda x: x[jnp.argmax(ll)], parts)
+    fit = ar.refine_fit(best, track, sensor, refine_steps, mask=mask)
+    std = ar.laplace_std(fit, track, frame, p_ref, sensor, mask)
+    return jnp.where(jnp.any(parts.model == model), std, jnp.nan), fit.axis

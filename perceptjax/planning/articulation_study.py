@@ -31,6 +31,7 @@ __all__ = [
     "BeliefConfig",
     "CalibrationConfig",
     "ComparisonConfig",
+    "DemoConfig",
     "Kernels",
     "PassiveConfig",
     "ScenarioConfig",
@@ -43,7 +44,9 @@ __all__ = [
     "describe_episode",
     "episode_runner",
     "passive_baseline",
+    "new_poses",
     "passive_fit",
+    "paired_interval",
     "plan_units",
     "run_episode",
     "stack_runs",
@@ -64,7 +67,7 @@ class SensorConfig:
     sigma_t: Positive = 0.04
     sigma_r_deg: Positive = 30.0
     gamma: Positive = 3.0
-    likelihood: str = "exp"
+    likelihood: str = "quad40"
     log_c_free: Real | None = None
 
     def validate(self) -> None:
@@ -91,12 +94,22 @@ class SensorConfig:
 class BeliefConfig:
     """The particle belief (spec §2.8): ``particles`` MLESAC-initialised hypotheses (a
     multiple of 4: one share per model type), roughening std ``jitter`` after each
-    resampling, and which new poses each visual correction uses (spec 6.14)."""
+    resampling, which new poses each visual correction after the demonstration uses
+    (spec 6.14; ``latest``: the authors' code, ``all``: the dissertation's text), and the
+    free body's prior weight (``share``: a quarter like every type; ``particle``: one
+    particle's worth, 1/N, as the authors' single free-body particle; ``scenario``: the
+    scene's own, :data:`perceptjax.envs.articulated.INFO`)."""
 
     particles: Count = 500
     mlesac_iterations: Count = 3
     jitter: NonNegative = 1e-3
-    visual_poses: Literal["all", "latest"] = "all"
+    visual_poses: Literal["all", "latest"] = "latest"
+    free_prior: Literal["scenario", "share", "particle"] = "scenario"
+
+    def free_mass(self, scenario: str) -> float | None:
+        """Prior weight of the free-body particles in ``scenario`` (None = equal share)."""
+        prior = env.INFO[scenario].free_prior if self.free_prior == "scenario" else self.free_prior
+        return 1.0 / self.particles if prior == "particle" else None
 
     def validate(self) -> None:
         if self.particles <= 0 or self.particles % 4:
@@ -111,6 +124,15 @@ class TrackerConfig:
     depth_noise: NonNegative = 0.0
 
 
+@dataclass(frozen=True)
+class DemoConfig:
+    """The door demonstration: a short opening of ``door_opening_deg`` in ``door_poses``
+    tracked poses (calibrated to Fig. 4.8's starting belief)."""
+
+    door_poses: Annotated[int, Range(ge=3)] = env.DOOR_POSES
+    door_opening_deg: Annotated[float, Range(gt=0, le=100)] = env.DOOR_OPENING_DEG
+
+
 def _check_strategies(strategies) -> None:
     for s in strategies:
         try:
@@ -123,12 +145,14 @@ def _check_strategies(strategies) -> None:
 class ComparisonConfig:
     """Strategy comparison (Fig. 4.7, E1) on the cabinet door: ``runs`` runs of
     ``actions`` actions per strategy, outcomes by ``mode`` (``threshold``: the
-    dissertation's 30° rule)."""
+    dissertation's 30° rule); ``still``: in threshold mode the door stays where it is
+    (the authors' runs: the outcome only, static poses)."""
 
     strategies: tuple[str, ...] = ("kl", "entropy", "random")
     runs: NonNegInt = 5  # 0 = skip the comparison
     actions: Count = 7
     mode: Mode = "threshold"
+    still: bool = True
 
     def validate(self) -> None:
         _check_strategies(self.strategies)
@@ -140,7 +164,7 @@ class ScenarioConfig:
     ``actions`` actions each (one count per scene), selection by ``strategy``."""
 
     names: tuple[str, ...] = ("door", "eraser", "locked_drawer", "stapler")
-    actions: tuple[Count, ...] = (4, 3, 4, 3)
+    actions: tuple[Count, ...] = (4, 3, 7, 3)
     runs: NonNegInt = 5  # 0 = skip the scenarios
     mode: Mode = "physics"
     strategy: str = "kl"
@@ -188,6 +212,7 @@ class ArticulationStudyConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    demo: DemoConfig = field(default_factory=DemoConfig)
     comparison: ComparisonConfig = field(default_factory=ComparisonConfig)
     scenarios: ScenarioConfig = field(default_factory=ScenarioConfig)
     passive: PassiveConfig = field(default_factory=PassiveConfig)
@@ -200,12 +225,20 @@ class ArticulationStudyConfig:
 class Kernels:
     """The jitted pieces of one filter configuration (compiled once, reused by runs)."""
 
-    def __init__(self, belief: BeliefConfig, sensor: ar.SensorParams, true_model: int):
+    def __init__(
+        self,
+        belief: BeliefConfig,
+        sensor: ar.SensorParams,
+        true_model: int,
+        free_mass: float | None = None,
+    ):
         n = belief.particles
         self.belief, self.sensor = belief, sensor
         self.init = jax.jit(
             lambda k, demo: asel.visual_correction(
-                asel.init_belief(k, demo, n, sensor, belief.mlesac_iterations), demo, sensor
+                asel.init_belief(k, demo, n, sensor, belief.mlesac_iterations, free_mass),
+                demo,
+                sensor,
             )
         )
         self.visual = jax.jit(lambda b, tr: asel.visual_correction(b, tr, sensor))
@@ -219,6 +252,11 @@ class Kernels:
             return f, asel.type_entropy_bits(f), asel.parameter_spread(b, true_model, p_ref)
 
         self.metrics = jax.jit(metrics)
+        self.posterior = jax.jit(
+            lambda b, p_ref, tr, mask: asel.posterior_reference(
+                b, true_model, tr, p_ref, sensor, mask
+            )
+        )
         self._select = {}
 
     def select(self, strategy, key, b, gp, gr, p_ref):
@@ -238,6 +276,15 @@ def _track(poses) -> ar.Track:
     return ar.Track(jnp.asarray(poses.positions), jnp.asarray(poses.rotations))
 
 
+def new_poses(track: ar.Track, visual_poses: str) -> ar.Track:
+    """The poses of ``track`` (tracked during the last action) that the next visual
+    correction uses (spec 6.14): ``"all"`` of them or the ``"latest"`` one."""
+    if visual_poses not in ("all", "latest"):
+        raise ValueError(f"`visual_poses` must be 'all' or 'latest'; got {visual_poses!r}.")
+    used = slice(None) if visual_poses == "all" else slice(-1, None)
+    return ar.Track(np.asarray(track.positions)[used], np.asarray(track.rotations)[used])
+
+
 def run_episode(
     kernels: Kernels,
     scenario: str,
@@ -246,38 +293,52 @@ def run_episode(
     num_actions: int,
     seed: int,
     tracker: TrackerConfig = TrackerConfig(),
+    demo: DemoConfig = DemoConfig(),
+    still: bool = False,
 ) -> dict:
     """One run: demonstration, initialisation, then ``num_actions`` select/act/correct
-    steps. Returns numpy arrays (metrics at T+1 instants, actions, outcomes)."""
+    steps (``still``: threshold-mode outcomes leave the object in place). Returns numpy
+    arrays (metrics at T+1 instants, actions, outcomes), with the Laplace posterior std of
+    the true type's canonical parameters on the same poses at every instant
+    (:func:`perceptjax.planning.action_selection.posterior_reference`)."""
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed)
-    obj = env.ArticulatedObject(scenario, mode, depth_noise=tracker.depth_noise)
+    obj = env.ArticulatedObject(
+        scenario,
+        mode,
+        depth_noise=tracker.depth_noise,
+        still=still,
+        door_poses=demo.door_poses,
+        door_opening_deg=demo.door_opening_deg,
+    )
     true_model = env.INFO[scenario].true_model
-    demo = obj.demonstration(rng)
-    p_ref = jnp.asarray(demo.positions[0])
+    demonstration = obj.demonstration(rng)
+    p_ref = jnp.asarray(demonstration.positions[0])
     key, k0, k1 = jax.random.split(key, 3)
-    b = kernels.resample(k1, kernels.init(k0, _track(demo)))
+    b = kernels.resample(k1, kernels.init(k0, _track(demonstration)))
     rec = {"fractions": [], "h_type": [], "spread": []}
+    beliefs = []
 
     def record(b):
         f, h, s = kernels.metrics(b, p_ref)
         rec["fractions"].append(np.asarray(f))
         rec["h_type"].append(float(h))
         rec["spread"].append(np.asarray(s))
+        beliefs.append(b)
 
     record(b)
-    poses = [demo.positions.shape[0]]  # poses used by the visual corrections so far
-    latest = (demo.positions[-1], demo.rotations[-1])
+    used = [demonstration]  # the poses of the visual corrections so far, in order
+    poses = [demonstration.positions.shape[0]]  # their count behind each record
+    latest = (demonstration.positions[-1], demonstration.rotations[-1])
     new = None
     executed, outcomes = [], []
     for _ in range(num_actions):
         if new is not None:
-            used = slice(None) if kernels.belief.visual_poses == "all" else slice(-1, None)
-            b = kernels.visual(
-                b, ar.Track(jnp.asarray(new.positions[used]), jnp.asarray(new.rotations[used]))
-            )
+            track = new_poses(new, kernels.belief.visual_poses)
+            b = kernels.visual(b, _track(track))
             latest = (new.positions[-1], new.rotations[-1])
-            poses.append(poses[-1] + new.positions[used].shape[0])
+            used.append(track)
+            poses.append(poses[-1] + track.positions.shape[0])
         else:
             poses.append(poses[-1])
         gp, gr = jnp.asarray(latest[0]), jnp.asarray(latest[1])
@@ -291,12 +352,24 @@ def run_episode(
         record(b)
         executed.append(u_exec)
         outcomes.append(z)
-    line = np.linalg.svd(demo.positions - demo.positions.mean(0))[2][0]
+    data = ar.Track(
+        jnp.asarray(np.concatenate([t.positions for t in used])),
+        jnp.asarray(np.concatenate([t.rotations for t in used])),
+    )
+    index = jnp.arange(data.positions.shape[0])
+    post = [
+        kernels.posterior(bt, p_ref, data, index < n) for bt, n in zip(beliefs, poses, strict=True)
+    ]
+    line = np.linalg.svd(demonstration.positions - demonstration.positions.mean(0))[2][0]
     return {
         "fractions": np.array(rec["fractions"]),  # [T+1, 4]
         "h_type": np.array(rec["h_type"]),  # [T+1]
         "m_true": np.array(rec["fractions"])[:, true_model],  # [T+1]
         "spread": np.array(rec["spread"]),  # [T+1, 9]
+        # Laplace posterior std of the true type's canonical parameters on the poses
+        # behind each record, and the refined fit's axis it is expanded at
+        "posterior_std": np.array([np.asarray(p[0]) for p in post]),  # [T+1, 9]
+        "fit_axis": np.array([np.asarray(p[1]) for p in post]),  # [T+1, 3]
         # poses in the visual corrections behind each record (the last action's own
         # poses enter only at the next correction)
         "poses": np.array(poses, np.int32),  # [T+1]
@@ -318,6 +391,7 @@ class Unit(NamedTuple):
     strategy: str
     actions: int
     seed: int
+    still: bool = False  # threshold outcomes leave the object in place
 
     @property
     def label(self) -> str:
@@ -329,7 +403,7 @@ def plan_units(cfg: ArticulationStudyConfig) -> list[Unit]:
     has seed ``1000 · seed + i`` in both."""
     c, s = cfg.comparison, cfg.scenarios
     units = [
-        Unit("cmp", st, i, "door", c.mode, st, c.actions, cfg.seed * 1000 + i)
+        Unit("cmp", st, i, "door", c.mode, st, c.actions, cfg.seed * 1000 + i, c.still)
         for st in c.strategies
         for i in range(c.runs)
     ]
@@ -346,8 +420,19 @@ def episode_key(cfg: ArticulationStudyConfig, u: Unit) -> str:
     filter, the sensor model, the tracker, the outcome mode, the strategy and the seed),
     but not the protocol's choice of units, so adding runs or scenes resumes the others."""
     name = f"{u.label}/a{u.actions}"
+    still = u.still and u.mode == "threshold"
+    demo = cfg.demo if u.scenario == "door" else None
     return unit_key(
-        name, u.scenario, u.mode, u.strategy, u.seed, cfg.sensor, cfg.belief, cfg.tracker
+        name,
+        u.scenario,
+        u.mode,
+        u.strategy,
+        u.seed,
+        cfg.sensor,
+        cfg.belief,
+        cfg.tracker,
+        still,
+        demo,
     )
 
 
@@ -358,9 +443,22 @@ def episode_runner(cfg: ArticulationStudyConfig):
     def run(u: Unit) -> dict:
         if u.scenario not in kernels:
             sensor = cfg.sensor.params(u.scenario)
-            kernels[u.scenario] = Kernels(cfg.belief, sensor, env.INFO[u.scenario].true_model)
+            kernels[u.scenario] = Kernels(
+                cfg.belief,
+                sensor,
+                env.INFO[u.scenario].true_model,
+                cfg.belief.free_mass(u.scenario),
+            )
         return run_episode(
-            kernels[u.scenario], u.scenario, u.mode, u.strategy, u.actions, u.seed, cfg.tracker
+            kernels[u.scenario],
+            u.scenario,
+            u.mode,
+            u.strategy,
+            u.actions,
+            u.seed,
+            cfg.tracker,
+            cfg.demo,
+            u.still and u.mode == "threshold",
         )
 
     return run
@@ -485,11 +583,34 @@ def _angle_to_plane(u, normal):
     return np.degrees(np.arcsin(np.clip(abs(u @ normal), 0, 1)))
 
 
-def _offset_floor(runs, t, sigma_r):
-    """Smallest possible posterior std of an orientation-offset coordinate after record
-    ``t``: each pose's rotational residual carries information ``1/σ_r²`` on a common
-    offset, so an exact posterior has std ≥ ``σ_r / √N`` with ``N`` poses used."""
-    return float(sigma_r / np.sqrt(np.mean(runs["poses"][:, t])))
+def paired_interval(a, b, level: float = 0.95) -> dict:
+    """Paired comparison of two strategies run on the same seeds: per instant, the mean
+    difference ``a − b`` over runs and its ``level`` Student-t interval. ``a``, ``b``:
+    [R, T+1] (runs × instants, run ``i`` of both on the same seed). Returns lists [T+1]
+    ``mean``, ``low``, ``high``."""
+    from scipy.stats import t as student_t
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ValueError(f"`a` and `b` must be [runs, instants] alike; got {a.shape}, {b.shape}.")
+    d = a - b
+    n = d.shape[0]
+    mean = d.mean(0)
+    half = (
+        student_t.ppf(0.5 + level / 2, n - 1) * d.std(0, ddof=1) / np.sqrt(n)
+        if n > 1
+        else np.full_like(mean, np.nan)
+    )
+    return {"mean": mean.tolist(), "low": (mean - half).tolist(), "high": (mean + half).tolist()}
+
+
+def _spread_vs_posterior(runs, t):
+    """Mean over runs of the particle std and of the Laplace posterior std of the true
+    type's canonical parameters at record ``t``, and their ratio [d]."""
+    sd = runs["spread"][:, t].mean(0)
+    post = np.nanmean(runs["posterior_std"][:, t], 0)
+    d = int(np.sum(post > 0))
+    return sd[:d], post[:d], sd[:d] / post[:d]
 
 
 def _check_e1(comparison):
@@ -499,6 +620,35 @@ def _check_e1(comparison):
     wins = sum(h["kl"][t] < min(h["entropy"][t], h["random"][t]) for t in range(2, last + 1))
     area = {s: float(np.trapezoid(v[1:])) for s, v in h.items()}
     ratio = area["kl"] / min(area["entropy"], area["random"])
+    c = comparison
+    pairs = {
+        "kl_minus_entropy": ("kl", "entropy"),
+        "entropy_minus_random": ("entropy", "random"),
+        "kl_minus_random": ("kl", "random"),
+    }
+    paired = {
+        k: {
+            "h_type": paired_interval(c[a]["h_type"], c[b]["h_type"]),
+            "m_true": paired_interval(c[a]["m_true"], c[b]["m_true"]),
+        }
+        for k, (a, b) in pairs.items()
+    }
+    start = np.mean([v["fractions"][:, 0] for v in c.values()], axis=(0, 1))
+    later = range(2, last + 1)
+    kl_le = [bool(h["kl"][t] <= h["entropy"][t]) for t in later]
+    ent_lt = [bool(h["entropy"][t] < h["random"][t]) for t in later]
+    # a comparison is degenerate when the strategies cannot differ: the same first action
+    # in every run, or a belief already settled after it
+    same_first = float(
+        np.mean(
+            [
+                np.allclose(np.abs(x @ y), 1.0)
+                for x, y in zip(
+                    c["kl"]["actions"][:, 0], c["entropy"]["actions"][:, 0], strict=True
+                )
+            ]
+        )
+    )
     return {
         "kl_lowest_h_type_at_actions_2_to_T": int(wins),
         "of": last - 1,
@@ -509,40 +659,65 @@ def _check_e1(comparison):
         "kl_m_rot_after_2_gt_0.5": bool(last >= 2 and m["kl"][2] > 0.5),
         "entropy_area_vs_random": area["entropy"] / area["random"],
         "entropy_at_least_kl_after_1": bool(h["entropy"][1] <= h["kl"][1]),
+        "mean_h_type": {s: v.tolist() for s, v in h.items()},
+        "mean_m_true": {s: v.tolist() for s, v in m.items()},
+        "paired": paired,
+        "kl_le_entropy_from_2": kl_le,
+        "entropy_lt_random_from_2": ent_lt,
+        "claim_kl_le_entropy_lt_random_from_2": bool(all(kl_le) and all(ent_lt)),
+        "same_first_action_kl_entropy": same_first,
+        "h_type_before": float(h["kl"][0]),
+        "fractions_before": start.tolist(),
+        "start_belief_ok": bool(
+            start[ar.PRISMATIC] >= 0.3
+            and start[ar.ROTATIONAL] >= 0.3
+            and 0.05 <= start[ar.FREE] <= 0.2
+        ),
     }
 
 
-def _check_e2(d, f, sigma_r):
+def _check_e2(d, f):
     a1 = [_angle_to_plane(u, np.array([0, 0, 1.0])) for u in d["actions"][:, 0]]
     ok1 = [(a < 30) and (z == 0) for a, z in zip(a1, d["outcomes"][:, 0], strict=True)]
     rot2, rot4 = f[min(2, len(f) - 1), ar.ROTATIONAL], f[min(4, len(f) - 1), ar.ROTATIONAL]
-    final = d["spread"][:, -1, :9].mean(0)
+    sd, post, ratio = _spread_vs_posterior(d, -1)
     return {
+        "fractions_before": f[0].tolist(),
         "action1_in_plane_and_resisted_runs": int(sum(ok1)),
         "m_free_after_1": float(f[1, ar.FREE]),
         "m_rot_after_2": float(rot2),
         "m_rot_by_4": float(rot4),
-        "final_rot_std_max": float(final.max()),
-        "final_rot_std": final.tolist(),
-        "orientation_offset_std_floor": _offset_floor(d, -1, sigma_r),
+        "final_rot_std": sd.tolist(),
+        "final_posterior_std": post.tolist(),
+        "final_std_ratio": ratio.tolist(),
+        "final_std_ratio_max": float(ratio.max()),
+        "final_rot_std_max": float(sd.max()),
+        "dissertation_std_bound": 0.04,
+        "std_within_1.5x_posterior": bool(np.all(ratio <= 1.5)),
         "pass": bool(
             sum(ok1) >= 0.8 * len(ok1)
             and f[1, ar.FREE] < 0.05
             and rot2 > 0.5
             and rot4 >= 0.9
-            and final.max() < 0.04
+            and np.all(ratio <= 1.5)
         ),
     }
+
+
+def _first(cond, f):
+    return next((t for t in range(len(f)) if cond(f[t])), None)
 
 
 def _check_e3(e, f, passive):
     perp = [abs(u @ line) < 0.5 for u, line in zip(e["actions"][:, 0], e["demo_line"], strict=True)]
     picks = [p[0] for p in passive.get("eraser", [])]
     prismatic = sum(p == "prismatic" for p in picks)
+    first = _first(lambda x: x[ar.FREE] > 0.5, f)
     return {
         "rigid_before_actions": float(f[0, ar.RIGID]),
         "action1_perpendicular_runs": int(sum(perp)),
         "m_free_after_1": float(f[1, ar.FREE]),
+        "first_action_free_majority": first,
         "passive_bic_prismatic_runs": int(prismatic),
         "passive_runs": len(picks),
         "pass": bool(
@@ -555,31 +730,51 @@ def _check_e3(e, f, passive):
 
 
 def _check_e4(ld, f):
-    first = next((t for t in range(len(f)) if f[t, ar.RIGID] > 0.5), None)
+    r = f[:, ar.RIGID]
+    first = _first(lambda x: x[ar.RIGID] > 0.5, f)
     resisted = bool(np.all(ld["outcomes"] == 0))
+    rises = [bool(r[t] > r[t - 1]) for t in range(2, len(r))]
+    largest_3 = bool(len(f) > 3 and np.argmax(f[3]) == ar.RIGID)
     return {
         "all_resisted": resisted,
         "m_free_after_1": float(f[1, ar.FREE]),
         "fractions_before": f[0].tolist(),
+        "rigid": r.tolist(),
+        "rigid_rises_after_each_later_action": rises,
+        "rigid_largest_at_3": largest_3,
         "first_action_rigid_majority": first,
-        "pass": bool(resisted and f[1, ar.FREE] < 0.05 and first is not None and first <= 3),
+        "pass": bool(resisted and f[1, ar.FREE] < 0.05 and all(rises) and largest_3),
     }
 
 
-def _check_e5(st, f, sigma_r):
+def _check_e5(st, f):
     sd = st["spread"].mean(0)
+    sd1, post1, ratio1 = _spread_vs_posterior(st, 1)
+    # the parameters that predict the action tangent a × (p̂ − c): the axis and the centre
+    # across it (its component along the axis moves the circle's plane, not the tangent)
+    along = int(np.argmax(np.abs(np.nanmean(st["fit_axis"][:, 0], 0))))
+    tangent = [k for k in range(3) if k != along] + [3, 4]
+    ratio_tangent = float(sd[1, tangent].mean() / sd[0, tangent].mean())
+    first = _first(lambda x: x[ar.ROTATIONAL] >= 0.9, f)
     return {
         "m_rot_before": float(f[0, ar.ROTATIONAL]),
         "m_rot_after_1": float(f[1, ar.ROTATIONAL]),
+        "first_action_m_rot_ge_0.9": first,
         "rot_std_max_after_1": float(sd[1].max()),
-        "rot_std_after_1": sd[1].tolist(),
-        "orientation_offset_std_floor": _offset_floor(st, 1, sigma_r),
+        "rot_std_after_1": sd1.tolist(),
+        "posterior_std_after_1": post1.tolist(),
+        "std_ratio_after_1": ratio1.tolist(),
+        "std_ratio_max_after_1": float(ratio1.max()),
+        "dissertation_std_bound": 0.04,
+        "std_within_1.5x_posterior": bool(np.all(ratio1 <= 1.5)),
+        "tangent_parameters": tangent,
+        "tangent_std_mean_ratio_after_vs_before": ratio_tangent,
         "rot_std_mean_ratio_after_vs_before": float(sd[1].mean() / sd[0].mean()),
         "pass": bool(
             f[0, ar.ROTATIONAL] > 0.5
             and f[1, ar.ROTATIONAL] >= 0.9
-            and sd[1].max() < 0.04
-            and sd[1].mean() <= 0.5 * sd[0].mean()
+            and np.all(ratio1 <= 1.5)
+            and ratio_tangent <= 0.5
         ),
     }
 
@@ -598,15 +793,14 @@ def checks(
     if {"kl", "entropy", "random"} <= set(comparison):
         out["E1"] = _check_e1(comparison)
     fr = {s: v["fractions"].mean(0) for s, v in scenarios.items()}
-    sigma_r = cfg.sensor.sigma_r
     if "door" in scenarios:
-        out["E2"] = _check_e2(scenarios["door"], fr["door"], sigma_r)
+        out["E2"] = _check_e2(scenarios["door"], fr["door"])
     if "eraser" in scenarios:
         out["E3"] = _check_e3(scenarios["eraser"], fr["eraser"], passive)
     if "locked_drawer" in scenarios:
         out["E4"] = _check_e4(scenarios["locked_drawer"], fr["locked_drawer"])
     if "stapler" in scenarios:
-        out["E5"] = _check_e5(scenarios["stapler"], fr["stapler"], sigma_r)
+        out["E5"] = _check_e5(scenarios["stapler"], fr["stapler"])
     if calibration:
         out["E6_gamma_calibration"] = {
             "configured_gamma": cfg.sensor.gamma,
@@ -639,6 +833,7 @@ def table(cfg: ArticulationStudyConfig, comparison: dict, scenarios: dict) -> st
     for s, v in scenarios.items():
         for t in range(v["h_type"].shape[1]):
             f = v["fractions"][:, t].mean(0)
+            post = np.nanmax(np.nanmean(v["posterior_std"][:, t], 0))
             rows.append(
                 {
                     "experiment": f"{s}/{sc.mode}/{sc.strategy}",
@@ -647,10 +842,11 @@ def table(cfg: ArticulationStudyConfig, comparison: dict, scenarios: dict) -> st
                     "P(true)": _pm(v["m_true"][:, t]),
                     "fractions r/p/o/f": " ".join(f"{x:.2f}" for x in f),
                     "true std max": f"{v['spread'][:, t].mean(0).max():.3f}",
+                    "posterior std max": f"{post:.3f}",
                 }
             )
     cols = ["experiment", "after action", "H_type [bit]", "P(true)", "fractions r/p/o/f"]
-    return format_table(rows, [*cols, "true std max"])
+    return format_table(rows, [*cols, "true std max", "posterior std max"])
 
 
 def choices(cfg: ArticulationStudyConfig) -> dict:
@@ -662,9 +858,19 @@ def choices(cfg: ArticulationStudyConfig) -> dict:
         "candidates": "7 lines in the grasped marker's frame (spec 5)",
         "resampling": f"stratified after every correction, jitter {cfg.belief.jitter}",
         "entropy": "mixed KDE joint entropy, weighted resubstitution (spec 2.7)",
-        "comparison_outcomes": cfg.comparison.mode,
+        "comparison_outcomes": cfg.comparison.mode
+        + (", object left in place" if cfg.comparison.still else ", object moved"),
+        "free_prior": {
+            s: ("1/N" if cfg.belief.free_mass(s) else "equal share") for s in cfg.scenarios.names
+        },
+        "door_demonstration": (
+            f"{cfg.demo.door_poses} poses of a {cfg.demo.door_opening_deg:g} deg opening"
+        ),
+        "posterior_reference": (
+            "Laplace approximation of the visual-likelihood posterior at the refined best fit"
+        ),
         "scenario_outcomes": cfg.scenarios.mode,
-        "visual_poses": f"{cfg.belief.visual_poses} new poses per correction (spec 6.14)",
+        "visual_poses": f"{cfg.belief.visual_poses} new pose(s) per correction (spec 6.14)",
         "passive_baseline": (
             f"BIC over rigid/prismatic/rotational, best of {cfg.passive.iterations} "
             f"MLESAC fits + {cfg.passive.refine_steps} damped-Newton refinement steps; "

@@ -177,14 +177,15 @@ def principal_axis(axes: jax.Array, weights: jax.Array) -> jax.Array:
 
 def sphere_log(b: jax.Array, x: jax.Array) -> jax.Array:
     """``Log_b(x)`` [2]: the S² log map at ``b`` written in the basis ``(b₁, b₂)`` of
-    ``axis_frame(b)``."""
+    ``axis_frame(b)``. Smooth at ``x = b`` (``atan2`` form, finite derivatives there)."""
     frame = axis_frame(b)
-    cos = jnp.clip(b @ x, -1.0, 1.0)
-    tangent = x - cos * b
-    tn = jnp.linalg.norm(tangent)
-    angle = jnp.arccos(cos)
-    scale = jnp.where(tn > 1e-12, angle / jnp.maximum(tn, 1e-12), 1.0)
-    return scale * (frame[:, :2].T @ tangent)
+    v = frame[:, :2].T @ x  # x's projection on b's tangent plane, in its basis
+    cos = b @ x
+    n2 = v @ v
+    small = n2 < 1e-24
+    n = jnp.sqrt(jnp.where(small, 1.0, n2))
+    scale = jnp.where(small, 1.0 / jnp.maximum(cos, 1e-12), jnp.arctan2(n, cos) / n)
+    return scale * v
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -369,6 +370,77 @@ def fit_gamma(phi, outcome, weights=None, bounds=(1e-3, 50.0), floor: float = 1e
 
 
 # --------------------------------------------------------------------------- canonical form
+class CanonicalFrame(NamedTuple):
+    """The per-type weighted means that anchor the canonical vectors (spec §2.2):
+    chordal mean rotations of the rigid, prismatic and (sign-fixed) rotational particles,
+    and the principal prismatic and rotational axes."""
+
+    rigid_rotation: jax.Array  # [3, 3] R̄ (rigid)
+    prismatic_rotation: jax.Array  # [3, 3] R̄ (prismatic)
+    prismatic_axis: jax.Array  # [3] ē
+    rotational_axis: jax.Array  # [3] ā
+    offset_rotation: jax.Array  # [3, 3] R̄_o
+
+
+def canonical_frame(particles: Articulation, weights: jax.Array) -> CanonicalFrame:
+    """The :class:`CanonicalFrame` of a weighted particle set [N] (weights [N] ≥ 0; means
+    are taken within each type)."""
+    model, w = particles.model, weights
+    eps = 1e-300
+
+    def wt(m):
+        x = jnp.where(model == m, w, 0.0)
+        return x / jnp.maximum(jnp.sum(x), eps)
+
+    wr, wp, wo = wt(RIGID), wt(PRISMATIC), wt(ROTATIONAL)
+    rot = particles.rotation
+    a_bar = principal_axis(particles.axis, wo)
+    flip = (particles.axis @ a_bar) < 0
+    r_o = jnp.where(flip[:, None, None], jnp.asarray(ROT_X_PI, rot.dtype) @ rot, rot)
+    return CanonicalFrame(
+        chordal_mean(rot, wr),
+        chordal_mean(rot, wp),
+        principal_axis(particles.axis, wp),
+        a_bar,
+        chordal_mean(r_o, wo),
+    )
+
+
+def canonical_vector(art: Articulation, frame: CanonicalFrame, p_ref: jax.Array) -> jax.Array:
+    """Canonical parameter vector ϑ [9] of one hypothesis relative to ``frame`` (spec
+    §2.2), zero-padded past its type's dimension; zero for a free body. Smooth in the
+    hypothesis' parameters away from the sign flips (so it can be differentiated)."""
+    pos, rot, axis = art.position, art.rotation, art.axis
+    log_rel = lambda rb, r: so3_log(rb.T @ r)  # noqa: E731
+    v_rigid = jnp.concatenate([pos, log_rel(frame.rigid_rotation, rot), jnp.zeros(3, pos.dtype)])
+    # prismatic gauge: flip e toward the mean axis, slide p₀ to the foot of p_ref
+    e = jnp.where(axis @ frame.prismatic_axis < 0, -axis, axis)
+    p0 = pos + (e @ (p_ref - pos)) * e
+    v_prism = jnp.concatenate(
+        [
+            p0,
+            log_rel(frame.prismatic_rotation, rot),
+            sphere_log(frame.prismatic_axis, e),
+            jnp.zeros(1, pos.dtype),
+        ]
+    )
+    # rotational gauge: a and −a (with R_o ← R_x(π) R_o) are the same joint
+    flip = axis @ frame.rotational_axis < 0
+    a = jnp.where(flip, -axis, axis)
+    r_o = jnp.where(flip, jnp.asarray(ROT_X_PI, rot.dtype) @ rot, rot)
+    v_rot = jnp.concatenate(
+        [
+            pos,
+            sphere_log(frame.rotational_axis, a),
+            art.radius[None],
+            log_rel(frame.offset_rotation, r_o),
+        ]
+    )
+    out = jnp.where(art.model == RIGID, v_rigid, 0.0 * v_rigid)
+    out = jnp.where(art.model == PRISMATIC, v_prism, out)
+    return jnp.where(art.model == ROTATIONAL, v_rot, out)
+
+
 def canonical_vectors(particles: Articulation, weights: jax.Array, p_ref: jax.Array) -> jax.Array:
     """Canonical parameter vectors ϑ [N, 9] (spec §2.2), zero-padded past each type's
     dimension (:data:`CANONICAL_DIMS`); free-body rows are zero.
@@ -376,47 +448,11 @@ def canonical_vectors(particles: Articulation, weights: jax.Array, p_ref: jax.Ar
     The gauge freedoms are fixed first: the prismatic origin slides to the foot of
     ``p_ref`` [3] on its line and ``e`` is flipped toward the mean axis; a rotational axis
     pointing away from the mean is flipped together with ``R_o ← R_x(π) R_o`` (the same
-    joint with ``q → −q``). Means are weighted over the particles of each type:
-    chordal means for rotations, principal eigenvectors for axes."""
-    model, w = particles.model, weights
-    mask = lambda m: jnp.where(model == m, w, 0.0)  # noqa: E731
-    eps = 1e-300
-    wr, wp, wo = mask(RIGID), mask(PRISMATIC), mask(ROTATIONAL)
-    wr, wp, wo = (x / jnp.maximum(jnp.sum(x), eps) for x in (wr, wp, wo))
-    rot = particles.rotation
-    # prismatic gauge: slide to the foot of p_ref, flip e toward the mean axis
-    e = particles.axis
-    e_bar = principal_axis(e, wp)
-    e = jnp.where((e @ e_bar)[:, None] < 0, -e, e)
-    p0 = particles.position + (jnp.sum(e * (p_ref[None] - particles.position), -1))[:, None] * e
-    # rotational gauge
-    a = particles.axis
-    a_bar = principal_axis(a, wo)
-    flip = (a @ a_bar) < 0
-    a = jnp.where(flip[:, None], -a, a)
-    r_o = jnp.where(flip[:, None, None], jnp.asarray(ROT_X_PI, rot.dtype) @ rot, rot)
-    r_bar_rigid = chordal_mean(rot, wr)
-    r_bar_prism = chordal_mean(rot, wp)
-    r_bar_rot = chordal_mean(r_o, wo)
-    log_rel = lambda rb, rs: jax.vmap(lambda r: so3_log(rb.T @ r))(rs)  # noqa: E731
-    v_rigid = jnp.concatenate([particles.position, log_rel(r_bar_rigid, rot)], -1)
-    v_rigid = jnp.pad(v_rigid, ((0, 0), (0, 3)))
-    v_prism = jnp.concatenate(
-        [p0, log_rel(r_bar_prism, rot), jax.vmap(lambda x: sphere_log(e_bar, x))(e)], -1
-    )
-    v_prism = jnp.pad(v_prism, ((0, 0), (0, 1)))
-    v_rot = jnp.concatenate(
-        [
-            particles.position,
-            jax.vmap(lambda x: sphere_log(a_bar, x))(a),
-            particles.radius[:, None],
-            log_rel(r_bar_rot, r_o),
-        ],
-        -1,
-    )
-    out = jnp.where((model == RIGID)[:, None], v_rigid, 0.0)
-    out = jnp.where((model == PRISMATIC)[:, None], v_prism, out)
-    return jnp.where((model == ROTATIONAL)[:, None], v_rot, out)
+    joint with ``q → −q``). Means are weighted over the particles of each type
+    (:func:`canonical_frame`): chordal means for rotations, principal eigenvectors for
+    axes."""
+    frame = canonical_frame(particles, weights)
+    return jax.vmap(lambda a: canonical_vector(a, frame, p_ref))(particles)
 
 
 def apply_canonical_jitter(
@@ -548,6 +584,7 @@ def refine_fit(
     sensor: SensorParams = DEFAULT_SENSOR,
     iterations: int = 30,
     damping: float = 1e-3,
+    mask=None,
 ) -> Articulation:
     """Nonlinear refinement of one hypothesis: damped-Newton (Levenberg) ascent of the
     visual log-likelihood (4.5) over the track, in local coordinates (position, rotation
@@ -555,10 +592,11 @@ def refine_fit(
     damping). A step is kept only if it raises the likelihood; otherwise the damping grows
     tenfold. A free body (constant likelihood) is returned unchanged.
 
-    ``art``: one hypothesis (scalar ``model``); returns the refined hypothesis."""
+    ``art``: one hypothesis (scalar ``model``); ``mask`` [T]: the poses to fit (default
+    all); returns the refined hypothesis."""
     track = check_track("track", track)
     dt = art.position.dtype
-    f = lambda a, d: visual_log_likelihood(_retract(a, d), track, sensor)  # noqa: E731
+    f = lambda a, d: visual_log_likelihood(_retract(a, d), track, sensor, mask)  # noqa: E731
     zero = jnp.zeros((10,), dt)
 
     def step(_, carry):
@@ -575,14 +613,77 @@ def refine_fit(
         m = -h + lam * (1.0 + jnp.abs(jnp.diag(h))).mean() * jnp.eye(10, dtype=dt)
         delta = jnp.linalg.solve(m, g)
         cand = _retract(a, delta)
-        ll_new = visual_log_likelihood(cand, track, sensor)
+        ll_new = visual_log_likelihood(cand, track, sensor, mask)
         ok = jnp.isfinite(ll_new) & (ll_new > ll) & jnp.all(jnp.isfinite(delta))
         a = jax.tree.map(lambda x, y: jnp.where(ok, x, y), cand, a)
         return a, jnp.where(ok, lam * 0.3, lam * 10.0), jnp.where(ok, ll_new, ll)
 
-    ll0 = visual_log_likelihood(art, track, sensor)
+    ll0 = visual_log_likelihood(art, track, sensor, mask)
     a, _, _ = jax.lax.fori_loop(0, iterations, step, (art, jnp.asarray(damping, dt), ll0))
     return a
+
+
+#: local coordinates of each type's chart around a hypothesis (:func:`local_chart`)
+LOCAL_DIMS = (6, 7, 9, 0)
+
+
+def local_chart(art: Articulation, delta: jax.Array) -> Articulation:
+    """The hypothesis moved by local coordinates ``delta`` [9] (entries past the type's
+    :data:`LOCAL_DIMS` unused): rigid ``(δp₀ [3], δω [3])``; prismatic ``(δp₀ ⟂ e [2],
+    δω [3], δe [2])``; rotational ``(δc [3], δa [2], δr, δω [3])``. Rotations are
+    right-perturbed ``R Exp(δω)``, axes ``normalise(e + B δe)`` with ``B`` the first two
+    columns of :func:`axis_frame`; the prismatic origin moves only across the axis (the
+    gauge along it is not a coordinate). Smooth at ``delta = 0``."""
+    b = axis_frame(art.axis)[:, :2]
+    pos_rigid = art.position + delta[:3]
+    rot_rigid = art.rotation @ so3_exp(delta[3:6])
+    pos_prism = art.position + b @ delta[:2]
+    rot_prism = art.rotation @ so3_exp(delta[2:5])
+    axis_prism = _normalize(art.axis + b @ delta[5:7])
+    axis_rot = _normalize(art.axis + b @ delta[3:5])
+    rot_rot = art.rotation @ so3_exp(delta[6:9])
+    m = art.model
+    pick = lambda r, p, o, f: jnp.where(  # noqa: E731
+        m == RIGID, r, jnp.where(m == PRISMATIC, p, jnp.where(m == ROTATIONAL, o, f))
+    )
+    return art._replace(
+        position=pick(pos_rigid, pos_prism, pos_rigid, art.position),
+        rotation=pick(rot_rigid, rot_prism, rot_rot, art.rotation),
+        axis=pick(art.axis, axis_prism, axis_rot, art.axis),
+        radius=jnp.where(m == ROTATIONAL, art.radius + delta[5], art.radius),
+    )
+
+
+def laplace_std(
+    art: Articulation,
+    track: Track,
+    frame: CanonicalFrame,
+    p_ref: jax.Array,
+    sensor: SensorParams = DEFAULT_SENSOR,
+    mask=None,
+) -> jax.Array:
+    """Laplace approximation of the posterior std [9] of the canonical parameters
+    (:func:`canonical_vector` relative to ``frame`` and ``p_ref``) under the visual
+    likelihood (4.5) of ``track`` (``mask`` [T]: the poses to count) and a flat prior,
+    expanded at ``art`` — which should be the maximum-likelihood fit
+    (:func:`refine_fit`). The covariance is the inverse negative Hessian in the
+    :func:`local_chart` coordinates, mapped to canonical coordinates by the chart's
+    Jacobian. Entries past the type's dimension are 0 (all of them for a free body, which
+    has no parameters); NaN when the negative Hessian is not positive definite (``art``
+    not at a maximum)."""
+    dt = art.position.dtype
+    zero = jnp.zeros((9,), dt)
+    used = jnp.arange(9) < jnp.asarray(LOCAL_DIMS)[art.model]
+    h = jax.hessian(lambda d: visual_log_likelihood(local_chart(art, d), track, sensor, mask))(zero)
+    h = 0.5 * (h + h.T)
+    both = used[:, None] & used[None, :]
+    prec = jnp.where(both, -h, jnp.eye(9, dtype=dt))
+    pd = jnp.linalg.eigvalsh(prec)[0] > 0
+    cov_local = jnp.linalg.inv(prec)
+    cov_local = jnp.where(both, cov_local, 0.0)
+    jac = jax.jacfwd(lambda d: canonical_vector(local_chart(art, d), frame, p_ref))(zero)
+    var = jnp.diag(jac @ cov_local @ jac.T)
+    return jnp.where(pd, jnp.sqrt(jnp.maximum(var, 0.0)), jnp.nan)
 
 
 def initialize_particles(

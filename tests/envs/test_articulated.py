@@ -13,7 +13,7 @@ def _angle(u, v):
 
 def test_demonstration_lengths_and_shapes():
     rng = np.random.default_rng(0)
-    expected = {"door": 60, "eraser": 50, "locked_drawer": 30, "stapler": 100, "drawer": 40}
+    expected = {"door": 20, "eraser": 50, "locked_drawer": 30, "stapler": 100, "drawer": 40}
     for name, n in expected.items():
         demo = env.ArticulatedObject(name, "threshold").demonstration(rng)
         assert demo.positions.shape == (n, 3) and demo.rotations.shape == (n, 3, 3)
@@ -22,8 +22,10 @@ def test_demonstration_lengths_and_shapes():
         np.testing.assert_allclose(rtr, np.broadcast_to(np.eye(3), rtr.shape), atol=1e-9)
 
 
-def test_door_demonstration_is_a_30_degree_arc_about_the_hinge():
-    obj = env.ArticulatedObject("door", "threshold", position_noise=0.0, rotation_noise_deg=0.0)
+def test_door_demonstration_is_a_short_opening_about_the_hinge():
+    obj = env.ArticulatedObject(
+        "door", "threshold", position_noise=0.0, rotation_noise_deg=0.0, door_opening_deg=25.0
+    )
     demo = obj.demonstration(np.random.default_rng(0))
     # noise-free: the marker moves on a circle of radius 0.40 m (handle to hinge)
     fit = ar.mlesac_fit(
@@ -33,8 +35,29 @@ def test_door_demonstration_is_a_30_degree_arc_about_the_hinge():
         iterations=5,
     )
     assert float(fit.radius) == pytest.approx(0.40, abs=1e-3)
-    angle = np.degrees(np.arccos((np.trace(demo.rotations[0].T @ demo.rotations[30]) - 1) / 2))
-    assert angle == pytest.approx(30.0, abs=0.5)
+    angle = np.degrees(np.arccos((np.trace(demo.rotations[0].T @ demo.rotations[-1]) - 1) / 2))
+    assert angle == pytest.approx(25.0, abs=1e-6)
+    # the door is left open at the end of the demonstration
+    np.testing.assert_allclose(obj.true_pose()[0], demo.positions[-1], atol=1e-12)
+    with pytest.raises(ValueError, match="door_poses"):
+        env.ArticulatedObject("door", door_poses=2)
+    with pytest.raises(ValueError, match="door_opening_deg"):
+        env.ArticulatedObject("door", door_opening_deg=120.0)
+
+
+def test_threshold_still_reports_the_outcome_and_leaves_the_door():
+    """``still=True`` (the authors' runs): the 30° rule decides, the door does not move."""
+    rng = np.random.default_rng(0)
+    obj = env.ArticulatedObject("door", "threshold", still=True)
+    before = obj.true_pose()[0]
+    z, track = obj.execute(np.array([0.0, 0.0, 1.0]), rng)  # outward: opens
+    assert z == 1 and track.positions.shape == (10, 3)
+    np.testing.assert_allclose(obj.true_pose()[0], before, atol=1e-12)
+    assert np.max(np.linalg.norm(track.positions - before, axis=1)) < 0.03  # static jitter
+    assert obj.execute(np.array([1.0, 0.0, 0.0]), rng)[0] == 0  # in the door plane
+    moving = env.ArticulatedObject("door", "threshold")
+    assert moving.execute(np.array([0.0, 0.0, 1.0]), rng)[0] == 1
+    assert np.linalg.norm(moving.true_pose()[0] - before) > 0.05
 
 
 def test_tracker_noise_statistics():

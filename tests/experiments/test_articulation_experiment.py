@@ -6,10 +6,15 @@ import dataclasses
 import json
 import os
 
+import jax
+import numpy as np
 import pytest
 
+from perceptjax.envs import articulated as env
 from perceptjax.io import ResultStore, parse_config
+from perceptjax.planning import action_selection as asel
 from perceptjax.planning import articulation_study as study
+from perceptjax.systems import articulation as ar
 
 
 @pytest.mark.parametrize("name", ["articulation", "articulation_paper"])
@@ -50,6 +55,9 @@ def test_override_reaches_the_library(shipped_config):
         ({"calibration": {"scenarios": ["eraser"]}}, "calibration.scenarios"),
         ({"calibration": {"step_deg": 0.0}}, "calibration.step_deg"),
         ({"passive": {"iterations": -1}}, "passive.iterations"),
+        ({"demo": {"door_poses": 2}}, "demo.door_poses"),
+        ({"demo": {"door_opening_deg": 0.0}}, "demo.door_opening_deg"),
+        ({"belief": {"free_prior": "half"}}, "belief.free_prior"),
         ({"particles": 500}, "particles"),  # a key of the old flat config
     ],
 )
@@ -145,3 +153,48 @@ def test_passive_bic_fits_prismatic_to_the_erasers_line():
     assert set(bic) == {"rigid", "prismatic", "rotational", "free"}
     assert bic["prismatic"] < min(bic["rigid"], bic["rotational"])
     assert bic["free"] < bic["prismatic"]  # why the free body is kept out of the selector
+
+
+def test_latest_and_all_poses_agree_on_a_single_new_pose():
+    """Spec 6.14: the authors' latest-pose correction and the all-new-poses one are the
+    same update when an action leaves one new pose, and differ when it leaves more."""
+    obj = env.ArticulatedObject("door", "threshold", still=True)
+    rng = np.random.default_rng(0)
+    demo = obj.demonstration(rng)
+    sensor = study.SensorConfig().params("door")
+    b = asel.init_belief(jax.random.PRNGKey(0), study._track(demo), 40, sensor, free_mass=1 / 40)
+    # the free body carries one particle's worth of prior weight
+    w = np.exp(np.asarray(b.log_weights))
+    assert w[np.asarray(b.particles.model) == ar.FREE].sum() == pytest.approx(1 / 40)
+    assert w.sum() == pytest.approx(1.0)
+    _, track = obj.execute(np.array([1.0, 0.0, 0.0]), rng)  # resisted: 10 static poses
+    one = ar.Track(track.positions[-1:], track.rotations[-1:])
+    correct = jax.jit(lambda b, tr: asel.visual_correction(b, tr, sensor))
+    out = {
+        (v, tag): correct(b, study._track(study.new_poses(t, v)))
+        for t, tag in ((one, "1"), (track, "10"))
+        for v in ("all", "latest")
+    }
+    one_all, one_latest = out[("all", "1")], out[("latest", "1")]
+    np.testing.assert_array_equal(one_all.log_weights, one_latest.log_weights)
+    ten_all, ten_latest = out[("all", "10")], out[("latest", "10")]
+    np.testing.assert_array_equal(ten_latest.log_weights, one_latest.log_weights)
+    assert np.max(np.abs(np.asarray(ten_all.log_weights - ten_latest.log_weights))) > 1e-3
+    with pytest.raises(ValueError, match="visual_poses"):
+        study.new_poses(track, "some")
+
+
+def test_paired_interval_reduces_to_known_cases():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(20, 4))
+    same = study.paired_interval(a, a)
+    assert same["mean"] == same["low"] == same["high"] == [0.0] * 4
+    shifted = study.paired_interval(a + 0.3, a)  # a constant shift: zero-width interval
+    np.testing.assert_allclose(shifted["low"], 0.3)
+    np.testing.assert_allclose(shifted["high"], 0.3)
+    d = rng.normal(size=(20, 1))
+    r = study.paired_interval(a[:, :1] + d, a[:, :1])
+    half = 2.093024 * d.std(ddof=1) / np.sqrt(20)  # t_{0.975, 19}
+    np.testing.assert_allclose([r["low"][0], r["high"][0]], d.mean() + np.array([-1, 1]) * half)
+    with pytest.raises(ValueError, match="`a` and `b`"):
+        study.paired_interval(a, a[:3])

@@ -321,3 +321,73 @@ def test_fit_gamma_bad_input():
         ar.angle_density_weights([0.3, 0.2])
     with pytest.raises(ValueError, match="`phi`"):
         ar.angle_density_weights([0.0, 2.0])
+
+
+laplace = jax.jit(ar.laplace_std, static_argnums=4)
+
+
+def _one_frame(art):
+    return ar.canonical_frame(jax.tree.map(lambda x: x[None], art), jnp.ones(1))
+
+
+def test_laplace_std_of_a_rigid_fit_has_the_closed_form(rng):
+    """Rigid: the position residual is exactly quadratic, so the posterior std of p₀ is
+    σ_t/√N at the mean position; the rotation's is σ_r/√N to first order in the (small)
+    rotation scatter, at their chordal mean. A mask counts only the poses it selects."""
+    n = 25
+    p, r = rng.normal(size=3), _rand_rot(rng)
+    ps = p + 0.01 * rng.normal(size=(n, 3))
+    rs = jnp.stack([r @ so3_exp(jnp.asarray(0.01 * rng.normal(size=3))) for _ in range(n)])
+    track = ar.Track(jnp.asarray(ps), rs)
+    for m in (n, 10):
+        mask = jnp.arange(n) < m
+        fit = ar.Articulation(
+            jnp.int32(ar.RIGID),
+            jnp.asarray(ps[:m].mean(0)),
+            ar.chordal_mean(rs[:m], jnp.ones(m)),
+            jnp.eye(3)[2],
+            jnp.zeros(()),
+        )
+        std = np.asarray(
+            laplace(fit, track, _one_frame(fit), jnp.zeros(3), ar.DEFAULT_SENSOR, mask)
+        )
+        np.testing.assert_allclose(std[:3], 0.04 / np.sqrt(m), rtol=1e-9)
+        np.testing.assert_allclose(std[3:6], np.radians(30) / np.sqrt(m), rtol=2e-3)
+        np.testing.assert_array_equal(std[6:], 0.0)
+
+
+@pytest.mark.slow
+def test_laplace_std_matches_importance_sampling_for_a_rotational_joint(rng):
+    """Rotational, 30 noisy poses on a 90° arc, the filter's stds equal to the tracker
+    noise (5 mm, 3°): the Laplace std of all 9 canonical parameters agrees with
+    self-normalised importance sampling of the exact posterior (10⁵ draws from a
+    widened Gaussian proposal) to 10%."""
+    sensor = ar.SensorParams(sigma_t=0.005, sigma_r=float(np.radians(3.0)))
+    truth = _hyp(rng, ar.ROTATIONAL, radius=0.4)
+    clean = _track(truth, np.linspace(0.0, np.radians(90), 30))
+    ps = clean.positions + 0.005 * rng.normal(size=(30, 3))
+    rs = jnp.stack(
+        [r @ so3_exp(jnp.asarray(np.radians(3) * rng.normal(size=3))) for r in clean.rotations]
+    )
+    track = ar.Track(ps, rs)
+    fit = refine(truth, track, sensor, 30)
+    frame = _one_frame(fit)
+    std = np.asarray(laplace(fit, track, frame, jnp.zeros(3), sensor, None))
+
+    @jax.jit
+    def sample(key):
+        chart = lambda d: ar.local_chart(fit, d)  # noqa: E731
+        ll = lambda d: ar.visual_log_likelihood(chart(d), track, sensor)  # noqa: E731
+        cov = jnp.linalg.inv(-jax.hessian(ll)(jnp.zeros(9)))
+        chol = jnp.linalg.cholesky(cov) * 1.5
+        eps = jax.random.normal(key, (100_000, 9))
+        d = eps @ chol.T
+        logw = jax.vmap(ll)(d) + 0.5 * jnp.sum(eps**2, 1)  # target / proposal
+        w = jax.nn.softmax(logw)
+        v = jax.vmap(lambda x: ar.canonical_vector(chart(x), frame, jnp.zeros(3)))(d)
+        mean = w @ v
+        return jnp.sqrt(w @ (v - mean[None]) ** 2), 1.0 / jnp.sum(w**2)
+
+    is_std, ess = sample(jax.random.PRNGKey(0))
+    assert float(ess) > 5_000  # the proposal covers the posterior
+    np.testing.assert_allclose(std, np.asarray(is_std), rtol=0.1)
