@@ -188,7 +188,10 @@ def growth_data(steps, seed=0):
     return np.asarray(xs), np.asarray(ys)
 
 
-def ours_pf(num_particles, steps):
+def ours_pf(num_particles, steps, dtype=jnp.float64, vectorized=True):
+    """Our bootstrap filter on the growth model; ``vectorized`` writes the model on the
+    whole particle set (one key), otherwise per particle (vmapped, one key each)."""
+
     def propagate(key, x, t):
         # step 0 only weights the prior draw of x_0 (as particles' PX0 followed by PY)
         mean = 0.5 * x + 25 * x / (1 + x * x) + 8 * jnp.cos(1.2 * t)
@@ -198,14 +201,16 @@ def ours_pf(num_particles, steps):
     def log_lik(x, y):
         return -0.5 * ((y - x * x / 20) / SIG_W) ** 2
 
-    filt = particle_filter(propagate, log_lik, resample_threshold=0.5, scheme="systematic")
+    filt = particle_filter(
+        propagate, log_lik, resample_threshold=0.5, scheme="systematic", vectorized=vectorized
+    )
 
     @jax.jit
     def run(key, ys):
         k0, k1 = jax.random.split(key)
-        b0 = filt.init(jnp.sqrt(5.0) * jax.random.normal(k0, (num_particles,)))
-        ts = jnp.arange(steps, dtype=jnp.float64)
-        _, means = run_particle_filter(filt, b0, ts, ys, k1)
+        b0 = filt.init(jnp.sqrt(5.0).astype(dtype) * jax.random.normal(k0, (num_particles,), dtype))
+        ts = jnp.arange(steps, dtype=dtype)
+        _, means = run_particle_filter(filt, b0, ts, ys.astype(dtype), k1)
         return means
 
     return run
@@ -245,58 +250,138 @@ def particles_pf(num_particles, ys):
     return np.asarray(means)
 
 
-def bench_pf(sizes, steps, particles_max_time):
+def bench_pf(sizes, steps, particles_max_time, dtype, per_particle_max):
     rows = []
     xs, ys = growth_data(steps)
     particles_pf(100, ys[:5])  # numba compiles the resampler on first use
     for n in sizes:
-        run = ours_pf(n, steps)
         key = jax.random.PRNGKey(0)
-        jax.block_until_ready(run(key, jnp.asarray(ys)))
-        t_ours = best_of(lambda run=run, key=key: run(key, jnp.asarray(ys)))
-        m_ours = np.asarray(run(key, jnp.asarray(ys)))
-        t0 = time.perf_counter()
-        m_pt = particles_pf(n, ys)
-        t_pt = time.perf_counter() - t0
-        rows.append(
+        y = jnp.asarray(ys, dtype)
+        run = ours_pf(n, steps, dtype, vectorized=True)
+        t_ours = best_of(lambda run=run, key=key, y=y: run(key, y))
+        m_ours = np.asarray(run(key, y))
+        row = {"particles": n, "dtype": jnp.dtype(dtype).name}
+        if n <= per_particle_max:  # the per-particle (vmapped) model, same filter
+            run_pp = ours_pf(n, steps, dtype, vectorized=False)
+            row["ours per-particle model, particle-steps/s"] = (
+                n * steps / best_of(lambda run_pp=run_pp, key=key, y=y: run_pp(key, y))
+            )
+        t_pt = None
+        if particles_max_time > 0:
+            t0 = time.perf_counter()
+            m_pt = particles_pf(n, ys)
+            t_pt = time.perf_counter() - t0
+        row.update(
             {
-                "particles": n,
+                "ours ms/step": 1e3 * t_ours / steps,
                 "ours particle-steps/s": n * steps / t_ours,
-                "particles particle-steps/s": n * steps / t_pt,
-                "ours/particles": t_pt / t_ours,
+                "particles particle-steps/s": n * steps / t_pt if t_pt else None,
+                "ours/particles": t_pt / t_ours if t_pt else None,
                 "ours |x̂−x| mean": float(np.mean(np.abs(m_ours - xs))),
-                "particles |x̂−x| mean": float(np.mean(np.abs(m_pt - xs))),
+                "particles |x̂−x| mean": float(np.mean(np.abs(m_pt - xs))) if t_pt else None,
             }
         )
-        print(f"[bench] PF {n} particles done ({t_pt:.1f} s for particles)", flush=True)
-        if t_pt > particles_max_time:
-            print("[bench] stopping the PF sweep: the particles run exceeded --pf-max-time")
-            break
+        rows.append(row)
+        msg = f" ({t_pt:.1f} s for particles)" if t_pt else ""
+        print(f"[bench] PF {n} particles done{msg}", flush=True)
+        if t_pt and t_pt > particles_max_time:
+            print("[bench] no more particles runs: the last one exceeded --pf-max-time")
+            particles_max_time = 0.0
+    return rows
+
+
+def pf_components(sizes, dtype, repeats=5):
+    """Where a filter step's time goes: each piece of one update alone, jitted, at N
+    particles: the per-particle key split + propagate (vmapped) vs one vectorised draw,
+    the likelihood + normalisation + ESS, the CDF search resampler
+    (``searchsorted``, O(N log N)) vs the O(N) scatter-add one the filter uses, and the
+    ancestor gather."""
+    from perceptjax.estimation import particle as pf_mod
+
+    rows = []
+    for n in sizes:
+        key = jax.random.PRNGKey(0)
+        x = jax.random.normal(key, (n,), dtype) * 3
+        lw = jax.nn.log_softmax(-0.5 * (x - 1.0) ** 2)
+        w = jnp.exp(lw)
+        idx = pf_mod.resample(key, lw, "systematic")
+
+        def per_particle(key, x, n=n):
+            keys = jax.random.split(key, n)
+            return jax.vmap(lambda k, xi: 0.5 * xi + jax.random.normal(k, (), dtype))(keys, x)
+
+        def vectorised(key, x):
+            return 0.5 * x + jax.random.normal(key, x.shape, dtype)
+
+        def weigh(x, lw):
+            lw = pf_mod.normalize_log_weights(lw - 0.5 * (x - 1.0) ** 2)
+            return lw, pf_mod.effective_sample_size(lw)
+
+        def search(key, w, n=n):
+            u = (jnp.arange(n, dtype=dtype) + jax.random.uniform(key, (), dtype)) / n
+            return pf_mod._inverse_cdf(u, w)
+
+        pieces = {
+            "propagate, per-particle keys": (per_particle, (key, x)),
+            "propagate, one draw": (vectorised, (key, x)),
+            "likelihood + normalise + ESS": (weigh, (x, lw)),
+            "resample, searchsorted": (search, (key, w)),
+            "resample, O(N) scatter-add": (pf_mod._systematic, (key, w)),
+            "gather ancestors": (lambda x, i: x[i], (x, idx)),
+        }
+        row = {"particles": n, "dtype": jnp.dtype(dtype).name}
+        for name, (fn, fargs) in pieces.items():
+            f = jax.jit(fn)
+            row[f"{name} (µs)"] = 1e6 * best_of(lambda f=f, a=fargs: f(*a), repeats)
+        rows.append(row)
+        print(f"[bench] PF pieces at {n} done", flush=True)
     return rows
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--ekf-sizes", type=int, nargs="+", default=[1, 100, 10000])
+    ap.add_argument("--ekf-sizes", type=int, nargs="+", default=[1, 100, 1000])
     ap.add_argument("--ekf-steps", type=int, default=50)
     ap.add_argument("--filterpy-max", type=int, default=20)
     ap.add_argument("--pf-sizes", type=int, nargs="+", default=[1000, 10000, 100000, 1000000])
     ap.add_argument("--pf-steps", type=int, default=50)
-    ap.add_argument("--pf-max-time", type=float, default=300.0)
+    ap.add_argument("--pf-max-time", type=float, default=300.0,
+                    help="then time ours alone (s; 0: never run particles)")  # fmt: skip
+    ap.add_argument("--pf-per-particle-max", type=int, default=10**6,
+                    help="also time the per-particle model up to this many particles")  # fmt: skip
+    ap.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    ap.add_argument("--skip-ekf", action="store_true")
     ap.add_argument("--skip-pf", action="store_true")
+    ap.add_argument("--pf-pieces", type=int, nargs="*", default=[],
+                    help="also time the pieces of one update at these particle counts")  # fmt: skip
     ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
     args = ap.parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
-    print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()})")
-    ekf = bench_ekf(args.ekf_sizes, args.ekf_steps, args.filterpy_max)
-    print(format_table(ekf, list(ekf[0]), floatfmt=".3g"))
-    rows = [{"part": f"EKF, chapter-3 joint model ({args.ekf_steps} steps)", **r} for r in ekf]
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    dtype = jnp.dtype(args.dtype)
+    print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()}), {dtype}")
+    rows = []
+    if not args.skip_ekf:
+        ekf = bench_ekf(args.ekf_sizes, args.ekf_steps, args.filterpy_max)
+        print(format_table(ekf, list(ekf[0]), floatfmt=".3g"))
+        rows += [
+            {"part": f"EKF, chapter-3 joint model ({args.ekf_steps} steps, {dtype})", **r}
+            for r in ekf
+        ]
     if not args.skip_pf:
-        pf = bench_pf(args.pf_sizes, args.pf_steps, args.pf_max_time)
-        print(format_table(pf, list(pf[0]), floatfmt=".3g"))
+        pf = bench_pf(
+            args.pf_sizes, args.pf_steps, args.pf_max_time, dtype, args.pf_per_particle_max
+        )
+        keys = list(dict.fromkeys(k for r in pf for k in r))
+        print(format_table([{k: r.get(k) for k in keys} for r in pf], keys, floatfmt=".3g"))
         rows += [
             {"part": f"particle filter, growth model ({args.pf_steps} steps)", **r} for r in pf
         ]
+    if args.pf_pieces:
+        pieces = pf_components(args.pf_pieces, dtype)
+        print(format_table(pieces, list(pieces[0]), floatfmt=".3g"))
+        rows += [{"part": "particle filter, time of each piece of one update", **r}
+                 for r in pieces]  # fmt: skip
     if args.json:
         write_json(args.json, __file__, argv, rows)
 

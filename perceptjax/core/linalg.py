@@ -27,7 +27,9 @@ def joseph_update(cov: jax.Array, gain: jax.Array, h: jax.Array, r: jax.Array) -
       cov: [n, n] prior covariance P.
       gain: [n, p] Kalman gain K.
       h: [p, n] measurement Jacobian H.
-      r: [p, p] measurement noise covariance R.
+      r: [p, p] measurement noise covariance R, or the diagonal [p] of a diagonal one
+        (then ``K R Kᵀ = (K ⊙ r) Kᵀ``).
     """
     a = jnp.eye(cov.shape[-1], dtype=cov.dtype) - gain @ h
-    return symmetrize(a @ cov @ a.T + gain @ r @ gain.T)
+    krk = (gain * r[None, :]) @ gain.T if r.ndim == 1 else gain @ r @ gain.T
+    return symmetrize(a @ cov @ a.T + krk)

@@ -14,6 +14,13 @@ Update (iterated Gauss-Newton form, ``num_iter`` linearisations; 1 = standard EK
 Masked rows get zero Jacobian and residual and a unit decoupled noise, which makes their
 gain columns exactly zero: the belief is unchanged by absent measurements.
 
+With a constant diagonal R (concrete, e.g. closed over by :func:`extended_kalman_filter`)
+and more measurement rows p than states n, the gain is formed in state space,
+``K = P⁻ (I + J P⁻)⁻¹ Hᵀ R⁻¹`` with ``J = Hᵀ R⁻¹ H`` (the push-through identity; the same
+K), so each update factors an n × n matrix rather than the p × p ``S``; the covariance is
+still the Joseph form of that K, written with n × n products. Otherwise the update is the
+textbook one above.
+
 The error-state (indirect) EKF for IMU-GPS (spec §3.5) propagates the 19-D nominal state
 with strapdown RK4 and an 18-D error covariance, and injects corrections with the
 quaternion retraction.
@@ -35,6 +42,7 @@ from perceptjax.core.checks import (
     check_finite,
     check_rank,
     check_shape,
+    is_concrete,
 )
 from perceptjax.core.linalg import joseph_update, psd_solve, symmetrize
 from perceptjax.systems import quadrotor_imu_gps as quad
@@ -96,8 +104,30 @@ def _masked(hx, h_jac, r, resid, mask):
     m = jnp.asarray(mask, dtype=hx.dtype)
     h_jac = h_jac * m[:, None]
     resid = resid * m
+    if r.ndim == 1:  # the diagonal of a diagonal noise
+        return h_jac, r * m + (1.0 - m), resid
     r = r * jnp.outer(m, m) + jnp.diag(1.0 - m)
     return h_jac, r, resid
+
+
+def _concrete_diagonal(r):
+    """The diagonal [p] of a concrete diagonal ``r`` (a constant noise, e.g. closed over by
+    :func:`extended_kalman_filter`), else None. The update then adds it to ``S`` and forms
+    ``K R Kᵀ`` as ``(K ⊙ r) Kᵀ``: the same numbers for a p-row measurement at a p-fold
+    lower cost than the dense product."""
+    if not is_concrete(r):
+        return None
+    a = np.asarray(r)
+    if a.ndim != 2 or np.any(a - np.diag(np.diag(a))):
+        return None
+    return jnp.asarray(np.diag(a), dtype=jnp.asarray(r).dtype)
+
+
+def _plus_noise(s, r):
+    """``s + R`` for a dense [p, p] R or the diagonal [p] of a diagonal one."""
+    if r.ndim == 1:
+        return s + jnp.diag(r)
+    return s + r
 
 
 def ekf_update(
@@ -113,7 +143,8 @@ def ekf_update(
     Arguments:
       belief: prior ``N(x̂⁻, P⁻)`` with mean [n], cov [n, n].
       h: measurement function ``x -> z`` [p].
-      r: [p, p] measurement noise covariance (positive definite; checked when concrete).
+      r: [p, p] measurement noise covariance (positive definite; checked when concrete;
+        a concrete diagonal one takes the cheaper diagonal path, same result).
       z: [p] measurement.
       mask: optional [p] booleans; False rows are ignored.
       num_iter: number of linearisations (>= 1).
@@ -124,18 +155,38 @@ def ekf_update(
     r, z = as_array("r", r), as_array("z", z)
     check_covariance("r", r, np.shape(z)[0] if np.ndim(z) == 1 else None, definite=True)
     check_shape("z", z, (np.shape(r)[0],))
+    r_diag = _concrete_diagonal(r)
+    r_used = r if r_diag is None else r_diag.astype(p.dtype)
+    n = p.shape[-1]
+    # More measurement rows than states and a known diagonal R: the gain in state space,
+    # K = P (I + J P)⁻¹ Hᵀ R⁻¹ with J = Hᵀ R⁻¹ H (push-through identity), so the update
+    # factors an n × n matrix instead of the p × p innovation covariance.
+    state_space = r_diag is not None and z.shape[0] > n
 
-    def gain_at(x_i):
+    def gain_at(x_i, first=False):
         hx, h_jac = call_named("h", h, x_i), _jacobian("h", h, x_i)
         check_shape("h(x)", hx, z.shape)
-        resid = z - hx - h_jac @ (x_prior - x_i)
-        h_m, r_m, resid = _masked(hx, h_jac, r, resid, mask)
-        s = h_m @ p @ h_m.T + r_m
-        k = psd_solve(s, h_m @ p).T
+        resid = z - hx if first else z - hx - h_jac @ (x_prior - x_i)
+        h_m, r_m, resid = _masked(hx, h_jac, r_used, resid, mask)
+        if state_space:
+            hr = h_m.T / r_m[None, :]  # Hᵀ R⁻¹ [n, p]
+            j = hr @ h_m
+            # P Y = P (I + J P)⁻¹ = (I + P J)⁻¹ P, one solve
+            py = jnp.linalg.solve(jnp.eye(n, dtype=p.dtype) + p @ j, p)
+            return x_prior + py @ (hr @ resid), py, j
+        hp = h_m @ p
+        k = psd_solve(_plus_noise(hp @ h_m.T, r_m), hp).T
         return x_prior + k @ resid, k, h_m, r_m
 
-    carry = gain_at(x_prior)
-    carry = jax.lax.fori_loop(0, num_iter - 1, lambda _, c: gain_at(c[0]), carry)
+    carry = gain_at(x_prior, first=True)
+    if num_iter > 1:  # no loop at all for the standard EKF
+        carry = jax.lax.fori_loop(0, num_iter - 1, lambda _, c: gain_at(c[0]), carry)
+    if state_space:
+        # Joseph form with K H = P Y J and K R Kᵀ = P Y J Yᵀ P (P Y = P (I + J P)⁻¹)
+        x_new, py, j = carry
+        kh = py @ j
+        a = jnp.eye(n, dtype=p.dtype) - kh
+        return GaussianBelief(x_new, symmetrize(a @ p @ a.T + kh @ py.T))
     x_new, k, h_m, r_m = carry
     return GaussianBelief(x_new, joseph_update(p, k, h_m, r_m))
 

@@ -7,6 +7,13 @@ filter for several independent systems.
 
 Resampling schemes (Douc & Cappé 2005): ``multinomial``, ``stratified``, ``systematic``
 and ``residual``; all return N ancestor indices whose expected counts are ``N·w``.
+
+Cost: ``systematic`` and ``stratified`` are O(N) (one cumulative sum, one scatter-add
+histogram of where each CDF step lands among the N uniforms, one cumulative sum back);
+``multinomial`` and ``residual`` sort or binary-search, O(N log N). Every function follows
+its inputs' dtype. In float32 the CDF scaled by N has an absolute error of roughly
+``N · 6e-8``: at N = 10⁷ a particle's copy count can be off by one (the counts still sum
+to N); use float64 weights where that matters.
 """
 
 from collections.abc import Callable
@@ -90,7 +97,10 @@ def normalize_log_weights(log_weights: jax.Array) -> jax.Array:
 
 def effective_sample_size(log_weights: jax.Array) -> jax.Array:
     """``1 / Σ w_i²`` of the normalised weights, in [1, N]."""
-    lw = normalize_log_weights(log_weights)
+    return _ess_of_normalized(normalize_log_weights(log_weights))
+
+
+def _ess_of_normalized(lw: jax.Array) -> jax.Array:
     return jnp.exp(-jax.nn.logsumexp(2.0 * lw))
 
 
@@ -98,6 +108,37 @@ def _inverse_cdf(sorted_uniforms: jax.Array, weights: jax.Array) -> jax.Array:
     cdf = jnp.cumsum(weights)
     cdf = cdf.at[-1].set(jnp.inf)  # guard round-off: every uniform < 1 finds an index
     return jnp.searchsorted(cdf, sorted_uniforms, side="right").astype(jnp.int32)
+
+
+def _indices_from_positions(pos: jax.Array, n: int) -> jax.Array:
+    """Ancestor ``a_j = #{i : pos_i <= j}`` for j < n, from ``pos_i`` = the first uniform
+    slot at or above CDF step i (``n`` = none): a scatter-add histogram and a cumsum, O(N).
+    Equals ``searchsorted(cdf, u, side="right")`` for sorted ``u``."""
+    hist = jnp.zeros((n,), jnp.int32).at[pos].add(1, mode="drop")
+    return jnp.minimum(jnp.cumsum(hist), n - 1).astype(jnp.int32)
+
+
+def _systematic(key: jax.Array, w: jax.Array) -> jax.Array:
+    # u_j = (j + U)/N and cdf_i <= u_j  <=>  ceil(N cdf_i − U) <= j
+    n = w.shape[0]
+    shift = jax.random.uniform(key, (), w.dtype)
+    pos = jnp.ceil(n * jnp.cumsum(w) - shift)
+    pos = jnp.clip(pos, 0, n).astype(jnp.int32).at[-1].set(n)  # the last step holds all
+    return _indices_from_positions(pos, n)
+
+
+def _stratified(key: jax.Array, w: jax.Array) -> jax.Array:
+    # u_j = (j + U_j)/N: the first slot at or above cdf_i is j0 = floor(N cdf_i), or j0 + 1
+    # when its own uniform falls short (U_j0 < frac(N cdf_i))
+    n = w.shape[0]
+    shifts = jax.random.uniform(key, (n,), w.dtype)
+    scaled = n * jnp.cumsum(w)
+    j0 = jnp.clip(jnp.floor(scaled), 0, n)
+    frac = scaled - j0
+    j0 = j0.astype(jnp.int32)
+    short = shifts[jnp.minimum(j0, n - 1)] < frac
+    pos = jnp.where((j0 < n) & short, j0 + 1, j0).at[-1].set(n)
+    return _indices_from_positions(pos, n)
 
 
 #: the ancestor index :func:`resample` returns for every slot when the weights are not
@@ -137,11 +178,9 @@ def _resample(key: jax.Array, log_weights: jax.Array, scheme: str) -> jax.Array:
         u = jnp.sort(jax.random.uniform(key, (n,), dtype))
         return _inverse_cdf(u, w)
     if scheme == "stratified":
-        u = (jnp.arange(n, dtype=dtype) + jax.random.uniform(key, (n,), dtype)) / n
-        return _inverse_cdf(u, w)
+        return _stratified(key, w)
     if scheme == "systematic":
-        u = (jnp.arange(n, dtype=dtype) + jax.random.uniform(key, (), dtype)) / n
-        return _inverse_cdf(u, w)
+        return _systematic(key, w)
     # residual: floor(N w_i) deterministic copies, the rest multinomial on the residuals
     counts = jnp.floor(n * w).astype(jnp.int32)
     fixed = jnp.repeat(jnp.arange(n, dtype=jnp.int32), counts, total_repeat_length=n)
@@ -158,15 +197,22 @@ def particle_filter(
     log_likelihood: Callable,
     resample_threshold: float = 0.5,
     scheme: str = "systematic",
+    vectorized: bool = False,
 ) -> ParticleFilter:
     """Bootstrap particle filter ``(init, update)``.
 
     Arguments:
-      propagate: ``(key, particle, u) -> particle`` for one particle (vmapped here).
-      log_likelihood: ``(particle, z) -> []`` log p(z | particle) for one particle.
+      propagate: ``(key, particle, u) -> particle`` for one particle (vmapped here, with
+        one key per particle); with ``vectorized=True``, ``(key, particles, u) ->
+        particles`` on all N particles at once with one key.
+      log_likelihood: ``(particle, z) -> []`` log p(z | particle) for one particle; with
+        ``vectorized=True``, ``(particles, z) -> [N]``.
       resample_threshold: resample when ``ESS < resample_threshold · N`` (0 never,
         1 always), decided inside jit with ``lax.cond``.
       scheme: resampling scheme, one of :data:`SCHEMES`.
+      vectorized: the model functions act on the whole particle set. This skips the N
+        per-particle key splits (one random-bits hash per particle saved) and lets a model
+        draw its noise as one ``[N, ...]`` array; the filter is otherwise the same.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"`scheme` must be one of {list(SCHEMES)}; got {scheme!r}.")
@@ -176,27 +222,42 @@ def particle_filter(
     def init(particles, log_weights=None) -> ParticleBelief:
         n = num_particles(particles)
         if log_weights is None:
-            log_weights = jnp.full((n,), -jnp.log(n))
+            dtype = jnp.result_type(*jax.tree_util.tree_leaves(particles), float)
+            dtype = dtype if jnp.issubdtype(dtype, jnp.floating) else None
+            log_weights = jnp.full((n,), -np.log(n), dtype)
         log_weights = _check_log_weights(log_weights, n)
         return ParticleBelief(particles, normalize_log_weights(log_weights))
+
+    def move(key, particles, u_t, z_t, n):
+        if vectorized:
+            particles = propagate(key, particles, u_t)
+            num_particles(particles)  # every leaf keeps the particle axis
+            ll = jnp.asarray(log_likelihood(particles, z_t))
+            if ll.shape != (n,):
+                raise ValueError(
+                    f"`log_likelihood` must return [{n}] log-likelihoods with "
+                    f"vectorized=True; got shape {ll.shape}."
+                )
+            return particles, ll
+        keys = jax.random.split(key, n)
+        particles = jax.vmap(propagate, in_axes=(0, 0, None))(keys, particles, u_t)
+        return particles, jax.vmap(log_likelihood, in_axes=(0, None))(particles, z_t)
 
     def update(belief: ParticleBelief, u_t, z_t, key: jax.Array) -> ParticleBelief:
         n = num_particles(belief.particles)
         _check_log_weights(belief.log_weights, n)
         k_prop, k_res = jax.random.split(key)
-        keys = jax.random.split(k_prop, n)
-        particles = jax.vmap(propagate, in_axes=(0, 0, None))(keys, belief.particles, u_t)
-        ll = jax.vmap(log_likelihood, in_axes=(0, None))(particles, z_t)
+        particles, ll = move(k_prop, belief.particles, u_t, z_t, n)
         lw = normalize_log_weights(belief.log_weights + ll)
 
         def do_resample(operand):
             parts, lw_ = operand
             idx = resample(k_res, lw_, scheme)
             parts = jax.tree_util.tree_map(lambda x: x[idx], parts)
-            return parts, jnp.full_like(lw_, -jnp.log(n))
+            return parts, jnp.full_like(lw_, -np.log(n))
 
         particles, lw = jax.lax.cond(
-            effective_sample_size(lw) < resample_threshold * n,
+            _ess_of_normalized(lw) < resample_threshold * n,
             do_resample,
             lambda operand: operand,
             (particles, lw),

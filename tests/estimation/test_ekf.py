@@ -125,3 +125,32 @@ def test_vmap_over_monte_carlo_runs_matches_a_loop(linear_data):
         np.testing.assert_allclose(
             batched[i], run_filter(ekf, b0, us, zs_batch[i]).means, atol=1e-12
         )
+
+
+@pytest.mark.parametrize("num_iter", [1, 3])
+def test_state_space_gain_equals_the_textbook_update(num_iter):
+    # p = 7 rows > n = 3 states with a constant diagonal R: the update forms the gain in
+    # state space; passing R as a traced argument takes the textbook p × p path instead
+    r_ = np.random.default_rng(4)
+    a = r_.normal(size=(7, 3))
+
+    def h(x):
+        return a @ x + 0.1 * jnp.sin(x).sum() * jnp.ones(7)
+
+    cov = jnp.asarray(np.cov(r_.normal(size=(3, 10))))
+    belief = GaussianBelief(jnp.asarray(r_.normal(size=3)), cov)
+    r = jnp.diag(jnp.asarray(r_.uniform(0.1, 2.0, 7)))
+    z = jnp.asarray(r_.normal(size=7))
+    mask = jnp.asarray([True, False, True, True, False, True, True])
+    for m in (None, mask):
+        fast = ekf_update(belief, h, r, z, m, num_iter)
+        slow = jax.jit(lambda r, m=m: ekf_update(belief, h, r, z, m, num_iter))(r)
+        np.testing.assert_allclose(fast.mean, slow.mean, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(fast.cov, slow.cov, rtol=1e-10, atol=1e-12)
+    # an absent row changes nothing: dropping rows 1 and 4 equals masking them
+    keep = np.flatnonzero(np.asarray(mask))
+    dropped = ekf_update(belief, lambda x: h(x)[keep], r[np.ix_(keep, keep)], z[keep],
+                         None, num_iter)  # fmt: skip
+    masked = ekf_update(belief, h, r, z, mask, num_iter)
+    np.testing.assert_allclose(masked.mean, dropped.mean, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(masked.cov, dropped.cov, rtol=1e-10, atol=1e-12)

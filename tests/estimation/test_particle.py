@@ -7,6 +7,7 @@ import pytest
 from perceptjax.estimation import kalman_filter, run_filter
 from perceptjax.estimation.particle import (
     SCHEMES,
+    _inverse_cdf,
     effective_sample_size,
     particle_filter,
     resample,
@@ -108,3 +109,75 @@ def test_bad_inputs_name_the_argument():
         resample(jax.random.PRNGKey(0), jnp.zeros(3), "best")
     with pytest.raises(ValueError, match="resample_threshold"):
         particle_filter(lambda k, p, u: p, lambda p, z: 0.0, resample_threshold=2.0)
+
+
+def _reference_indices(scheme, key, w):
+    """The textbook inverse-CDF search over N sorted uniforms (Douc & Cappé 2005)."""
+    n = w.shape[0]
+    if scheme == "systematic":
+        u = (jnp.arange(n, dtype=w.dtype) + jax.random.uniform(key, (), w.dtype)) / n
+    else:
+        u = (jnp.arange(n, dtype=w.dtype) + jax.random.uniform(key, (n,), w.dtype)) / n
+    return _inverse_cdf(u, w)
+
+
+@pytest.mark.parametrize("scheme", ["systematic", "stratified"])
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_linear_time_resampling_equals_the_cdf_search(scheme, dtype):
+    # weights spanning many magnitudes, exact zeros (incl. the first and last) and ties
+    r = np.random.default_rng(3)
+    lw = r.normal(0, 3, 2000)
+    lw[[0, 7, 8, 500, 1999]] = -np.inf
+    lw[100:110] = 2.0
+    lw = jnp.asarray(lw, dtype)
+    w = jnp.exp(lw - jax.nn.logsumexp(lw))
+    keys = jax.random.split(jax.random.PRNGKey(5), 20)
+    ours = jax.jit(jax.vmap(lambda k: resample(k, lw, scheme)))(keys)
+    ref = jax.jit(jax.vmap(lambda k: _reference_indices(scheme, k, w)))(keys)
+    assert ours.dtype == jnp.int32
+    agree = np.mean(np.asarray(ours) == np.asarray(ref))
+    # equal slot for slot, up to round-off where a uniform sits on a CDF step
+    assert agree > 0.999, agree
+    assert not np.any(np.isin(np.asarray(ours), [0, 7, 8, 500, 1999]))  # zero weight
+    assert np.all(np.diff(np.asarray(ours), axis=1) >= 0)  # ancestors come sorted
+
+
+def test_vectorized_model_matches_kalman_filter(linear_gaussian):
+    us, zs = linear_gaussian
+    n = 4000
+
+    def propagate(key, x, u):  # all particles at once: x [N, 1]
+        return A * x + jnp.sqrt(Q) * jax.random.normal(key, x.shape, x.dtype)
+
+    def log_lik(x, z):  # [N]
+        return -0.5 * jnp.sum((z[None] - C * x) ** 2, axis=-1) / R
+
+    pf = particle_filter(propagate, log_lik, scheme="systematic", vectorized=True)
+    x0 = jax.random.normal(jax.random.PRNGKey(1), (n, 1))
+    _, means = jax.jit(lambda b, k: run_particle_filter(pf, b, us, zs, k))(
+        pf.init(x0), jax.random.PRNGKey(2)
+    )
+    kf = kalman_filter(jnp.eye(1) * A, jnp.zeros((1, 1)), jnp.eye(1) * C, jnp.eye(1) * Q,
+                       jnp.eye(1) * R)  # fmt: skip
+    hist = run_filter(kf, kf.init(jnp.zeros(1), jnp.eye(1)), us, zs)
+    mc = 5.0 * np.sqrt(np.asarray(hist.covs[:, 0, 0]) / (0.3 * n))
+    assert np.all(np.abs(np.asarray(means[:, 0]) - np.asarray(hist.means[:, 0])) < mc)
+
+
+def test_float32_particles_stay_float32():
+    pf = particle_filter(
+        lambda k, x, u: x + jax.random.normal(k, x.shape, x.dtype),
+        lambda x, z: -0.5 * (x - z) ** 2,
+        resample_threshold=1.0,
+        vectorized=True,
+    )
+    b0 = pf.init(jnp.zeros(1000, jnp.float32))
+    assert b0.log_weights.dtype == jnp.float32
+    b = jax.jit(pf.update)(b0, None, jnp.float32(0.5), jax.random.PRNGKey(0))
+    assert b.particles.dtype == jnp.float32 and b.log_weights.dtype == jnp.float32
+
+
+def test_vectorized_likelihood_shape_is_checked():
+    pf = particle_filter(lambda k, x, u: x, lambda x, z: jnp.sum(x), vectorized=True)
+    with pytest.raises(ValueError, match="log_likelihood.*\\[5\\]"):
+        pf.update(pf.init(jnp.zeros(5)), None, 0.0, jax.random.PRNGKey(0))
