@@ -1,7 +1,11 @@
-"""``--json PATH`` of the benchmarks: the command, the machine and the measured rows.
+"""``--json PATH`` of the benchmarks: one JSON per machine kind, holding every benchmark
+part measured there, each with its command.
 
-The file is the input of ``docs/generate.py``'s performance page: ``rows`` is a list of
-dicts, each with a ``part`` naming the table it belongs to.
+``benchmarks/results/<kind>.json`` (``cpu-2core``, ``nvidia-h200``, …; :func:`machine_kind`)
+is ``{"kind", "machine", "parts": {part: {"command", "machine", "rows"}}}``; a run replaces
+the parts it measured and keeps the others, so several benchmarks (or one benchmark with
+other settings) fill one file. ``docs/generate.py`` renders the performance page from
+these files.
 """
 
 import json
@@ -46,6 +50,7 @@ def machine() -> dict:
         "jaxlib": jaxlib.__version__,
         "mujoco": mj,
         "backend": jax.default_backend(),
+        "x64": bool(jax.config.jax_enable_x64),
         "device": jax.devices()[0].device_kind,
     }
 
@@ -61,14 +66,42 @@ def _plain(v):
     return v
 
 
+def machine_kind(m: dict | None = None) -> str:
+    """``cpu-<cores>core`` on a CPU backend, else the device name (``nvidia-h200``)."""
+    m = m or machine()
+    if m["backend"] == "cpu":
+        return f"cpu-{m['cores']}core"
+    return "-".join(str(m["device"]).lower().replace("_", " ").split())
+
+
 def write_json(path: str, script: str, argv: list[str] | None, rows: list[dict]) -> None:
-    """Writes ``{"command", "machine", "rows"}`` to ``path``; ``script`` is the benchmark's
-    ``__file__``, ``argv`` its arguments (``None``: ``sys.argv[1:]``)."""
+    """Merges this run's rows into the machine-kind file ``path``: every ``part`` of
+    ``rows`` (each row names its part) replaces that part there; ``script`` is the
+    benchmark's ``__file__``, ``argv`` its arguments (``None``: ``sys.argv[1:]``). Refuses
+    a file of another machine kind."""
     argv = sys.argv[1:] if argv is None else list(argv)
     command = f"python benchmarks/{os.path.basename(script)} {shlex.join(argv)}".strip()
-    out = {"command": command, "machine": machine(), "rows": _plain(rows)}
+    m = machine()
+    kind = machine_kind(m)
+    doc = {"kind": kind, "machine": m, "parts": {}}
+    if os.path.exists(path):
+        with open(path) as fh:
+            old = json.load(fh)
+        if old.get("kind") != kind:
+            raise SystemExit(
+                f"--json {path}: that file holds results of machine kind {old.get('kind')!r}, "
+                f"this machine is {kind!r}; write to benchmarks/results/{kind}.json"
+            )
+        doc["parts"] = old.get("parts", {})
+    new: dict[str, dict] = {}
+    for row in _plain(rows):
+        part = row.get("part", os.path.basename(script))
+        entry = new.setdefault(part, {"command": command, "machine": m, "rows": []})
+        entry["rows"].append({k: v for k, v in row.items() if k != "part"})
+    doc["parts"].update(new)
+    doc["machine"] = m
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as fh:
-        json.dump(out, fh, indent=1, allow_nan=True)
+        json.dump(doc, fh, indent=1, allow_nan=True)
         fh.write("\n")
-    print(f"[bench] wrote {path}")
+    print(f"[bench] wrote {len(rows)} rows to {path} ({kind})")

@@ -131,7 +131,8 @@ def main(argv=None):
     ap.add_argument("--particles", type=int, nargs="+", default=[500])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--entropy", action=argparse.BooleanOptionalAction, default=True)
-    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
+    ap.add_argument("--json", metavar="PATH",
+                    help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
     print(f"jax {jax.__version__} on {jax.devices()[0].device_kind}")
     sensor = ar.SensorParams()

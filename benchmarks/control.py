@@ -153,7 +153,8 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=2)
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--reacher", action="store_true")
-    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
+    ap.add_argument("--json", metavar="PATH",
+                    help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
     print(f"jax {jax.__version__} on {jax.devices()[0].device_kind}; mujoco {mujoco.__version__}")
     c_rate, batched = rollout_throughput(args.batches, args.repeats, args.c_episodes)

@@ -182,22 +182,26 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--c-threads", type=int, default=os.cpu_count())
     ap.add_argument("--skip-rl", action="store_true")
+    ap.add_argument("--skip-step", action="store_true", help="only the brax trainers")
     ap.add_argument("--rl", nargs="+", default=["ppo", "sac"], choices=["ppo", "sac"])
     ap.add_argument("--rl-batch", type=int, default=2048)
     ap.add_argument("--rl-steps", type=int, default=2_000_000)
     ap.add_argument("--rl-episode-length", type=int, default=50)
     ap.add_argument("--float64", action="store_true")
-    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
+    ap.add_argument("--json", metavar="PATH",
+                    help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
     if args.float64:
         jax.config.update("jax_enable_x64", True)
     from perceptjax.io import format_table
 
     print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()})")
-    over = env_overhead(args.batches, args.steps, args.repeats, args.c_threads)
-    print(format_table(over, list(over[0]), floatfmt=".3g"))
-    rows = [{"part": f"pusher env step vs raw mjx.step vs C engine ({args.steps} steps)", **r}
-            for r in over]  # fmt: skip
+    rows = []
+    if not args.skip_step:
+        over = env_overhead(args.batches, args.steps, args.repeats, args.c_threads)
+        print(format_table(over, list(over[0]), floatfmt=".3g"))
+        part = f"pusher env step vs raw mjx.step vs C engine ({args.steps} steps)"
+        rows += [{"part": part, **r} for r in over]
     if not args.skip_rl:
         rl = rl_throughput(args.rl, args.rl_batch, args.rl_steps, args.rl_episode_length)
         print(format_table(rl, list(rl[0]), floatfmt=".3g"))

@@ -354,7 +354,8 @@ def main(argv=None):
     ap.add_argument("--skip-pf", action="store_true")
     ap.add_argument("--pf-pieces", type=int, nargs="*", default=[],
                     help="also time the pieces of one update at these particle counts")  # fmt: skip
-    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
+    ap.add_argument("--json", metavar="PATH",
+                    help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)

@@ -15,11 +15,12 @@
 #     pycparser==3.0 pyopengl==4.0.0
 #   pip wheel --no-deps -w .whl antlr4-python3-runtime==4.9.3
 #
-# Results: one JSON per benchmark under $OUT (default benchmarks/results/gpu), named by
-# the card, e.g. nvidia-h200-filters.json; docs/generate.py reads them.
+# Results: one JSON for the card under $OUT (default benchmarks/results), e.g.
+# nvidia-h200.json, each part merged in as it finishes (benchmarks/_report.py); copy it to
+# benchmarks/results/ and run python docs/generate.py.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-out="${OUT:-benchmarks/results/gpu}"
+out="${OUT:-benchmarks/results}"
 mkdir -p "$out"
 if [ -d .whl ]; then
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -29,8 +30,7 @@ else
   export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
-card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | tr 'A-Z ' 'a-z-' | sed 's/-[0-9]*gb.*//')"
-card="${card:-gpu}"
+card="$(python3 -c "import sys; sys.path.insert(0, 'benchmarks'); from _report import machine_kind; print(machine_kind())")"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
 python3 -c "import jax, mujoco, brax; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'brax', brax.__version__)"
 parts=("$@")
@@ -39,19 +39,19 @@ for part in "${parts[@]}"; do
   case "$part" in
     filters)
       # float32 particle filter: 1e5 .. 1e7 particles beside `particles` (NumPy, host CPU)
-      timeout 300 python3 benchmarks/filters.py --dtype float32 --skip-ekf \
+      timeout 230 python3 benchmarks/filters.py --dtype float32 --skip-ekf \
         --pf-sizes 100000 1000000 10000000 --pf-per-particle-max 1000000 \
         --pf-pieces 1000000 10000000 --pf-max-time 120 \
-        --json "$out/$card-filters.json" 2>&1 | grep -v -i "warp"
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
     envs)
-      timeout 420 python3 benchmarks/envs.py --batches 1024 8192 --skip-rl \
-        --json "$out/$card-envs.json" 2>&1 | grep -v -i "warp"
+      timeout 330 python3 benchmarks/envs.py --batches 1024 8192 --steps 20 --repeats 2 --skip-rl \
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
     rl)
-      timeout 540 python3 benchmarks/envs.py --batches 1024 --steps 20 \
+      timeout 540 python3 benchmarks/envs.py --skip-step \
         --rl-batch 2048 --rl-steps 1000000 \
-        --json "$out/$card-envs-rl.json" 2>&1 | grep -v -i "warp"
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
     *) echo "unknown part $part (filters, envs, rl)"; exit 2 ;;
   esac

@@ -171,7 +171,8 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, nargs="+", default=[1, 16, 128])
     ap.add_argument("--filterpy-runs", type=int, default=2)
     ap.add_argument("--skip-optimisation", action="store_true")
-    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
+    ap.add_argument("--json", metavar="PATH",
+                    help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     print(f"[bench] jax {jax.__version__} on {jax.devices()[0].device_kind}")

@@ -82,7 +82,8 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--timeout", type=float, default=600.0, help="per vmapped batch [s]")
     ap.add_argument("--only-batch", type=int, default=None, help=argparse.SUPPRESS)
-    ap.add_argument("--json", metavar="PATH", help="also write command, machine and rows here")
+    ap.add_argument("--json", metavar="PATH",
+                    help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     z_min = args.altitude_floor if args.altitude_floor > 0 else None

@@ -5,8 +5,9 @@
     python docs/generate.py --out DIR  # writes into DIR instead
 
 Inputs: ``docs/results/<experiment>.json`` (the ``results.json`` of the default run of
-``python experiments/<experiment>.py``) and ``benchmarks/results/*.json`` (written by
-``python benchmarks/<b>.py --json benchmarks/results/<b>.json``). Outputs:
+``python experiments/<experiment>.py``) and ``benchmarks/results/<kind>.json``, one per
+machine kind (written by ``python benchmarks/<b>.py --json benchmarks/results/<kind>.json``).
+Outputs:
 ``docs/generated/{selfcal,tracking,articulation,pilqr,performance}.md``, included into the
 pages with ``--8<-- "docs/generated/<name>.md"``. Standard library only (no JAX), and
 deterministic: the same inputs give the same bytes.
@@ -439,26 +440,28 @@ def render_pilqr(r: dict) -> list[str]:
 
 
 # --------------------------------------------------------------------------- performance
+def _machine_line(m: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in m.items() if v is not None)
+
+
 def render_performance(benchmarks: dict[str, dict]) -> list[str]:
     out = [
-        "Produced by `python benchmarks/<benchmark>.py --json benchmarks/results/<benchmark>.json`"
-        " (each section names its exact command) from `benchmarks/results/`; regenerate with "
-        "`python docs/generate.py`.",
+        "Produced by `python benchmarks/<benchmark>.py … --json benchmarks/results/<kind>.json`"
+        " (each table names its exact command) from `benchmarks/results/`, one file per "
+        "machine kind; regenerate with `python docs/generate.py`.",
         "",
     ]
     if not benchmarks:
         return out + ["No benchmark results yet: `benchmarks/results/` is empty.", ""]
-    for name, b in benchmarks.items():
+    for kind, b in benchmarks.items():
         m = b.get("machine", {})
-        machine = ", ".join(f"{k} {v}" for k, v in m.items() if v is not None)
-        out += [f"### {name}", "", f"`{b.get('command', '')}`", "", f"Machine: {machine}.", ""]
-        parts: dict[str, list[dict]] = {}
-        for row in b.get("rows", []):
-            row = dict(row)
-            parts.setdefault(str(row.pop("part", "")), []).append(row)
-        for part, rows in parts.items():
-            out += [f"**{part}**", ""] if part else []
-            out += [table(rows), ""]
+        out += [f"### {kind}", "", f"Machine: {_machine_line(m)}.", ""]
+        for part, entry in b.get("parts", {}).items():
+            out += [f"**{part}**", "", f"`{entry.get('command', '')}`", ""]
+            pm_ = entry.get("machine", m)
+            if pm_ != m:
+                out += [f"Machine of this run: {_machine_line(pm_)}.", ""]
+            out += [table(entry.get("rows", [])), ""]
     return out
 
 

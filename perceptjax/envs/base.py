@@ -153,9 +153,11 @@ class ControlTask:
         """Network input as a function of the TVLG state (default: ``x`` itself)."""
         return x
 
-    def _step_reward(self, state, action):
-        """``(t, x, clipped action, −cost(x, u, t))`` at the start of a step."""
+    def _step_reward(self, state, action, x=None):
+        """``(t, x, clipped action, −cost(x, u, t))`` at the start of a step; ``x`` is the
+        TVLG state when the caller has it already (an observation equal to it), else it is
+        computed from ``state``."""
         t = state.info["t"]
-        x = self.tvlg_state(state)
+        x = self.tvlg_state(state) if x is None else x
         reward = -self.cost.value(x, action, t)
         return t, x, jnp.clip(action, -1.0, 1.0), reward

@@ -213,7 +213,8 @@ class DoorOpening(MJXTask):
         return self._tvlg(state.pipeline_state, state.info["base"])
 
     def step(self, state: State, action: jax.Array) -> State:
-        t, x, action, reward = self._step_reward(state, action)
+        # the observation is the TVLG state: no second set of site Jacobians per step
+        t, x, action, reward = self._step_reward(state, action, state.obs)
         ps = self.pipeline_step(state.pipeline_state, action)
         theta = ps.qpos[6]
         # Minimum hinge angle so far; brax sums per-step metrics, so the episode minimum is

@@ -169,7 +169,8 @@ class GripperPusher(MJXTask):
     contact_tol = 0.002
 
     def step(self, state: State, action: jax.Array) -> State:
-        t, x, action, reward = self._step_reward(state, action)
+        # the observation is the TVLG state: no second site Jacobian per step
+        t, x, action, reward = self._step_reward(state, action, state.obs)
         ps = self.pipeline_step(state.pipeline_state, action)
         goal = state.info["goal"]
         dist = jnp.linalg.norm(ps.qpos[4:6] - goal)

@@ -29,14 +29,25 @@ def shipped_config():
 
 
 @pytest.fixture(scope="session")
-def run_main():
+def main_env(tmp_path_factory):
+    """The entry points' environment: one fresh persistent compilation cache for the whole
+    test session, so a resumed or repeated run of the same settings (the kill-and-resume
+    checks) loads its compiled functions instead of compiling them again, and no test reads
+    a cache left by earlier sessions."""
+    from perceptjax.io.runtime import CACHE_ENV
+
+    return {**os.environ, CACHE_ENV: str(tmp_path_factory.mktemp("jax_cache"))}
+
+
+@pytest.fixture(scope="session")
+def run_main(main_env):
     """``run_main("pilqr", outdir, *overrides)``: runs ``python experiments/<name>.py`` with
     ``hydra.run.dir=outdir`` in a subprocess; returns the ``CompletedProcess`` (text)."""
 
     def run(name: str, outdir, *overrides, check: bool = True):
         cmd = [sys.executable, f"{ROOT}/experiments/{name}.py", f"hydra.run.dir={outdir}"]
         cmd += [*overrides, "progress=false"] if "progress=true" not in overrides else [*overrides]
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=main_env)
         if check and proc.returncode != 0:
             raise AssertionError(f"{cmd} failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
         return proc
@@ -45,7 +56,7 @@ def run_main():
 
 
 @pytest.fixture(scope="session")
-def kill_main():
+def kill_main(main_env):
     """``kill_main("pilqr", outdir, "iteration 2", *overrides)``: runs the entry point with
     progress lines on and SIGKILLs it as soon as a stdout line contains ``after`` (the work
     reported by that line is checkpointed by then); returns the lines read."""
@@ -53,7 +64,7 @@ def kill_main():
     def run(name: str, outdir, after: str, *overrides) -> list[str]:
         cmd = [sys.executable, f"{ROOT}/experiments/{name}.py", f"hydra.run.dir={outdir}"]
         cmd += [*overrides, "progress=true"]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT, env=main_env)
         lines = []
         try:
             for line in proc.stdout:

@@ -99,7 +99,6 @@ TINY = [
     "passive.iterations=0",
     "calibration.scenarios=[drawer]",
     "calibration.step_deg=15.0",
-    "compilation_cache=false",
 ]
 
 

@@ -22,7 +22,6 @@ POINT_MASS = [
     "task=point_mass",
     "prior.max_clusters=2",
     "prior.em_iters=5",
-    "compilation_cache=false",
     "algorithms=[pilqr]",
 ]
 

@@ -95,7 +95,6 @@ TOY = [
     "init.pl_min_utilisation=0.3",
     "evaluation.fig22_runs=2",
     "evaluation.mc_runs=2",
-    "compilation_cache=false",
     "waypoint.times=[0.0,4.0,8.0]",
     "waypoint.points=[[0,0,1],[2,1,1.5],[0,2,1]]",
     "waypoint.pieces_per_segment=2",
