@@ -53,6 +53,20 @@ def best_of(fn, repeats=3):
     return best
 
 
+def best_of_interleaved(fns, repeats=10):
+    """Best times of several functions, timed in turn (so load that comes and goes hits
+    all of them alike); each is run once before timing."""
+    for fn in fns:
+        jax.block_until_ready(fn())
+    best = [np.inf] * len(fns)
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best
+
+
 # --------------------------------------------------------------------------------- EKF
 
 
@@ -144,8 +158,11 @@ def bench_ekf(sizes, steps, filterpy_max):
     us_dyn = jnp.asarray(us)
     for n in sizes:
         zs = jnp.asarray(zs_all[:n])
-        t_ours = best_of(lambda zs=zs: ours(*args, zs))
-        t_dyn = best_of(lambda zs=zs: dyn(jnp.asarray(x1), jnp.asarray(p1), us_dyn, zs))
+        t_ours, t_dyn = best_of_interleaved(
+            [lambda zs=zs: ours(*args, zs),
+             lambda zs=zs: dyn(jnp.asarray(x1), jnp.asarray(p1), us_dyn, zs)],
+            repeats=10,
+        )  # fmt: skip
         m_ours = np.asarray(ours(*args, zs))
         m_dyn = np.asarray(dyn(jnp.asarray(x1), jnp.asarray(p1), us_dyn, zs))
         k = min(n, filterpy_max)

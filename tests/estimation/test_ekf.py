@@ -154,3 +154,23 @@ def test_state_space_gain_equals_the_textbook_update(num_iter):
     masked = ekf_update(belief, h, r, z, mask, num_iter)
     np.testing.assert_allclose(masked.mean, dropped.mean, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(masked.cov, dropped.cov, rtol=1e-10, atol=1e-12)
+
+
+def test_float32_inputs_give_a_float32_filter_that_agrees_with_float64(linear_data):
+    # the filter follows its inputs' dtype (x64 is on in the tests): float32 noises, belief
+    # and data run in float32 and match the float64 run to float32 precision
+    us, zs, masks = linear_data
+    f32 = jnp.float32
+    cast = lambda a: jnp.asarray(a, f32)  # noqa: E731
+    ekf32 = extended_kalman_filter(
+        lambda x, u: cast(A) @ x + cast(B) @ u, lambda x: cast(C) @ x, cast(Q), cast(R)
+    )
+    ekf64, _ = ekf_and_kf()
+    h32 = jax.jit(run_filter, static_argnums=0)(
+        ekf32, ekf32.init(jnp.ones(3, f32), 2.0 * jnp.eye(3, dtype=f32)), cast(us), cast(zs),
+        masks,
+    )  # fmt: skip
+    h64 = run_filter(ekf64, ekf64.init(jnp.ones(3), 2.0 * jnp.eye(3)), us, zs, masks)
+    assert h32.means.dtype == f32 and h32.covs.dtype == f32
+    np.testing.assert_allclose(h32.means, h64.means, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(h32.covs, h64.covs, rtol=1e-4, atol=1e-6)
