@@ -30,13 +30,17 @@ import numpy as np
 from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
 
 
-def _best(fn, repeats):
-    jax.block_until_ready(fn())
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def _best_interleaved(fns, repeats):
+    """Best times of several functions timed in turn, so that load which comes and goes
+    hits all of them alike (each is run once before timing)."""
+    for fn in fns:
         jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
+    best = [np.inf] * len(fns)
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            best[i] = min(best[i], time.perf_counter() - t0)
     return best
 
 
@@ -80,8 +84,13 @@ def env_overhead(batches, steps, repeats, c_threads):
             d, _ = jax.lax.scan(body, d0, acts)
             return d.qpos
 
-        t_ours = _best(lambda s=states, a=acts: ours(s, a), repeats)
-        t_raw = _best(lambda s=states, a=acts: raw(s.pipeline_state, a), repeats)
+        t_ours, t_raw = _best_interleaved(
+            [
+                lambda s=states, a=acts: ours(s, a),
+                lambda s=states, a=acts: raw(s.pipeline_state, a),
+            ],
+            repeats,
+        )
         # the C engine: same initial states and controls (each repeated over the substeps)
         m = env.mj_model
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
