@@ -28,6 +28,7 @@ from perceptjax.control import pilqr_study as study
 from perceptjax.control import plots
 from perceptjax.control.gps import gps
 from perceptjax.control.pilqr import local_optimizer
+from perceptjax.core.sharding import batch_mesh
 from perceptjax.io import Experiment, experiment_main, format_table, to_dict, unit_key
 from perceptjax.io.runtime import configure_jax
 from perceptjax.learning import baselines as bl
@@ -48,7 +49,7 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
         learner = gps(
             env, local_optimizer(alg, cfg.local), conditions, N, cfg.sigma0, cfg.prior, cfg.mdgps
         )
-        step = study.gps_step(learner, env, cfg.mdgps, test_keys)
+        step = study.gps_step(learner, env, cfg.mdgps, test_keys, batch_mesh(cfg.devices))
         results[alg] = []
         for s in range(cfg.seeds):
             _, history = exp.train(

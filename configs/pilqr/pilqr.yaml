@@ -27,5 +27,6 @@ sigma0: 0.2
 seeds: 1
 seed: 0
 test_episodes: 300          # MDGPS network evaluation on random starts (spec: reacher 300, door 100)
+devices: 0              # devices the batch is split over (0: every visible one)
 compilation_cache: true
 progress: true

@@ -18,5 +18,6 @@ methods: [level, lattice, random, no_occ, ours]
 horizon: 2              # Table 3.1's horizon (its team: scene.num_robots)
 horizons: [2]           # Fig. 3.4 (paper: 2, 5, 10; default kept short)
 team_sizes: [1, 3, 5]   # Fig. 3.6
+devices: 0              # devices the batch is split over (0: every visible one)
 compilation_cache: true
 progress: true

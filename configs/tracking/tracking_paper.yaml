@@ -15,5 +15,6 @@ methods: [level, lattice, random, no_occ, ours]
 horizon: 2
 horizons: [2, 5, 10]
 team_sizes: [1, 3, 5]   # Fig. 3.6
+devices: 0              # devices the batch is split over (0: every visible one)
 compilation_cache: true
 progress: true

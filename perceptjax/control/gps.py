@@ -35,6 +35,7 @@ from perceptjax.control.rollout import rollout, rollout_policy_fn
 from perceptjax.control.tvlg import Samples, init_policy
 from perceptjax.core.checks import Count, Positive, check_at_least
 from perceptjax.core.learner import Learner
+from perceptjax.core.sharding import constrain_batch
 from perceptjax.envs.base import ControlEnv
 
 __all__ = ["GPSState", "PriorConfig", "evaluate_global", "gps"]
@@ -210,11 +211,12 @@ def gps(
 
 
 def evaluate_global(
-    env: ControlEnv, config: mdgps_lib.MDGPSConfig, policy, keys: jax.Array
+    env: ControlEnv, config: mdgps_lib.MDGPSConfig, policy, keys: jax.Array, mesh=None
 ) -> tuple[jax.Array, jax.Array]:
     """Mean final task metric and success fraction (metric ≤ ``env.goal_radius``) of the
     deterministic global policy ``policy`` on random starts ``env.reset(k)``, one episode per
-    key of ``keys`` [E, 2]."""
+    key of ``keys`` [E, 2]; under ``jit`` with a ``mesh``
+    (:func:`perceptjax.core.sharding.batch_mesh`) the episodes are split over its devices."""
     net = mdgps_lib.make_network(env.action_size, config)
     act = lambda o, x, t: mdgps_lib.mean_action(net, policy, env.policy_observation(x))
 
@@ -222,5 +224,5 @@ def evaluate_global(
         x, _, _ = rollout_policy_fn(env, act, env.reset(k), env.horizon)
         return env.episode_distance(x)
 
-    d = jax.vmap(one)(keys)
+    d = jax.vmap(one)(constrain_batch(keys, mesh))
     return jnp.mean(d), jnp.mean(d <= env.goal_radius)

@@ -68,6 +68,8 @@ class PILQRExperiment:
     prior: PriorConfig = PriorConfig()
     mdgps: MDGPSConfig | None = None
     baselines: BaselineSweep = field(default_factory=BaselineSweep)
+    # devices the network's test episodes are split over (0: every visible one)
+    devices: NonNegInt = 0
     compilation_cache: bool = True
     progress: bool = True
 
@@ -93,16 +95,18 @@ class PILQRExperiment:
         return self.samples * (self.pi2_sample_multiplier if algorithm == "pi2" else 1)
 
 
-def gps_step(learner: Learner, env, mdgps: MDGPSConfig | None, test_keys: jax.Array):
+def gps_step(learner: Learner, env, mdgps: MDGPSConfig | None, test_keys: jax.Array, mesh=None):
     """One GPS iteration ``(state, key) -> (state, metrics)``, jitted; with MDGPS it adds
-    the network's ``global_final_distance`` and ``global_success`` on ``test_keys``."""
+    the network's ``global_final_distance`` and ``global_success`` on ``test_keys``, whose
+    episodes are split over ``mesh``'s devices (:func:`perceptjax.core.sharding.batch_mesh`;
+    None: one device)."""
     step = iteration(learner)
 
     def run(state, key):
         state, met = step(state, key)
         if mdgps is not None:
             met["global_final_distance"], met["global_success"] = evaluate_global(
-                env, mdgps, state.global_policy, test_keys
+                env, mdgps, state.global_policy, test_keys, mesh
             )
         return state, met
 

@@ -15,6 +15,10 @@ gradients. On one device every function here is the plain ``jit``/``vmap`` it wr
 - :func:`sharded_map` — ``jit(vmap(fn))`` with the batch axis split across the mesh;
 - :func:`data_parallel` — a learner ``update(state, batch, key)`` with the state replicated
   and the batch split;
+- :func:`constrain_batch` — inside a jitted function, ask for a batch axis to be split
+  (e.g. the test starts of an evaluation), any size;
+- :func:`sharded_lax_map` — ``lax.map`` (one element after another, for closed loops too
+  big to vmap) with each device mapping over its share of the batch;
 - :func:`initialize_distributed` — ``jax.distributed.initialize`` when the process is one
   of several (SLURM or an explicit coordinator), so the mesh spans every host's devices.
 """
@@ -29,10 +33,12 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 __all__ = [
     "BATCH",
     "batch_mesh",
+    "constrain_batch",
     "data_parallel",
     "initialize_distributed",
     "replicate",
     "shard_batch",
+    "sharded_lax_map",
     "sharded_map",
 ]
 
@@ -154,6 +160,38 @@ def data_parallel(update: Callable, mesh: Mesh | None = None) -> Callable:
         return compiled(
             jax.device_put(state, whole), jax.device_put(batch, split), jax.device_put(key, whole)
         )
+
+    return run
+
+
+def constrain_batch(tree, mesh: Mesh | None = None):
+    """Inside ``jit``: ``tree``'s leading axis split over ``mesh`` (a sharding constraint;
+    XLA pads a size that does not divide). Without a mesh, or on one device, ``tree``."""
+    if mesh is None or mesh.size == 1:
+        return tree
+    return jax.lax.with_sharding_constraint(tree, NamedSharding(mesh, PartitionSpec(BATCH)))
+
+
+def sharded_lax_map(fn: Callable, mesh: Mesh | None = None) -> Callable:
+    """``jit(lambda xs: lax.map(fn, xs))`` with the batch split over ``mesh``: each device
+    runs ``lax.map`` over its own slice (``shard_map``), so a closed loop too large to
+    vmap still uses every device. A batch that does not divide is padded with copies of
+    its last element, whose results are dropped."""
+    mesh = mesh or batch_mesh()
+    if mesh.size == 1:
+        return jax.jit(lambda xs: jax.lax.map(fn, xs))
+    spec = PartitionSpec(BATCH)
+    mapped = jax.jit(
+        jax.shard_map(lambda xs: jax.lax.map(fn, xs), mesh=mesh, in_specs=spec, out_specs=spec)
+    )
+
+    def run(xs):
+        size = _batch_size(xs, "xs")
+        pad = -size % mesh.size
+        if pad:
+            xs = jax.tree.map(lambda a: jax.numpy.concatenate([a, a[-1:].repeat(pad, 0)]), xs)
+        out = mapped(jax.device_put(xs, NamedSharding(mesh, spec)))
+        return jax.tree.map(lambda a: a[:size], out) if pad else out
 
     return run
 

@@ -420,6 +420,10 @@ def optimize_trajectory(
 ) -> OptimizationResult:
     """Constrained optimisation with SLSQP and exact JAX gradients (spec §2.9, §6 item 13).
 
+    Runs in float64 whatever the inputs (it needs ``jax_enable_x64``): SciPy's SLSQP
+    works in float64, and the JAX objective, constraints and gradients it calls are
+    evaluated in float64 to match.
+
     Arguments:
       problem: the :class:`SelfCalProblem`.
       lam0: [M] initial weights.

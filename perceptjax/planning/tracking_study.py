@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.core.checks import Count, NonNegative, NonNegInt, Positive
+from perceptjax.core.sharding import batch_mesh, sharded_lax_map
 from perceptjax.core.stats import welch
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
@@ -126,6 +127,9 @@ class TrackingStudyConfig:
     cost: tr.TrackingCost = tr.TrackingCost()
     planner: PlannerSettings = PlannerSettings()
     evaluation: EvaluationSettings = EvaluationSettings()
+    # devices the episodes of a unit are split over (0: every visible device); each one
+    # runs its share one after another
+    devices: NonNegInt = 0
     compilation_cache: bool = True
     progress: bool = True
 
@@ -255,8 +259,9 @@ def episode_batch(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> dict:
         return tr.simulate(k, planner, scene, traj, r0, report=report, report_every=every)
 
     # runs one after another (lax.map), not vmap: with 5 robots the vmapped closed loop
-    # deadlocks XLA's CPU runtime (jax 0.10.2; all threads idle), 1 and 3 robots do not
-    sim = jax.jit(lambda ks: jax.lax.map(episode, ks))
+    # deadlocks XLA's CPU runtime (jax 0.10.2; all threads idle), 1 and 3 robots do not;
+    # with several devices each maps over its share of the runs
+    sim = sharded_lax_map(episode, batch_mesh(cfg.devices))
     h = jax.block_until_ready(sim(keys))
     return {
         "error_sq": np.asarray(h.error_sq),

@@ -15,14 +15,18 @@ import numpy as np  # noqa: E402
 import optax  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
+from perceptjax.control import mdgps  # noqa: E402
+from perceptjax.control.gps import evaluate_global  # noqa: E402
 from perceptjax.core import Learner  # noqa: E402
 from perceptjax.core.belief import GaussianBelief  # noqa: E402
 from perceptjax.core.sharding import (  # noqa: E402
     batch_mesh,
     data_parallel,
     shard_batch,
+    sharded_lax_map,
     sharded_map,
 )
+from perceptjax.envs import make  # noqa: E402
 from perceptjax.estimation import (  # noqa: E402
     kalman_filter,
     particle_filter,
@@ -123,6 +127,27 @@ for i in range(3):
 out["learner"] = diff((s_dp, m_dp), (s_one, m_one))
 out["learner_moved"] = float(jnp.max(jnp.abs(s_dp[0] - learner.init(jax.random.PRNGKey(1))[0])))
 out["learner_replicated"] = bool(s_dp[0].sharding.is_fully_replicated)
+
+# one element after another on each device, 13 elements (padded to 16, trimmed back)
+xs = jnp.asarray(rng.normal(size=(13, 3)))
+f = lambda v: jnp.sin(v) @ jnp.arange(3.0) + jnp.cumsum(v)[-1]  # noqa: E731
+lm = sharded_lax_map(f, mesh)(xs)
+out["lax_map"] = diff(lm, jax.vmap(f)(xs))
+out["lax_map_shape"] = list(lm.shape)
+
+# the network's test episodes of an MDGPS iteration (point mass, 20 starts, split unevenly)
+env = make("point_mass")
+cfg = mdgps.MDGPSConfig()
+_, gp = mdgps.make_global_policy(jax.random.PRNGKey(3), env.observation_size, env.action_size,
+                                 cfg)  # fmt: skip
+leaves, tdef = jax.tree.flatten(gp.params)  # a policy that acts: random weights
+gp = gp._replace(params=jax.tree.unflatten(tdef, [
+    a + 0.3 * jax.random.normal(jax.random.PRNGKey(i), a.shape) for i, a in enumerate(leaves)
+]))  # fmt: skip
+keys = jax.random.split(jax.random.PRNGKey(4), 20)
+ev = [jax.jit(lambda p, k, m=m: evaluate_global(env, cfg, p, k, m))(gp, keys) for m in (mesh, None)]
+out["evaluate_global"] = diff(*ev)
+out["evaluate_global_value"] = float(ev[0][0])
 
 # a batch that does not split over the devices is refused, naming it
 try:

@@ -30,7 +30,7 @@ def test_eight_devices_form_one_batch_mesh(eight_devices):
     assert eight_devices["devices"] == 8 and eight_devices["mesh"] == 8
 
 
-@pytest.mark.parametrize("what", ["pf", "ekf", "mjx", "learner"])
+@pytest.mark.parametrize("what", ["pf", "ekf", "mjx", "learner", "lax_map", "evaluate_global"])
 def test_sharded_runs_equal_unsharded(eight_devices, what):
     # a bank of particle filters, a batch of filter runs, MJX rollouts, learner updates
     assert eight_devices[what] < 1e-9, eight_devices
@@ -40,6 +40,8 @@ def test_outputs_stay_split_and_the_runs_did_something(eight_devices):
     assert eight_devices["pf_sharding"] == [["batch"], 8]  # split over all 8 devices
     assert eight_devices["mjx_moved"] > 1e-3  # the pendulums moved
     assert eight_devices["learner_moved"] > 1e-2 and eight_devices["learner_replicated"]
+    assert eight_devices["lax_map_shape"] == [13]
+    assert eight_devices["evaluate_global_value"] > 0.0  # a real mean final distance
 
 
 def test_a_batch_that_does_not_split_is_refused_by_name(eight_devices):
