@@ -196,10 +196,21 @@ def experiment_main(
     task.__code__ = task.__code__.replace(co_filename=run.__code__.co_filename)
     task = hydra.main(config_path=config_dir, config_name=config_name, version_base="1.3")(task)
 
+    shared = os.path.dirname(config_dir)  # configs/: the launchers in configs/hydra/launcher
+
     def main() -> None:
         from hydra._internal.utils import get_args_parser
 
         args = get_args_parser().parse_args(sys.argv[1:])
+        if os.path.isdir(os.path.join(shared, "hydra")) and not any(
+            o.startswith("hydra.searchpath") for o in args.overrides
+        ):
+            # the shared launcher configs: one more override, in the overrides' block (or
+            # first, when there are none) so that Hydra's own parser reads it as one
+            argv = sys.argv[1:]
+            at = argv.index(args.overrides[0]) if args.overrides else 0
+            sys.argv[1:] = [*argv[:at], f"hydra.searchpath=[file://{shared}]", *argv[at:]]
+            args = get_args_parser().parse_args(sys.argv[1:])
         informational = (
             args.help,
             args.hydra_help,

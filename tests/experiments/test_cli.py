@@ -137,3 +137,27 @@ def test_cli_exits_2_with_one_line_and_creates_nothing(tmp_path, name, override,
     assert len(lines) == 1 and lines[0].startswith(f"error: {key}: ")
     assert proc.stdout.strip() == ""  # no banner, no progress, no backend notices
     assert os.listdir(tmp_path) == []  # no outputs/ folder, no checkpoints
+
+
+@pytest.mark.parametrize(
+    "launcher, key, value",
+    [("joblib", "n_jobs", 2), ("submitit_slurm", "max_num_timeout", 3)],
+)
+def test_shipped_launchers_compose_for_every_experiment(launcher, key, value):
+    # configs/hydra/launcher/*.yaml, on the search path experiment_main adds
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    for name in ("articulation", "pilqr", "selfcal", "tracking"):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(f"{ROOT}/configs/{name}", version_base="1.3"):
+            cfg = compose(
+                name,
+                [f"hydra.searchpath=[file://{ROOT}/configs]", f"hydra/launcher={launcher}"],
+                return_hydra_config=True,
+            )
+        GlobalHydra.instance().clear()
+        assert cfg.hydra.launcher[key] == value
+        assert cfg.hydra.launcher["_target_"].startswith(
+            f"hydra_plugins.hydra_{launcher.split('_')[0]}"
+        )
