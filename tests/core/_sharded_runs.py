@@ -28,7 +28,7 @@ from perceptjax.core.sharding import (  # noqa: E402
 )
 from perceptjax.envs import make  # noqa: E402
 from perceptjax.estimation import (  # noqa: E402
-    kalman_filter,
+    extended_kalman_filter,
     particle_filter,
     run_filter,
     run_particle_filter,
@@ -63,8 +63,13 @@ sharded = sharded_map(pf_one, mesh)(keys, zs)
 out["pf"] = diff(sharded, jax.jit(jax.vmap(pf_one))(keys, zs))
 out["pf_sharding"] = [list(sharded.sharding.spec), len(sharded.sharding.device_set)]
 
-# a batch of 32 Kalman-filter runs, one model, different data
-kf = kalman_filter(0.9 * jnp.eye(2), jnp.eye(2), jnp.eye(2), 0.1 * jnp.eye(2), 0.3 * jnp.eye(2))
+# a batch of 32 EKF runs (range-bearing-like nonlinear measurement), different data
+kf = extended_kalman_filter(
+    lambda x, u: 0.9 * x + u,
+    lambda x: jnp.stack([jnp.sqrt(1.0 + x @ x), jnp.sin(x[0]) + x[1]]),
+    0.1 * jnp.eye(2),
+    0.3 * jnp.eye(2),
+)
 
 
 def kf_one(zs):
