@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [rl]      (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [rl] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -53,7 +53,12 @@ for part in "${parts[@]}"; do
         --rl-batch 2048 --rl-steps 1000000 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, rl)"; exit 2 ;;
+    scaling)
+      # every device count the machine has, of 1 2 4 8 (one GPU: the 1-device baseline)
+      timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      ;;
+    *) echo "unknown part $part (filters, envs, rl, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"
