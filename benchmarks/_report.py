@@ -55,6 +55,24 @@ def machine() -> dict:
     }
 
 
+def best_of_interleaved(fns, repeats: int = 10) -> list[float]:
+    """Best wall times (s) of several functions timed in turn, so that load which comes and
+    goes hits all of them alike; each is run once first (compilation)."""
+    import time
+
+    import jax
+
+    for fn in fns:
+        jax.block_until_ready(fn())
+    best = [float("inf")] * len(fns)
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best
+
+
 def _plain(v):
     """Python scalars for NumPy / JAX scalars (``json`` cannot write them)."""
     if isinstance(v, dict):

@@ -27,21 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
-
-
-def _best_interleaved(fns, repeats):
-    """Best times of several functions timed in turn, so that load which comes and goes
-    hits all of them alike (each is run once before timing)."""
-    for fn in fns:
-        jax.block_until_ready(fn())
-    best = [np.inf] * len(fns)
-    for _ in range(repeats):
-        for i, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            best[i] = min(best[i], time.perf_counter() - t0)
-    return best
+from _report import best_of_interleaved, write_json  # isort: skip  (benchmarks/_report.py, beside this script)
 
 
 def env_overhead(batches, steps, repeats, c_threads):
@@ -84,7 +70,7 @@ def env_overhead(batches, steps, repeats, c_threads):
             d, _ = jax.lax.scan(body, d0, acts)
             return d.qpos
 
-        t_ours, t_raw = _best_interleaved(
+        t_ours, t_raw = best_of_interleaved(
             [
                 lambda s=states, a=acts: ours(s, a),
                 lambda s=states, a=acts: raw(s.pipeline_state, a),

@@ -41,7 +41,7 @@ from perceptjax.estimation import (
 from perceptjax.io import format_table
 from perceptjax.systems import multirobot as mr
 
-from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
+from _report import best_of_interleaved, write_json  # isort: skip  (benchmarks/_report.py, beside this script)
 
 
 def best_of(fn, repeats=3):
@@ -50,20 +50,6 @@ def best_of(fn, repeats=3):
         t0 = time.perf_counter()
         jax.block_until_ready(fn())
         best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def best_of_interleaved(fns, repeats=10):
-    """Best times of several functions, timed in turn (so load that comes and goes hits
-    all of them alike); each is run once before timing."""
-    for fn in fns:
-        jax.block_until_ready(fn())
-    best = [np.inf] * len(fns)
-    for _ in range(repeats):
-        for i, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            best[i] = min(best[i], time.perf_counter() - t0)
     return best
 
 
