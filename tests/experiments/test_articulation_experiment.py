@@ -134,13 +134,10 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
     assert again["scenarios"] == saved["scenarios"]
     assert again["comparison"] == saved["comparison"]
     assert again["seconds"] >= again["seconds_this_run"]
-    # other settings in the same folder: recomputed, never restored from the stale runs
-    proc = run_main("articulation", killed, *TINY, "seed=1")
-    assert "resuming: 0 of 2 units restored from checkpoints, 2 to compute" in proc.stdout
-    assert "(2 stored units of other settings not used)" in proc.stdout
-    assert (results(killed)["units_computed"], results(killed)["units_restored"]) == (2, 0)
+    # (other settings in one folder are never restored: the episode keys above, and the
+    # harness's own test in tests/io)
     store = ResultStore(os.path.join(killed, "checkpoints", "units"), "check")
-    assert len(store.data) == 4  # two units per setting, none shared
+    assert len(store.data) == 2  # one entry per unit, the resumed one not duplicated
     store.close()
 
 
