@@ -45,12 +45,7 @@ from _report import best_of_interleaved, write_json  # isort: skip  (benchmarks/
 
 
 def best_of(fn, repeats=3):
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return best_of_interleaved([fn], repeats)[0]
 
 
 # --------------------------------------------------------------------------------- EKF

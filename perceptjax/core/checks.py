@@ -55,6 +55,24 @@ def check_nonnegative_int(name: str, value) -> int:
     return int(value)
 
 
+def leading_size(name: str, tree, axis: str = "leading") -> int:
+    """The shared leading size of every leaf of the pytree ``tree``; ``ValueError`` naming
+    ``name`` (and the ``axis`` it calls that dimension) if there is no leaf, a scalar leaf,
+    or two sizes."""
+    import jax
+
+    leaves = jax.tree_util.tree_leaves(tree)
+    if not leaves:
+        raise ValueError(f"`{name}` must be a pytree with at least one array leaf.")
+    sizes = {np.shape(x)[0] if np.ndim(x) > 0 else None for x in leaves}
+    if len(sizes) != 1 or None in sizes:
+        raise ValueError(
+            f"`{name}` leaves must share a leading {axis} axis; got leading sizes "
+            f"{sorted(str(s) for s in sizes)}."
+        )
+    return int(sizes.pop())
+
+
 def check_count(name: str, value) -> int:
     """Raises ``ValueError`` unless ``value`` is a (Python) integer >= 1."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:

@@ -27,8 +27,11 @@ import os
 from collections.abc import Callable, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from perceptjax.core.checks import leading_size
 
 __all__ = [
     "BATCH",
@@ -71,13 +74,7 @@ def batch_mesh(devices: int | Sequence | None = None) -> Mesh:
 
 
 def _batch_size(tree, name: str) -> int:
-    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in jax.tree_util.tree_leaves(tree)}
-    if None in sizes or len(sizes) != 1:
-        raise ValueError(
-            f"`{name}` leaves must share a leading batch axis; got leading sizes "
-            f"{sorted(str(s) for s in sizes)}."
-        )
-    return int(sizes.pop())
+    return leading_size(name, tree, "batch")
 
 
 def _check_divisible(size: int, mesh: Mesh, name: str) -> None:
@@ -189,7 +186,7 @@ def sharded_lax_map(fn: Callable, mesh: Mesh | None = None) -> Callable:
         size = _batch_size(xs, "xs")
         pad = -size % mesh.size
         if pad:
-            xs = jax.tree.map(lambda a: jax.numpy.concatenate([a, a[-1:].repeat(pad, 0)]), xs)
+            xs = jax.tree.map(lambda a: jnp.concatenate([a, a[-1:].repeat(pad, 0)]), xs)
         out = mapped(jax.device_put(xs, NamedSharding(mesh, spec)))
         return jax.tree.map(lambda a: a[:size], out) if pad else out
 

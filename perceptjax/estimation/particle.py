@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import as_array, is_concrete
+from perceptjax.core.checks import as_array, is_concrete, leading_size
 
 SCHEMES = ("multinomial", "stratified", "systematic", "residual")
 
@@ -55,16 +55,7 @@ class ParticleFilter(NamedTuple):
 
 def num_particles(particles) -> int:
     """N, checking that every leaf of the pytree has the same leading axis."""
-    leaves = jax.tree_util.tree_leaves(particles)
-    if not leaves:
-        raise ValueError("`particles` must be a pytree with at least one array leaf.")
-    sizes = {jnp.shape(x)[0] if jnp.ndim(x) > 0 else None for x in leaves}
-    if len(sizes) != 1 or None in sizes:
-        raise ValueError(
-            "`particles` leaves must share a leading particle axis; got leading sizes "
-            f"{sorted(str(s) for s in sizes)}."
-        )
-    return int(sizes.pop())
+    return leading_size("particles", particles, "particle")
 
 
 def _check_log_weights(log_weights, n: int) -> jax.Array:
