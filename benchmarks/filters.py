@@ -251,7 +251,8 @@ def particles_pf(num_particles, ys):
 def bench_pf(sizes, steps, particles_max_time, dtype, per_particle_max):
     rows = []
     xs, ys = growth_data(steps)
-    particles_pf(100, ys[:5])  # numba compiles the resampler on first use
+    if particles_max_time > 0:
+        particles_pf(100, ys[:5])  # numba compiles the resampler on first use
     for n in sizes:
         key = jax.random.PRNGKey(0)
         y = jnp.asarray(ys, dtype)
