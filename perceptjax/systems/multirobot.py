@@ -19,11 +19,17 @@ object:
 ``(σ₀ (d/d_ref)²)² I₃`` with ``d`` the camera-to-object distance (quartic covariance).
 
 A block is available when the observed point lies inside the observer's truncated view
-pyramid and outside the shadow of every occluder (a horizontal disc at each quadrotor
-that is neither observer nor observed). :func:`visibility_signed_distance` gives the
-differentiable signed distance (negative = visible) that the planner turns into the
-sigmoid availability of Eq. 3.7; :func:`ray_cast_visible` is an independent exact
-visibility test (frustum membership and ray-disc intersection).
+pyramid and outside the shadow of every occluder: a horizontal disc at each quadrotor
+that is neither observer nor observed, and the scene's static *columns*
+(``TrackingScene.columns``: vertical cylinders ``(x, y, radius, height)`` standing on the
+ground, none by default), each modelled as a fixed stack of horizontal discs
+(:func:`column_discs`) so that the same disc-shadow signed distance covers them.
+:func:`visibility_signed_distance` gives the differentiable signed distance (negative =
+visible) that the planner turns into the sigmoid availability of Eq. 3.7;
+:func:`ray_cast_visible` is an independent exact visibility test (frustum membership and
+ray-disc intersection), :func:`column_ray_hits` the exact segment-cylinder test and
+:func:`ray_cast_visible_scene` both for every block. :func:`column_collision_cost` keeps
+the quadrotors out of the columns.
 """
 
 from __future__ import annotations
@@ -55,6 +61,13 @@ class TrackingScene(NamedTuple):
     view), occluder discs of radius 0.25 m, relative-sensor std 0.02 m at 1 m growing
     quadratically with distance, quadrotor velocity noise 0.1 m/s, target white
     acceleration 1 m/s².
+
+    ``columns`` are static occluders, none by default: each ``(x, y, radius, height)`` (m)
+    a vertical cylinder on the ground plane ``z = 0`` up to ``height``. The signed distance
+    models a column as a stack of fixed horizontal discs of its radius every
+    ``column_spacing`` metres (:func:`column_discs`); the ray cast and the collision cost
+    use the cylinder itself. With ``columns = ()`` every function computes exactly what it
+    did before columns existed.
     """
 
     num_robots: Count = 3
@@ -70,9 +83,12 @@ class TrackingScene(NamedTuple):
     velocity_std: NonNegative = 0.1
     target_accel_std: NonNegative = 1.0
     clamp_noise_at_near_plane: bool = False  # ablation, see block_noise_std
+    columns: tuple[tuple[Real, Real, Positive, Positive], ...] = ()  # (x, y, radius, height)
+    column_spacing: Positive = 0.1  # vertical spacing of a column's discs (m)
 
     def validate(self) -> TrackingScene:
-        """Checks the team size and the sensor's depth range (run where a config builds it)."""
+        """Checks the team size, the sensor's depth range and the columns (run where a
+        config builds it). Returns the scene, its ``columns`` as tuples of floats."""
         if isinstance(self.num_robots, bool) or not isinstance(self.num_robots, int):
             raise ValueError(f"`num_robots` must be an integer >= 1; got {self.num_robots!r}")
         if self.num_robots < 1:
@@ -82,7 +98,42 @@ class TrackingScene(NamedTuple):
                 f"`s_min` and `s_max` must satisfy 0 <= s_min < s_max; got {self.s_min}, "
                 f"{self.s_max}"
             )
-        return self
+        spacing = self.column_spacing
+        if not _is_number(spacing) or not (math.isfinite(spacing) and spacing > 0):
+            raise ValueError(f"`column_spacing` must be a finite number > 0; got {spacing!r}")
+        columns = _check_columns(self.columns)
+        return self if columns == self.columns else self._replace(columns=columns)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(
+        v, bool | np.bool_
+    )
+
+
+def _check_columns(columns) -> tuple[tuple[float, float, float, float], ...]:
+    """``columns`` as a tuple of ``(x, y, radius, height)`` float tuples, or ValueError."""
+    if not isinstance(columns, list | tuple):
+        raise ValueError(
+            f"`columns` must be a sequence of (x, y, radius, height) tuples; got {columns!r}"
+        )
+    out = []
+    for i, col in enumerate(columns):
+        if (
+            not isinstance(col, list | tuple)
+            or len(col) != 4
+            or not all(_is_number(v) and math.isfinite(v) for v in col)
+        ):
+            raise ValueError(
+                f"`columns` entry {i} must be 4 finite numbers (x, y, radius, height); got {col!r}"
+            )
+        x, y, r, h = (float(v) for v in col)
+        if not (r > 0 and h > 0):
+            raise ValueError(
+                f"`columns` entry {i} must have radius > 0 and height > 0; got {col!r}"
+            )
+        out.append((x, y, r, h))
+    return tuple(out)
 
 
 class MeasurementBlocks(NamedTuple):
@@ -262,6 +313,21 @@ def _max_of(terms) -> jax.Array:
     return functools.reduce(jnp.maximum, terms)
 
 
+def _max_last(x: jax.Array) -> jax.Array:
+    """Maximum over the last axis [..., k] -> [...], for long axes (the column discs).
+
+    The value is the entry at ``argmax`` picked by a constant one-hot mask, so every
+    derivative is that of a linear selection (the subgradient of the first maximal entry).
+    ``jnp.max``'s own derivative divides by the number of entries equal to the maximum;
+    inside ``lax.scan`` that count came out 0 in the compiled forward pass (checked on the
+    frustum's faces with jax 0.10.2 on CPU), hence the NaN noted at :func:`_max_of`. Here
+    there is no division, and unlike a chain of ``k − 1`` maxima the program size does not
+    grow with ``k``.
+    """
+    pick = jax.nn.one_hot(jnp.argmax(x, axis=-1), x.shape[-1], dtype=x.dtype)
+    return jnp.sum(x * jax.lax.stop_gradient(pick), axis=-1)
+
+
 def _safe_norm(v: jax.Array, axis=-1) -> jax.Array:
     sq = jnp.sum(v * v, axis=axis)
     safe = jnp.where(sq > 0, sq, 1.0)
@@ -313,12 +379,15 @@ def frustum_signed_distance(p: jax.Array, c: jax.Array, scene: TrackingScene) ->
 
 
 def shadow_signed_distances(
-    p: jax.Array, c: jax.Array, occluders: jax.Array, radius: float
+    p: jax.Array, c: jax.Array, occluders: jax.Array, radius
 ) -> tuple[jax.Array, jax.Array]:
     """Signed distances of ``p`` [..., 3] to the shadows of disc occluders [..., k, 3]
     cast from the camera ``c`` [..., 3] onto the plane ``z = p_z``.
 
-    Returns ``(sd [..., k], active [..., k] bool)``: ``sd = ‖p_xy − o_k‖ − λ_k ρ``
+    ``radius`` is one disc radius ρ for all (a Python number) or per-occluder radii
+    ``ρ_k`` (an array broadcastable to [..., k], e.g. [k]).
+
+    Returns ``(sd [..., k], active [..., k] bool)``: ``sd = ‖p_xy − o_k‖ − λ_k ρ_k``
     (negative inside the shadow) with magnification ``λ_k = (c_z − p_z)/(c_z − o_z)`` and
     centre ``o_k = c_xy + λ_k (occ_xy − c_xy)``; a disc is active only strictly between
     the observed altitude and the camera.
@@ -329,8 +398,65 @@ def shadow_signed_distances(
     denom = jnp.where(active, c[..., 2] - oz, 1.0)
     lam = (c[..., 2] - p[..., 2]) / denom
     centre = c[..., :2] + lam[..., None] * (occluders[..., :2] - c[..., :2])
+    if not isinstance(radius, int | float):  # per-occluder radii: explicit broadcast
+        radius = jnp.broadcast_to(jnp.asarray(radius, lam.dtype), lam.shape)
     sd = _safe_norm(p[..., :2] - centre) - lam * radius
     return sd, active
+
+
+@functools.cache
+def _column_stack(columns: tuple, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    centres, radii = [], []
+    for x, y, r, h in columns:
+        z = spacing * (np.arange(int(math.ceil(h / spacing)) + 1) + 0.5)
+        z = np.append(z[z < h - 1e-6 * spacing], h)
+        centres.append(np.stack([np.full_like(z, x), np.full_like(z, y), z], axis=1))
+        radii.append(np.full_like(z, r))
+    if not columns:
+        centres, radii = [np.zeros((0, 3))], [np.zeros((0,))]
+    out = np.concatenate(centres), np.concatenate(radii)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def _columns_of(scene: TrackingScene) -> tuple[tuple[float, float, float, float], ...]:
+    return _check_columns(scene.columns)
+
+
+def column_discs(scene: TrackingScene) -> np.ndarray:
+    """[K, 3] centres of the fixed discs that model the scene's columns (static, cached,
+    read-only): for each column ``(x, y, ρ, h)`` discs at ``(x, y, z)`` with
+    ``z = s/2, 3s/2, …`` below ``h`` (``s = scene.column_spacing``) and one at ``z = h``
+    (the top). ``K = 0`` without columns.
+
+    The stack's shadow is the cylinder's up to scallops between neighbouring discs and the
+    uncovered slice ``0 ≤ z < s/2`` at the foot (a disc at ``z = 0`` would never be
+    active for a ground point). Against :func:`column_ray_hits`, the signs agree on over
+    99.8 % of in-frustum target blocks around a 0.15 m column with ``s = 0.1`` (the
+    disagreements within 1 cm of the shadow boundary); ground points inside the column's
+    footprint, near its camera-side edge, may read visible."""
+    return _column_stack(_columns_of(scene), float(scene.column_spacing))[0]
+
+
+def column_disc_radii(scene: TrackingScene) -> np.ndarray:
+    """[K] radii of the discs of :func:`column_discs` (each its column's radius)."""
+    return _column_stack(_columns_of(scene), float(scene.column_spacing))[1]
+
+
+def column_shadow_signed_distance(p: jax.Array, c: jax.Array, scene: TrackingScene) -> jax.Array:
+    """Shadow term of the scene's columns: ``max_k active_k (−sd_k(p))`` over the column
+    discs (:func:`column_discs`, :func:`shadow_signed_distances`) for points ``p`` [..., 3]
+    seen from cameras ``c`` [..., 3]. Returns [...]: positive inside some disc's shadow,
+    ``−1e6`` where no disc lies between the point and the camera (or no columns)."""
+    discs, radii = column_discs(scene), column_disc_radii(scene)
+    batch = p.shape[:-1]
+    if discs.shape[0] == 0:
+        return jnp.full(batch, -_FAR, p.dtype)
+    occ = jnp.broadcast_to(jnp.asarray(discs, p.dtype), (*batch, *discs.shape))
+    sd_k, active = shadow_signed_distances(p, c, occ, jnp.asarray(radii, p.dtype))
+    # a finite "no shadow" floor (as in point_signed_distance) and a division-free max
+    return _max_last(jnp.where(active, -sd_k, -_FAR))
 
 
 def point_signed_distance(
@@ -358,17 +484,24 @@ def visibility_signed_distance(
 ) -> jax.Array:
     """[B] signed distance of every block's observed point to the observer's visible region
     (:func:`point_signed_distance`): negative when visible, positive when outside the
-    frustum or inside an occlusion shadow. ``occlusions=False`` drops the shadow term (the
-    "no occlusion reasoning" ablation).
+    frustum or inside an occlusion shadow, of a quadrotor's disc or of a column's
+    (:func:`column_shadow_signed_distance`; the same ``max(sd_F, max_k active (−sd_k))``
+    form over both sets of discs). ``occlusions=False`` drops every shadow term, the
+    quadrotors' and the columns' alike (the "no occlusion reasoning" ablation: the
+    frustum-only model).
     """
     n = scene.num_robots
     _check_state(x, n)
     blocks = measurement_blocks(n)
     cams, obs = block_geometry(x, scene)
     if not occlusions or n == 1:
-        return frustum_signed_distance(obs, cams, scene)
-    robots = jnp.broadcast_to(robot_positions(x, n)[None], (blocks.num_blocks, n, 3))
-    return point_signed_distance(obs, cams, robots, jnp.asarray(blocks.occluders), scene)
+        sd = frustum_signed_distance(obs, cams, scene)
+    else:
+        robots = jnp.broadcast_to(robot_positions(x, n)[None], (blocks.num_blocks, n, 3))
+        sd = point_signed_distance(obs, cams, robots, jnp.asarray(blocks.occluders), scene)
+    if occlusions and scene.columns:
+        sd = jnp.maximum(sd, column_shadow_signed_distance(obs, cams, scene))
+    return sd
 
 
 def availability(
@@ -389,13 +522,18 @@ def ray_cast_visible(
     occluders: jax.Array,
     mask: jax.Array,
     scene: TrackingScene,
+    radii=None,
 ) -> jax.Array:
     """Exact visibility by ray casting: ``p`` [3] inside the frustum of ``c`` [3] and the
-    segment ``c → p`` misses every masked occluder disc [k, 3] (``mask`` [k] bool).
+    segment ``c → p`` misses every masked occluder disc [k, 3] (``mask`` [k] bool) of
+    radius ``scene.occluder_radius`` (or ``radii`` [k]). Returns a bool scalar.
 
     Independent of :func:`visibility_signed_distance` (it intersects the ray with each
     disc's own plane instead of projecting shadows), so the two can check each other.
+    The scene's columns are not tested here (:func:`column_ray_hits`,
+    :func:`ray_cast_visible_scene`).
     """
+    radius = scene.occluder_radius if radii is None else radii
     s = c[2] - p[2]
     inside = (
         (s >= scene.s_min)
@@ -407,12 +545,103 @@ def ray_cast_visible(
     crosses = (p[2] < oz) & (oz < c[2])
     t = (c[2] - oz) / jnp.where(s != 0, s, 1.0)
     hit_xy = c[None, :2] + t[:, None] * (p[None, :2] - c[None, :2])
-    hit = crosses & (jnp.linalg.norm(hit_xy - occluders[:, :2], axis=1) < scene.occluder_radius)
+    hit = crosses & (jnp.linalg.norm(hit_xy - occluders[:, :2], axis=1) < radius)
     return inside & ~jnp.any(hit & mask)
 
 
+def column_ray_hits(p: jax.Array, c: jax.Array, scene: TrackingScene) -> jax.Array:
+    """Whether the segment ``c → p`` (``p``, ``c`` [..., 3]) meets a column cylinder
+    (closed solid ``‖q_xy − a‖ ≤ ρ``, ``0 ≤ q_z ≤ h``) in an interval of positive length.
+    Returns [...] bool; all False without columns.
+
+    Exact and independent of the disc stack of :func:`column_discs`: with
+    ``q(t) = c + t (p − c)`` it solves the horizontal quadratic ``‖q_xy(t) − a‖² = ρ²``
+    for the interval where the line is inside the infinite cylinder, clips it to
+    ``t ∈ [0, 1]`` and to the ``t`` where ``0 ≤ q_z(t) ≤ h``, and reports a non-empty
+    intersection (a tangent ray, touching at one point, is no hit).
+    """
+    cols = np.asarray(_columns_of(scene), dtype=np.float64).reshape(-1, 4)
+    batch = p.shape[:-1]
+    if cols.shape[0] == 0:
+        return jnp.zeros(batch, bool)
+    shape = (*batch, cols.shape[0])
+    ax, ay, rho, h = (jnp.broadcast_to(jnp.asarray(v, p.dtype), shape) for v in cols.T)
+    dx, dy, dz = (p[..., i : i + 1] - c[..., i : i + 1] for i in range(3))  # [..., 1]
+    cz = c[..., 2:3]
+    ex, ey = c[..., 0:1] - ax, c[..., 1:2] - ay  # [..., C]
+    qa = dx * dx + dy * dy
+    qb = dx * ex + dy * ey
+    qc = ex * ex + ey * ey - rho * rho
+    disc = qb * qb - qa * qc
+    moving = qa > 0
+    safe_a = jnp.where(moving, qa, 1.0)
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    inf = jnp.inf
+    crossing = moving & (disc > 0)
+    t0 = jnp.where(crossing, (-qb - root) / safe_a, jnp.where(~moving & (qc <= 0), -inf, inf))
+    t1 = jnp.where(crossing, (-qb + root) / safe_a, jnp.where(~moving & (qc <= 0), inf, -inf))
+    sloped = dz != 0
+    safe_dz = jnp.where(sloped, dz, 1.0)
+    ta, tb = -cz / safe_dz, (h - cz) / safe_dz
+    level_in = (cz >= 0) & (cz <= h)
+    z0 = jnp.where(sloped, jnp.minimum(ta, tb), jnp.where(level_in, -inf, inf))
+    z1 = jnp.where(sloped, jnp.maximum(ta, tb), jnp.where(level_in, inf, -inf))
+    lo = jnp.maximum(jnp.maximum(t0, z0), 0.0)
+    hi = jnp.minimum(jnp.minimum(t1, z1), 1.0)
+    return jnp.any(lo < hi, axis=-1)
+
+
+def ray_cast_visible_scene(x: jax.Array, scene: TrackingScene) -> jax.Array:
+    """[B] bool exact visibility of every block at state ``x`` [3n + 4] by ray casting:
+    frustum membership, the quadrotor discs that may occlude the block
+    (:func:`ray_cast_visible`) and the column cylinders (:func:`column_ray_hits`). The
+    exact counterpart of ``visibility_signed_distance(x, scene) < 0``."""
+    n = scene.num_robots
+    _check_state(x, n)
+    blocks = measurement_blocks(n)
+    cams, obs = block_geometry(x, scene)
+    robots = jnp.broadcast_to(robot_positions(x, n)[None], (blocks.num_blocks, n, 3))
+    vis = jax.vmap(lambda p, c, o, m: ray_cast_visible(p, c, o, m, scene))(
+        obs, cams, robots, jnp.asarray(blocks.occluders)
+    )
+    return vis & ~column_ray_hits(obs, cams, scene)
+
+
+def column_collision_cost(x: jax.Array, scene: TrackingScene, clearance: float) -> jax.Array:
+    """Scalar penalty for quadrotors inside the columns' safety cylinders:
+    ``Σ_i Σ_c g_c(z_i) max((ρ_c + clearance)² − ‖p_i,xy − a_c‖², 0)`` for the quadrotor
+    positions ``p_i`` of ``x`` [3n + 4] and columns ``(a_c, ρ_c, h_c)``.
+
+    The height gate ``g_c(z) = clip((h_c + clearance − z) / clearance, 0, 1)`` is 1 up to
+    the column's top, falls linearly to 0 at ``clearance`` above it and is 0 higher up:
+    continuous, so a planner flying over a column sees no jump and is pushed up as well
+    as out (with ``clearance = 0`` it is the step ``z < h_c``). ``clearance`` (m, ≥ 0) is
+    a static Python number. Zero (a constant) without columns.
+    """
+    n = scene.num_robots
+    _check_state(x, n)
+    clearance = float(clearance)
+    if not (math.isfinite(clearance) and clearance >= 0):
+        raise ValueError(f"`clearance` must be a finite number >= 0; got {clearance!r}")
+    cols = np.asarray(_columns_of(scene), dtype=np.float64).reshape(-1, 4)
+    if cols.shape[0] == 0:
+        return jnp.zeros((), x.dtype)
+    pos = robot_positions(x, n)
+    axis = jnp.asarray(cols[None, :, :2], x.dtype)  # [1, C, 2]
+    reach = jnp.asarray((cols[None, :, 2] + clearance) ** 2, x.dtype)  # [1, C]
+    top = jnp.asarray(cols[None, :, 3], x.dtype)  # [1, C]
+    d2 = jnp.sum((pos[:, None, :2] - axis) ** 2, axis=-1)  # [n, C]
+    z = pos[:, 2:3]  # [n, 1]
+    if clearance > 0:
+        gate = jnp.clip((top + clearance - z) / clearance, 0.0, 1.0)
+    else:
+        gate = (z < top).astype(x.dtype)
+    return jnp.sum(gate * jnp.maximum(reach - d2, 0.0))
+
+
 def true_visibility(x: jax.Array, scene: TrackingScene) -> jax.Array:
-    """[B] bool: which blocks the simulator delivers at the true state (``sd < 0``)."""
+    """[B] bool: which blocks the simulator delivers at the true state (``sd < 0``, with
+    every occluder: quadrotors and columns)."""
     return visibility_signed_distance(x, scene, occlusions=True) < 0
 
 

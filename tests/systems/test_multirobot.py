@@ -241,3 +241,272 @@ def test_bad_input():
         mr.measurement_blocks(0)
     with pytest.raises(ValueError, match="`positions`"):
         mr.target_states(np.zeros((5, 3)))
+
+
+# ---------------------------------------------------------------------------------------
+# Static columns: disc-stack shadows against the exact cylinder ray cast.
+
+COLUMN = (1.0, 0.0, 0.15, 3.5)
+COL_SCENE = mr.TrackingScene(columns=(COLUMN,)).validate()
+
+
+@pytest.fixture(scope="module")
+def column_fns():
+    """One compiled function per quantity, evaluated on whole batches of states."""
+    return {
+        "sd": jax.jit(jax.vmap(lambda x: mr.visibility_signed_distance(x, COL_SCENE))),
+        "fov": jax.jit(
+            jax.vmap(lambda x: mr.visibility_signed_distance(x, COL_SCENE, occlusions=False))
+        ),
+        "ray": jax.jit(jax.vmap(lambda x: mr.ray_cast_visible_scene(x, COL_SCENE))),
+        "ray_free": jax.jit(jax.vmap(lambda x: mr.ray_cast_visible_scene(x, SCENE))),
+    }
+
+
+def test_per_occluder_radii_agree_with_ray_casting(rng):
+    """``shadow_signed_distances`` with one radius per disc against ``ray_cast_visible``
+    with the same ``radii``."""
+    p, c, occ, mask = _random_configs(rng, 20_000)
+    radii = rng.uniform(0.05, 0.5, (len(p), 4))
+
+    def sd_fn(p, c, occ, mask, radii):
+        sd_k, active = mr.shadow_signed_distances(p, c, occ, radii)
+        shadow = jnp.max(jnp.where(active & mask, -sd_k, -1e6))
+        return jnp.maximum(mr.frustum_signed_distance(p, c, SCENE), shadow)
+
+    sd = np.asarray(jax.jit(jax.vmap(sd_fn))(p, c, occ, mask, radii))
+    vis = jax.jit(jax.vmap(lambda *a: mr.ray_cast_visible(*a[:4], SCENE, radii=a[4])))
+    vis = np.asarray(vis(p, c, occ, mask, radii))
+    clear = np.abs(sd) > 1e-6
+    assert clear.mean() > 0.99
+    np.testing.assert_array_equal(sd[clear] < 0, vis[clear])
+    in_fov = np.asarray(jax.vmap(lambda a, b: mr.frustum_signed_distance(a, b, SCENE))(p, c)) < 0
+    assert np.sum(in_fov & ~vis) > 200
+    # a scalar radius and the same radius per disc give the same numbers
+    sd_scalar = mr.shadow_signed_distances(p[:50], c[:50], occ[:50], 0.25)[0]
+    sd_array = mr.shadow_signed_distances(p[:50], c[:50], occ[:50], np.full(4, 0.25))[0]
+    np.testing.assert_array_equal(sd_scalar, sd_array)
+
+
+def test_column_discs_stack():
+    discs, radii = mr.column_discs(COL_SCENE), mr.column_disc_radii(COL_SCENE)
+    chex.assert_shape(discs, (36, 3))  # 0.05, 0.15, …, 3.45 and the top at 3.5
+    np.testing.assert_allclose(discs[:, 2], np.append(0.05 + 0.1 * np.arange(35), 3.5))
+    np.testing.assert_array_equal(discs[:, :2], np.broadcast_to([1.0, 0.0], (36, 2)))
+    np.testing.assert_array_equal(radii, 0.15)
+    two = COL_SCENE._replace(columns=(COLUMN, (-1.0, 2.0, 0.3, 0.12)), column_spacing=0.2)
+    z = mr.column_discs(two)[:, 2]
+    assert len(z) == 18 + 2 and z[-2] == pytest.approx(0.1) and z[-1] == 0.12
+    np.testing.assert_array_equal(mr.column_disc_radii(two)[-2:], 0.3)
+    chex.assert_shape(mr.column_discs(SCENE), (0, 3))
+    chex.assert_shape(mr.column_disc_radii(SCENE), (0,))
+
+
+def test_column_ray_hits_cases():
+    """Segment against the cylinder (1, 0), radius 0.15, 0 <= z <= 3.5."""
+    cases = [  # camera, point, hit
+        ([0.0, 0.0, 4.0], [1.3, 0.0, 0.0], True),  # through the side, behind the column
+        ([0.0, 0.0, 4.0], [1.05, 0.0, 3.6], False),  # ends above the top (z > 3.6 at x ≥ 0.85)
+        ([1.0, 0.0, 5.0], [1.0, 0.0, 3.6], False),  # vertical, down the axis, stops above
+        ([1.0, 0.0, 5.0], [1.0, 0.0, 3.4], True),  # vertical, enters through the top
+        ([1.0, 0.3, 2.0], [1.0, 0.3, 0.0], False),  # vertical, beside the column
+        ([0.0, 0.15, 1.0], [2.0, 0.15, 1.0], False),  # horizontal, tangent to the side
+        ([0.0, 0.1, 1.0], [2.0, 0.1, 1.0], True),  # horizontal, a chord
+        ([0.0, 0.0, 4.0], [0.8, 0.0, 0.0], False),  # stops short of the column
+        ([0.0, 0.0, 4.0], [-1.3, 0.0, 0.0], False),  # away from it
+    ]
+    c, p = (jnp.asarray([case[k] for case in cases]) for k in (0, 1))
+    hits = np.asarray(mr.column_ray_hits(p, c, COL_SCENE))
+    np.testing.assert_array_equal(hits, [case[2] for case in cases])
+    assert not np.any(np.asarray(mr.column_ray_hits(p, c, SCENE)))  # no columns
+
+
+def test_column_shadow_agrees_with_cylinder_ray_cast(column_fns):
+    """Over random team and target placements around the column, the disc-stack sign of
+    every target block agrees with the exact segment-cylinder test in >= 99 % of the
+    in-frustum cases; the disagreements sit on the shadow boundary (|sd| < 3 cm)."""
+    rng = np.random.default_rng(11)
+    n, num = 3, 1500
+    axis = np.array(COLUMN[:2])
+    ang = rng.uniform(0, 2 * np.pi, (num, n))
+    dist = rng.uniform(0.45, 1.4, (num, n))  # quadrotors away from the column
+    robots = np.stack(
+        [axis[0] + dist * np.cos(ang), axis[1] + dist * np.sin(ang), rng.uniform(1, 2.9, (num, n))],
+        -1,
+    )
+    # targets spread around the column's shadow as seen from robot 0, outside the column
+    away = (robots[:, 0, :2] - axis) / dist[:, :1]
+    t = axis - away * rng.uniform(0.0, 1.0, (num, 1)) + rng.normal(0, 0.25, (num, 2))
+    keep = np.linalg.norm(t - axis, axis=1) > COLUMN[2]
+    xs = np.concatenate([robots.reshape(num, -1), t, np.zeros((num, 2))], 1)[keep]
+    tb = mr.measurement_blocks(n).target_blocks
+    sd = np.asarray(column_fns["sd"](xs))[:, tb]
+    in_fov = np.asarray(column_fns["fov"](xs))[:, tb] < 0
+    vis = np.asarray(column_fns["ray"](xs))[:, tb]
+    vis_free = np.asarray(column_fns["ray_free"](xs))[:, tb]
+    assert in_fov.sum() >= 500
+    assert (vis_free & ~vis)[in_fov].mean() > 0.1  # the column does hide many of them
+    agree = (sd < 0) == vis
+    assert agree[in_fov].mean() >= 0.99, agree[in_fov].mean()
+    assert agree.mean() >= 0.99
+    assert np.all(np.abs(sd[~agree]) < 0.03), np.abs(sd[~agree]).max()
+
+
+_vis = jax.jit(mr.visibility_signed_distance, static_argnums=(1, 2))
+_ray = jax.jit(mr.ray_cast_visible_scene, static_argnums=1)
+
+
+def test_point_behind_column_is_hidden_from_global_camera():
+    # far plane beyond the 4 m camera height, so the global camera sees the ground
+    scene = COL_SCENE._replace(s_max=4.5)
+    free = scene._replace(columns=())
+    robots = [[-1.5, 1.0, 2.0], [-1.5, -1.0, 2.0], [-2.0, 0.0, 1.5]]
+    b = mr.measurement_blocks(3)
+    gt = int(np.nonzero((b.observer == -1) & (b.observed == 3))[0][0])
+    behind = _state(robots, (1.3, 0.0, 0.0, 0.0))
+    sd = np.asarray(_vis(behind, scene, True))
+    sd_free = np.asarray(_vis(behind, free, True))
+    sd_fov = np.asarray(_vis(behind, scene, False))
+    assert sd_free[gt] < 0 < sd[gt]
+    np.testing.assert_array_equal(sd_fov, sd_free)  # no occlusion reasoning: no columns
+    assert not bool(_ray(behind, scene)[gt])
+    assert bool(_ray(behind, free)[gt])
+    assert not bool(jax.jit(mr.true_visibility, static_argnums=1)(behind, scene)[gt])
+    # the shadow term: disc at height z casts centre λ·(1, 0), radius λρ, λ = 4/(4 − z)
+    lam = 4.0 / (4.0 - mr.column_discs(scene)[:, 2])
+    np.testing.assert_allclose(sd[gt], np.max(0.15 * lam - np.abs(1.3 - lam)), rtol=1e-12)
+    # on the camera's side of the column the target is seen
+    front = _state(robots, (-1.3, 0.0, 0.0, 0.0))
+    assert float(_vis(front, scene, True)[gt]) < 0
+    # a lone quadrotor (no quadrotor occluders at all) is blocked by the column too
+    solo = COL_SCENE._replace(num_robots=1)
+    x1 = jnp.array([0.4, 0.0, 2.0, 1.3, 0.0, 0.0, 0.0])
+    sd1 = np.asarray(_vis(x1, solo, True))
+    sd1_free = np.asarray(_vis(x1, solo._replace(columns=()), True))
+    assert sd1_free[2] < 0 < sd1[2]  # block 2: robot 0 -> target
+    np.testing.assert_array_equal(np.asarray(_ray(x1, solo)), sd1 < 0)
+
+
+def _old_visibility(x, scene):
+    """The signed distance as computed before columns existed."""
+    blocks = mr.measurement_blocks(scene.num_robots)
+    cams, obs = mr.block_geometry(x, scene)
+    robots = jnp.broadcast_to(mr.robot_positions(x, 3)[None], (blocks.num_blocks, 3, 3))
+    return mr.point_signed_distance(obs, cams, robots, jnp.asarray(blocks.occluders), scene)
+
+
+def test_no_columns_is_unchanged(rng):
+    xs = [
+        _state(
+            mr.initial_robot_positions(3) + rng.normal(0, 0.4, (3, 3)), (*rng.normal(size=2), 0, 0)
+        )
+        for _ in range(5)
+    ]
+    far = SCENE._replace(columns=((50.0, 0.0, 0.2, 3.5),))
+    new = jax.jit(lambda x: mr.visibility_signed_distance(x, SCENE))
+    far_fn = jax.jit(lambda x: mr.visibility_signed_distance(x, far))
+    old = jax.jit(lambda x: _old_visibility(x, SCENE))
+    for x in xs:
+        np.testing.assert_array_equal(new(x), old(x))
+        np.testing.assert_array_equal(far_fn(x), old(x))
+    # the same program, not just the same numbers
+    assert str(jax.make_jaxpr(new)(xs[0])) == str(jax.make_jaxpr(old)(xs[0]))
+    assert float(mr.column_collision_cost(xs[0], SCENE, 0.3)) == 0.0
+
+
+def test_availability_gradient_finite_with_columns_in_scan():
+    discs = mr.column_discs(COL_SCENE)
+
+    def total(x0, us):
+        def step(x, u):
+            x = mr.motion(x, u, COL_SCENE)
+            return x, jnp.sum(mr.availability(x, COL_SCENE))
+
+        return jnp.sum(jax.lax.scan(step, x0, us)[1])
+
+    grad = jax.jit(jax.grad(total, argnums=(0, 1)))
+    rng = np.random.default_rng(5)
+    us = jnp.asarray(rng.normal(0, 0.3, (6, 9)))
+    still = jnp.zeros((6, 9))
+    z_tie = float(discs[19, 2])  # a robot exactly at a disc's altitude
+    states = [
+        _state(mr.initial_robot_positions(3), (1.3, 0.0, 0.0, 0.0)),
+        _state([[0.3, 0.0, z_tie], [1.6, 0.4, 2.0], [0.5, -0.6, 1.2]], (1.5, 0.0, 0.0, 0.0)),
+        _state([[1.0, 0.0, 2.5], [1.0, 0.0, 1.5], [0.2, 0.0, 2.0]], (1.0, 0.0, 0.0, 0.0)),
+        _state([[1.6, 0.0, 2.0], [0.4, 0.0, 2.0], [1.0, 0.6, 1.0]], (0.4, 0.0, 0.0, 0.0)),
+    ]
+    states += [
+        _state(
+            np.array(COLUMN[:2] + (0.0,)) + rng.uniform([-1.2, -1.2, 1.0], [1.2, 1.2, 2.9], (3, 3)),
+            (*rng.uniform(0.0, 2.0, 1), *rng.uniform(-0.5, 0.5, 1), 0.0, 0.0),
+        )
+        for _ in range(8)
+    ]
+    nonzero = 0.0
+    for x0 in states:
+        for u in (us, still):
+            gx, gu = grad(x0, u)
+            assert np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))
+            nonzero += float(np.abs(gx).sum())
+    assert nonzero > 0
+    # the planner's Newton step differentiates twice
+    hess = jax.jit(jax.hessian(total, argnums=1))
+    for x0 in states[:4]:
+        assert np.all(np.isfinite(hess(x0, us)))
+
+
+def test_column_collision_cost():
+    clear = 0.3
+    cost = jax.jit(lambda x: mr.column_collision_cost(x, COL_SCENE, clear))
+    others = [[-2.0, 2.0, 2.0], [-2.0, -2.0, 1.5]]
+
+    def at(p):
+        return cost(_state([p, *others]))
+
+    assert float(at([3.0, 0.0, 2.0])) == 0.0  # far away
+    assert float(at([1.0 + 0.45 + 1e-6, 0.0, 2.0])) == 0.0  # just outside radius + clearance
+    # below the top, approaching the axis: positive and growing
+    vals = [float(at([1.0 + r, 0.0, 2.0])) for r in (0.4, 0.3, 0.2, 0.1, 0.0)]
+    assert vals[0] > 0 and np.all(np.diff(vals) > 0)
+    np.testing.assert_allclose(vals[-1], 0.45**2, rtol=1e-12)
+    # above height + clearance nothing; partway in the clearance band, part of it
+    assert float(at([1.0, 0.0, 3.5 + clear + 1e-6])) == 0.0
+    np.testing.assert_allclose(float(at([1.0, 0.0, 3.5 + clear / 2])), 0.45**2 / 2, rtol=1e-9)
+    # per robot and per column: two robots in two columns add up
+    two = COL_SCENE._replace(columns=(COLUMN, (-2.0, 2.0, 0.2, 1.0)))
+    x = _state([[1.0, 0.0, 2.0], [-2.0, 2.0, 0.5], [3.0, 3.0, 1.0]])
+    np.testing.assert_allclose(
+        float(mr.column_collision_cost(x, two, clear)), 0.45**2 + 0.5**2, rtol=1e-12
+    )
+    g = jax.grad(lambda x: mr.column_collision_cost(x, COL_SCENE, clear))(
+        _state([[1.2, 0.1, 3.6], *others])
+    )
+    assert np.all(np.isfinite(g)) and g[0] < 0 and g[2] < 0  # pushed out and up
+
+
+@pytest.mark.parametrize(
+    "columns",
+    [
+        ((1.0, 0.0, 0.15),),  # three numbers
+        ((1.0, 0.0, -0.15, 3.5),),  # negative radius
+        ((1.0, 0.0, 0.15, 0.0),),  # zero height
+        ((1.0, float("nan"), 0.15, 3.5),),
+        ((1.0, 0.0, True, 3.5),),
+        (1.0, 0.0, 0.15, 3.5),  # not nested
+    ],
+)
+def test_bad_columns(columns):
+    with pytest.raises(ValueError, match="`columns`"):
+        mr.TrackingScene(columns=columns).validate()
+
+
+def test_columns_from_config():
+    from perceptjax.io.config import parse_config
+
+    scene = parse_config({"columns": [[1, 0, 0.15, 3.5]]}, mr.TrackingScene)
+    assert scene.columns == ((1.0, 0.0, 0.15, 3.5),)
+    hash(scene)
+    with pytest.raises(ValueError, match="columns"):
+        parse_config({"columns": [[1, 0, -0.15, 3.5]]}, mr.TrackingScene)
+    with pytest.raises(ValueError, match="`column_spacing`"):
+        mr.TrackingScene(column_spacing=0.0).validate()
