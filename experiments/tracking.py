@@ -30,6 +30,7 @@ folder; re-running in the same folder (``hydra.run.dir=<folder>``) resumes from 
 completed episode batches.
 """
 
+import jax
 import numpy as np
 
 from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict
@@ -38,6 +39,8 @@ from perceptjax.planning.tracking_plots import study_plots
 
 
 def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
+    if cfg.cpu_devices:
+        jax.config.update("jax_num_cpu_devices", cfg.cpu_devices)  # before any computation
     configure_jax(cfg.compilation_cache)
     samples, t_ours_plan = cfg.planner.samples, None
     if samples == 0 and (set(ts.SAMPLERS) & set(cfg.methods)):

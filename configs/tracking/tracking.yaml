@@ -19,5 +19,7 @@ horizon: 2              # Table 3.1's horizon (its team: scene.num_robots)
 horizons: [2]           # Fig. 3.4 (paper: 2, 5, 10; default kept short)
 team_sizes: [1, 3, 5]   # Fig. 3.6
 devices: 0              # devices the batch is split over (0: every visible one)
+batch: map              # map: each device runs its episodes one after another; vmap: vectorised
+cpu_devices: 0          # split the host CPU into this many devices first (0: one)
 compilation_cache: true
 progress: true

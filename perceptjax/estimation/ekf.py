@@ -197,6 +197,7 @@ def availability_update(
     r,
     z: jax.Array,
     delta: jax.Array,
+    solve=psd_solve,
 ) -> GaussianBelief:
     """EKF update with per-row measurement availability δ ∈ [0, 1] (Eq. 3.5c).
 
@@ -211,6 +212,9 @@ def availability_update(
       r: [p, p] noise covariance, or a callable ``x -> [p, p]`` evaluated at the prior
         mean (state-dependent noise, e.g. quartic in distance).
       z: [p] measurement; delta: [p] availabilities.
+      solve: ``solve(s, b)`` for the [p, p] innovation covariance ``s`` (Cholesky by
+        default; :func:`perceptjax.core.linalg.small_spd_solve` makes no LAPACK call,
+        for vmapped batches on the CPU).
     """
     x, p = belief
     n = x.shape[0]
@@ -226,7 +230,7 @@ def availability_update(
     check_shape("delta", delta, (m,))
     h_d = delta[:, None] * h_jac
     s = h_d @ p @ h_d.T + r
-    k = psd_solve(s, h_d @ p).T
+    k = solve(s, h_d @ p).T
     return GaussianBelief(x + k @ (delta * (z - hx)), joseph_update(p, k, h_d, r))
 
 

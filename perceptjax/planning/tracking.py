@@ -33,7 +33,7 @@ import numpy as np
 
 from perceptjax.core.belief import GaussianBelief
 from perceptjax.core.checks import NonNegative, Real, check_positive, check_shape
-from perceptjax.core.linalg import psd_solve, symmetrize
+from perceptjax.core.linalg import spd_inverse, vmap_safe_psd_solve
 from perceptjax.core.optimize import projected_newton
 from perceptjax.estimation.ekf import availability_update
 from perceptjax.systems import multirobot as mr
@@ -100,8 +100,10 @@ def covariance_update(
 
     With diagonal noise ``R = diag(std²)`` the availability update (standard update with
     ``Δ H`` and ``R``) is ``Σ⁺ = (Σ⁻⁻¹ + Hᵀ diag(δ²/std²) H)⁻¹``: two d × d Cholesky
-    solves instead of one m × m (m = 3B = 39 rows against d = 13 for three robots), and
-    positive definite by construction. Equal to
+    inversions instead of one m × m solve (m = 3B = 39 rows against d = 13 for three
+    robots), and positive definite by construction. The inversions are plain XLA
+    operations when vmapped (:func:`perceptjax.core.linalg.spd_inverse`), so a vmapped
+    batch of planners makes no batched LAPACK call. Equal to
     :func:`perceptjax.estimation.availability_update`'s covariance (tested).
 
     Arguments:
@@ -112,10 +114,9 @@ def covariance_update(
       information: ``"gain"`` weighs row i by ``δ_i²`` (the above), ``"expected"`` by
         ``δ_i`` (see :class:`TrackingCost`).
     """
-    eye = jnp.eye(cov.shape[0], dtype=cov.dtype)
     weight = (delta / std) ** 2 if information == "gain" else delta / std**2
-    info = psd_solve(cov, eye) + h.T @ (weight[:, None] * h)
-    return symmetrize(psd_solve(info, eye))
+    info = spd_inverse(cov) + h.T @ (weight[:, None] * h)
+    return spd_inverse(info)
 
 
 def belief_rollout(
@@ -159,11 +160,15 @@ def belief_rollout(
         p = covariance_update(p, h, delta, std, information)
         return (x, p), (x, p)
 
-    _, (xs, ps) = jax.lax.scan(step, (belief.mean, belief.cov), controls)
-    return (
-        jnp.concatenate([belief.mean[None], xs]),
-        jnp.concatenate([belief.cov[None], ps]),
-    )
+    # a Python loop over the (short) horizon, not lax.scan: a Hessian through a scan keeps
+    # only the primal function of spd_inverse's custom derivative, and differentiating
+    # that function vmapped is a batched LAPACK call (core.linalg.small_spd_solve)
+    carry, xs, ps = (belief.mean, belief.cov), [belief.mean], [belief.cov]
+    for t in range(controls.shape[0]):
+        carry, (x, p) = step(carry, controls[t])
+        xs.append(x)
+        ps.append(p)
+    return jnp.stack(xs), jnp.stack(ps)
 
 
 def planning_cost(
@@ -244,6 +249,7 @@ def mpc_planner(
     margin: float = 0.0,
     z_min: float | None = None,
     continuation: bool = False,
+    parallel_line_search: bool = False,
 ) -> Planner:
     """Ours: receding-horizon projected Newton over ``horizon`` × 3n bounded velocities.
 
@@ -294,6 +300,7 @@ def mpc_planner(
                 max_iter=max_iter,
                 tol=tol,
                 ftol=ftol,
+                parallel_line_search=parallel_line_search,
             )
 
         res = solve(objective, shift_controls(state.controls).reshape(-1))
@@ -625,7 +632,9 @@ def simulate(
         std = jnp.repeat(mr.block_noise_std(x_true, scene), 3)
         z = h(x_true) + std * jax.random.normal(k_meas, std.shape)
         prior = GaussianBelief(mr.motion(belief.mean, u, scene), a @ belief.cov @ a.T + q)
-        post = availability_update(prior, h, r, z, jnp.repeat(visible, 3).astype(jnp.float64))
+        post = availability_update(
+            prior, h, r, z, jnp.repeat(visible, 3).astype(jnp.float64), solve=vmap_safe_psd_solve
+        )
         u_next, pstate, info = planner.plan(pstate, post, k_plan)
         ts = mr.target_slice(n)
         rec = (

@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.core.checks import Count, NonNegative, NonNegInt, Positive
-from perceptjax.core.sharding import batch_mesh, sharded_lax_map
-from perceptjax.core.stats import welch
+from perceptjax.core.sharding import batch_mesh, sharded_lax_map, sharded_map
+from perceptjax.core.stats import paired_interval, tost_paired_log_ratio, welch
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
 from perceptjax.planning import tracking as tr
@@ -40,6 +40,8 @@ __all__ = [
     "PlannerSettings",
     "TrackingStudyConfig",
     "calibrate_samples",
+    "equivalence",
+    "run_batch",
     "choices",
     "episode_batch",
     "episode_key",
@@ -63,6 +65,8 @@ LABELS = {
     "ours": "ours (3D opt.)",
 }
 SAMPLERS = ("random", "lattice")
+BATCH_MODES = ("map", "vmap")
+EQUIVALENCE_MARGIN = 0.10  # ±10 % on the per-run ratio no-occ / ours (TOST)
 DISSERTATION_STEP_S = 0.156  # s per MPC step reported for 3 quadrotors
 
 
@@ -128,8 +132,12 @@ class TrackingStudyConfig:
     planner: PlannerSettings = PlannerSettings()
     evaluation: EvaluationSettings = EvaluationSettings()
     # devices the episodes of a unit are split over (0: every visible device); each one
-    # runs its share one after another
+    # runs its share one after another (batch=map) or as one vmapped batch (batch=vmap)
     devices: NonNegInt = 0
+    batch: str = "map"
+    # split the host CPU into this many JAX devices before anything runs (0: JAX's default,
+    # one CPU device); with devices=0 the runs of a unit are then spread over the cores
+    cpu_devices: NonNegInt = 0
     compilation_cache: bool = True
     progress: bool = True
 
@@ -144,6 +152,8 @@ class TrackingStudyConfig:
         for m in self.methods:
             if m not in METHODS:
                 raise ValueError(f"`methods` entries must be in {METHODS}; got {m!r}")
+        if self.batch not in BATCH_MODES:
+            raise ValueError(f"`batch` must be one of {BATCH_MODES}; got {self.batch!r}")
         return self
 
     @property
@@ -258,11 +268,7 @@ def episode_batch(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> dict:
     def episode(k):
         return tr.simulate(k, planner, scene, traj, r0, report=report, report_every=every)
 
-    # runs one after another (lax.map), not vmap: with 5 robots the vmapped closed loop
-    # deadlocks XLA's CPU runtime (jax 0.10.2; all threads idle), 1 and 3 robots do not;
-    # with several devices each maps over its share of the runs
-    sim = sharded_lax_map(episode, batch_mesh(cfg.devices))
-    h = jax.block_until_ready(sim(keys))
+    h = jax.block_until_ready(run_batch(episode, keys, cfg.batch, cfg.devices))
     return {
         "error_sq": np.asarray(h.error_sq),
         "trace": np.asarray(h.trace),
@@ -274,6 +280,24 @@ def episode_batch(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> dict:
         "target0": np.asarray(h.target[0]),
         "estimate0": np.asarray(h.estimate[0]),
     }
+
+
+def run_batch(episode, keys: jax.Array, batch: str = "map", devices: int = 0):
+    """Runs ``episode(key)`` for every key of ``keys`` [R, 2] in one jitted call, split over
+    ``devices`` (0: every visible device): ``batch="map"`` runs each device's share one
+    episode after another (``lax.map``), ``"vmap"`` as one vectorised batch (``vmap``).
+
+    On the CPU the map is the faster form (``benchmarks/tracking.py``): an episode's work
+    is the projected-Newton Hessians, which vectorise poorly across episodes on CPU cores,
+    and a vmapped ``while_loop`` runs every episode to the slowest one's iteration count.
+    The vmap is for accelerators. Both give the same episodes (tested). A vmapped batch
+    that does not divide over the devices is refused by name (see
+    :func:`perceptjax.core.sharding.sharded_map`)."""
+    if batch not in BATCH_MODES:
+        raise ValueError(f"`batch` must be one of {BATCH_MODES}; got {batch!r}")
+    mesh = batch_mesh(devices)
+    sim = sharded_map(episode, mesh) if batch == "vmap" else sharded_lax_map(episode, mesh)
+    return sim(keys)
 
 
 def step_time(
@@ -397,8 +421,29 @@ def method_comparison(cfg: TrackingStudyConfig, summary: dict) -> tuple[str, dic
                 if others
                 else None,
             }
+            if "no_occ" in s:
+                checks[t]["equivalence_vs_no_occ"] = equivalence(
+                    s["no_occ"]["per_run_avg_error_m2"], ours["per_run_avg_error_m2"]
+                )
     table = format_table(rows, ["metric"] + [LABELS[m] for m in cfg.methods])
     return table, checks
+
+
+def equivalence(no_occ, ours, margin: float = EQUIVALENCE_MARGIN) -> dict:
+    """Paired comparison of per-run average errors [R] of the frustum-only optimiser and
+    ours (same seeds): the TOST equivalence test on the per-run log ratio no-occ / ours
+    with bounds ``±log(1 + margin)`` (:func:`perceptjax.core.stats.tost_paired_log_ratio`),
+    plus the paired 95 % interval of the per-run difference no-occ − ours (m²) and how
+    many runs ours has the lower error."""
+    a, b = np.asarray(no_occ, float), np.asarray(ours, float)
+    diff, lo, hi = paired_interval(a, b)
+    return {
+        "tost": tost_paired_log_ratio(a, b, margin=margin),
+        "paired_diff_m2": diff,
+        "paired_diff_ci95_m2": [lo, hi],
+        "runs_ours_lower": int(np.sum(b < a)),
+        "runs": int(a.size),
+    }
 
 
 def study_checks(cfg: TrackingStudyConfig, summary: dict) -> tuple[dict, dict]:

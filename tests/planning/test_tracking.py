@@ -276,6 +276,34 @@ def test_simulate_shapes_and_finite(short_episode):
     assert np.all(np.asarray(h.target_seen)[:, 0] >= 1)
 
 
+def test_map_and_vmap_batches_give_the_same_episodes(short_episode):
+    from perceptjax.planning.tracking_study import run_batch
+
+    traj = jnp.asarray(mr.target_trajectory("figure_eight", 8))
+    r0 = jnp.asarray(mr.initial_robot_positions(1))
+    planner = tr.mpc_planner(SCENE1, horizon=1, max_iter=5)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    mapped = run_batch(lambda k: tr.simulate(k, planner, SCENE1, traj, r0), keys, "map")
+    np.testing.assert_allclose(mapped.error_sq, short_episode.error_sq, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(mapped.robots, short_episode.robots, rtol=1e-9)
+    with pytest.raises(ValueError, match="`batch`"):
+        run_batch(lambda k: k, keys, "pmap")
+
+
+def test_vmapped_closed_loop_makes_no_batched_lapack_call():
+    """A vmapped batch of 3-robot closed loops (EKF, Newton planner with continuation)
+    lowers without batched LAPACK calls: those deadlocked XLA's CPU runtime on two cores
+    (both intra-op threads waiting inside the batched triangular solve)."""
+    traj = jnp.asarray(mr.target_trajectory("figure_eight", 2))
+    r0 = jnp.asarray(mr.initial_robot_positions(3))
+    planner = tr.mpc_planner(SCENE, horizon=2, max_iter=2, continuation=True, z_min=0.5)
+    sim = jax.jit(jax.vmap(lambda k: tr.simulate(k, planner, SCENE, traj, r0).error_sq))
+    hlo = sim.lower(jax.random.split(jax.random.PRNGKey(0), 4)).as_text()
+    calls = [ln for ln in hlo.splitlines() if "custom_call" in ln and "lapack" in ln]
+    assert calls  # the unbatched factorisations and eigh remain
+    assert not [c for c in calls if "tensor<4x" in c]
+
+
 def test_level_planner_step():
     planner = tr.level_planner(SCENE)
     b = _belief()
