@@ -47,6 +47,18 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
         samples, t_ours_plan = ts.calibrate_samples(cfg)
     print(f"[tracking] sampling budget N_s = {samples}")
 
+    oracle = None
+    if cfg.evaluation.oracle_points:
+        k = cfg.evaluation.oracle_points
+        path = ts.mr.figure_eight(200, cfg.scene.dt)[:: max(200 // k, 1)][:k]
+        print(f"[tracking] static-oracle pre-check on {len(path)} figure-eight points")
+        oracle = ts.static_oracle(cfg.scene, cfg.cost, cfg.planner.kappa, path)
+        print(
+            f"[tracking] oracle: covariance gap (frustum-only / occlusion-aware) >= 2 on "
+            f"{100 * oracle['fraction_gap_ge_2']:.0f} % of the points, median "
+            f"{oracle['median_gap']:.2f}"
+        )
+
     units = ts.episode_units(cfg, samples)
     exp = Experiment(outdir, "tracking", total=len(units), progress=cfg.progress)
     exp.expect(ts.episode_key(cfg, u) for u in units)
@@ -67,6 +79,8 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
         mean, std = (1e3 * timing[f"ours_n{n}"][k] for k in ("mean_s", "std_s"))
         print(f"[tracking] MPC step, {n} robots: {mean:.1f} ± {std:.1f} ms")
     checks |= study | ts.timing_check(cfg, timing)
+    if cfg.scene.columns:
+        checks["columns"] = ts.columns_comparison(cfg, summary)
 
     results = {
         "config": to_dict(cfg),
@@ -74,6 +88,7 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
         "ours_plan_time_at_calibration_s": t_ours_plan,
         "choices": ts.choices(cfg),
         "summary": summary,
+        "static_oracle": oracle,
         "team_size_avg_error_m2": team,
         "timing": timing,
         "checks": checks,

@@ -181,7 +181,11 @@ def planning_cost(
     availability_fn: Callable | None = None,
     margin: float = 0.0,
 ) -> jax.Array:
-    """Eq. 3.6 under maximum-likelihood observations: scalar cost of ``controls`` [h, 3n]."""
+    """Eq. 3.6 under maximum-likelihood observations: scalar cost of ``controls`` [h, 3n].
+
+    With static columns in ``scene`` the collision term also keeps every quadrotor's
+    disc (radius ``scene.occluder_radius``) off the columns
+    (:func:`perceptjax.systems.multirobot.column_collision_cost`, same weight ``beta``)."""
     n = scene.num_robots
     xs, ps = belief_rollout(
         belief, controls, scene, kappa, occlusions, availability_fn, margin, cost.information
@@ -189,6 +193,9 @@ def planning_cost(
     ts = mr.target_slice(n)
     tr = jnp.trace(ps[:, ts, ts], axis1=1, axis2=2)
     coll = jax.vmap(lambda x: collision_cost(x, n, cost.d_max))(xs)
+    if scene.columns:  # the columns as obstacles: a quadrotor's disc keeps off them
+        clearance = scene.occluder_radius
+        coll = coll + jax.vmap(lambda x: mr.column_collision_cost(x, scene, clearance))(xs)
     if cost.ground > 0:
         coll = coll + jax.vmap(lambda x: ground_cost(x, n, cost.ground))(xs)
     return cost.alpha * jnp.sum(tr) + cost.beta * jnp.sum(coll) + cost.gamma * jnp.sum(controls**2)

@@ -25,8 +25,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.core.checks import Count, NonNegative, NonNegInt, Positive
+from perceptjax.core.optimize import projected_newton
 from perceptjax.core.sharding import batch_mesh, sharded_lax_map, sharded_map
-from perceptjax.core.stats import paired_interval, tost_paired_log_ratio, welch
+from perceptjax.core.stats import (
+    geometric_mean_ratio_bootstrap,
+    holm,
+    paired_interval,
+    tost_paired_log_ratio,
+    welch,
+    wilcoxon_signed_rank,
+)
+from perceptjax.io.config import to_dict
 from perceptjax.io.experiment import unit_key
 from perceptjax.io.results import format_table
 from perceptjax.planning import tracking as tr
@@ -40,6 +49,8 @@ __all__ = [
     "PlannerSettings",
     "TrackingStudyConfig",
     "calibrate_samples",
+    "columns_comparison",
+    "static_oracle",
     "equivalence",
     "run_batch",
     "choices",
@@ -103,11 +114,13 @@ class EvaluationSettings:
     """What is measured besides the episodes (config group ``evaluation``).
 
     timing_steps: closed-loop steps per timed episode; low_altitude: count the steps with a
-    quadrotor below this altitude (m).
+    quadrotor below this altitude (m); oracle_points: run :func:`static_oracle` on this
+    many evenly spaced figure-eight points first (0: skip).
     """
 
     timing_steps: Count = 30
     low_altitude: NonNegative = 0.3
+    oracle_points: NonNegInt = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,7 +219,9 @@ def episode_key(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> str:
     sampling budget is part of the samplers' keys only; evaluation settings of none."""
     ns = f"/Ns{unit.samples}" if unit.method in SAMPLERS else ""
     name = f"{unit.name}/T{unit.steps}{ns}"
-    scene = cfg.scene._replace(num_robots=unit.num_robots)
+    scene = to_dict(cfg.scene._replace(num_robots=unit.num_robots))
+    if not cfg.scene.columns:  # a scene without columns keeps the keys it had before them
+        del scene["columns"], scene["column_spacing"]
     planner = dataclasses.replace(cfg.planner, samples=0)
     return unit_key(name, scene, cfg.cost, planner, {"runs": cfg.runs, "seed": cfg.seed})
 
@@ -379,6 +394,8 @@ def summarize(batch: dict, low_altitude: float) -> dict:
         "occluded_fraction": float(np.mean(batch["target_occluded"])),
         "low_altitude_steps": int(np.sum(np.asarray(batch["min_altitude"]) < low_altitude)),
         "mean_iterations": float(np.mean(batch["iterations"])),
+        "target_lost_steps": int(np.sum(np.asarray(batch["target_seen"]) == 0)),
+        "per_run_target_lost_steps": np.sum(np.asarray(batch["target_seen"]) == 0, 1).tolist(),
         "per_run_avg_error_m2": run_mean.tolist(),
         "per_run_max_error_m2": run_max.tolist(),
     }
@@ -444,6 +461,145 @@ def equivalence(no_occ, ours, margin: float = EQUIVALENCE_MARGIN) -> dict:
         "runs_ours_lower": int(np.sum(b < a)),
         "runs": int(a.size),
     }
+
+
+def static_oracle(
+    scene: mr.TrackingScene,
+    cost: tr.TrackingCost,
+    kappa: float,
+    target_xy: np.ndarray,
+    steps: int = 5,
+    max_iter: int = 30,
+    spread: float = 0.5,
+) -> dict:
+    """The positive control's pre-check: does occlusion reasoning have anything to win?
+
+    For every target position ``target_xy`` [P, 2] (target at rest), the team's static
+    configuration (3n positions) is optimised twice for the target's position-covariance
+    trace after ``steps`` filter steps from the initial belief (zero controls): once with
+    the occlusion-aware sigmoid availability and once with the frustum-only one, each by
+    projected Newton from eight starts (the initial formation centred over the target and
+    shifted by ±``spread`` m in x and y; the robots on the line from the global camera to
+    the target at the formation's altitudes, and offset ±``spread`` m across it), plus
+    both models' collision terms. Both optima are then judged under the true, binary
+    visibility (shadows of robots and columns).
+
+    Returns ``trace_frustum_only`` and ``trace_occlusion_aware`` [P] (m², true
+    visibility), ``gap`` [P] (their ratio), ``fraction_gap_ge_2`` and the optimised
+    configurations [P, n, 3] of both.
+    """
+    n = scene.num_robots
+    formation = jnp.asarray(mr.initial_robot_positions(n))
+    shifts = jnp.asarray([[0, 0], [spread, 0], [-spread, 0], [0, spread], [0, -spread]])
+    zeros = jnp.zeros((steps, 3 * n))
+    lower_z, upper_z = 0.5, scene.global_camera[2] - 0.2
+
+    def belief_at(pos, txy):
+        b = tr.initial_belief(pos.reshape(n, 3), jnp.concatenate([txy, jnp.zeros(2)]))
+        return b
+
+    def trace_after(pos, txy, availability_fn):
+        _, ps = tr.belief_rollout(belief_at(pos, txy), zeros, scene, kappa, True, availability_fn)
+        ts = mr.target_slice(n)
+        return jnp.trace(ps[-1][ts, ts])
+
+    def objective(pos, txy, occ):
+        x = jnp.concatenate([pos, txy, jnp.zeros(2)])
+        coll = cost.beta * tr.collision_cost(x, n, cost.d_max)
+        if scene.columns:
+            coll = coll + cost.beta * mr.column_collision_cost(x, scene, scene.occluder_radius)
+
+        def avail(xx):
+            return mr.availability(xx, scene, kappa, occlusions=occ)
+
+        return cost.alpha * trace_after(pos, txy, avail) + coll
+
+    def true_avail(xx):
+        return (mr.visibility_signed_distance(xx, scene, True) < 0).astype(xx.dtype)
+
+    def solve_point(txy, occ):
+        lo = jnp.concatenate([txy - 3.0, jnp.full((1,), lower_z)])
+        hi = jnp.concatenate([txy + 3.0, jnp.full((1,), upper_z)])
+        lo, hi = jnp.tile(lo, n), jnp.tile(hi, n)
+
+        # relay-line starts: the robots on the line from the global camera to the target at
+        # the formation's altitudes, and offset ±spread across it
+        cam = jnp.asarray(scene.global_camera)
+        frac = 1.0 - formation[:, 2:3] / cam[2]  # [n, 1], 0 at the camera, 1 on the ground
+        along = cam[None, :2] + frac * (txy - cam[:2])[None]
+        d = txy - cam[:2]
+        across = jnp.asarray([-1.0, 1.0]) * d[::-1] / jnp.maximum(jnp.linalg.norm(d), 1e-9)
+        base = jnp.concatenate([along, formation[:, 2:3]], 1)  # [n, 3]
+        offsets = jnp.asarray([0.0, -spread, spread])
+        line = jax.vmap(lambda o: base.at[:, :2].add(o * across).reshape(-1))(offsets)
+        above = jax.vmap(lambda s: formation.at[:, :2].add(txy + s).reshape(-1))(shifts)
+        starts = jnp.concatenate([above, line])
+
+        def from_start(start):
+            res = projected_newton(
+                lambda p, t: objective(p, t, occ), start, lo, hi, txy, max_iter=max_iter
+            )
+            return res.x, res.value
+
+        xs, vals = jax.vmap(from_start)(starts)
+        best = xs[jnp.argmin(jnp.where(jnp.isfinite(vals), vals, jnp.inf))]
+        return best, trace_after(best, txy, true_avail)
+
+    @jax.jit
+    def run(txy):
+        p_f, tr_f = jax.vmap(lambda t: solve_point(t, False))(txy)
+        p_o, tr_o = jax.vmap(lambda t: solve_point(t, True))(txy)
+        return p_f, tr_f, p_o, tr_o
+
+    p_f, tr_f, p_o, tr_o = (np.asarray(a) for a in run(jnp.asarray(target_xy)))
+    gap = tr_f / tr_o
+    return {
+        "trace_frustum_only": tr_f.tolist(),
+        "trace_occlusion_aware": tr_o.tolist(),
+        "gap": gap.tolist(),
+        "fraction_gap_ge_2": float(np.mean(gap >= 2.0)),
+        "median_gap": float(np.median(gap)),
+        "config_frustum_only": p_f.reshape(-1, n, 3).tolist(),
+        "config_occlusion_aware": p_o.reshape(-1, n, 3).tolist(),
+    }
+
+
+def columns_comparison(cfg: TrackingStudyConfig, summary: dict) -> dict:
+    """The positive-control comparison (issue gates), per target, of the frustum-only
+    optimiser against ours on the same seeds: the geometric mean over runs of the ratio of
+    per-run average squared errors no-occ / ours with its 95 % percentile-bootstrap
+    interval, the one-sided Wilcoxon signed-rank p (no-occ > ours) Holm-corrected over
+    the targets, target-lost steps (no target measurement received) of both, and the
+    TOST equivalence (±10 %) for the no-harm case. ``gate`` says, per target, whether
+    ratio ≥ 1.5, interval lower bound > 1.2, Holm p < 0.05 and fewer lost steps hold."""
+    base = f"n{cfg.num_robots}/h{cfg.horizon}"
+    out, pvals = {}, {}
+    for t in cfg.targets:
+        ours = summary.get(f"{t}/ours/{base}")
+        no_occ = summary.get(f"{t}/no_occ/{base}")
+        if ours is None or no_occ is None:
+            continue
+        a, b = no_occ["per_run_avg_error_m2"], ours["per_run_avg_error_m2"]
+        boot = geometric_mean_ratio_bootstrap(a, b, seed=cfg.seed)
+        pvals[t] = wilcoxon_signed_rank(a, b, alternative="greater")
+        out[t] = {
+            "ratio_no_occ_over_ours": boot["ratio"],
+            "ratio_ci95": boot["ci"],
+            "wilcoxon_p": pvals[t],
+            "lost_steps_no_occ": no_occ["target_lost_steps"],
+            "lost_steps_ours": ours["target_lost_steps"],
+            "equivalence": tost_paired_log_ratio(a, b, margin=EQUIVALENCE_MARGIN),
+        }
+    for t, p in holm(pvals).items():
+        o = out[t]
+        o["wilcoxon_p_holm"] = p
+        o["gate"] = bool(
+            o["ratio_no_occ_over_ours"] >= 1.5
+            and o["ratio_ci95"][0] > 1.2
+            and p < 0.05
+            and o["lost_steps_ours"] < o["lost_steps_no_occ"]
+        )
+    return out
 
 
 def study_checks(cfg: TrackingStudyConfig, summary: dict) -> tuple[dict, dict]:

@@ -118,6 +118,7 @@ def test_summaries_and_checks_on_synthetic_batches():
             "target_occluded": e > scale,
             "min_altitude": np.ones((cfg.runs, 4)),
             "iterations": np.ones((cfg.runs, 4)),
+            "target_seen": (e < 1.5 * scale).astype(int),
         }
 
     summary = {
@@ -216,3 +217,41 @@ def test_long_units_report_progress_inside_without_changing_results(capsys):
     assert capsys.readouterr().out == ""
     for k in loud:
         np.testing.assert_array_equal(loud[k], quiet[k], err_msg=k)
+
+
+def test_columns_comparison_and_equivalence_on_synthetic_runs():
+    cfg = ts.TrackingStudyConfig(
+        runs=12, targets=("figure_eight", "random_walk"), steps=(5, 5), methods=("no_occ", "ours")
+    )
+    rng = np.random.default_rng(1)
+    ours = {t: np.exp(rng.normal(-7, 0.3, 12)) for t in cfg.targets}
+    no_occ = {
+        "figure_eight": 2.0 * ours["figure_eight"] * np.exp(rng.normal(0, 0.05, 12)),
+        "random_walk": ours["random_walk"] * np.exp(rng.normal(0, 0.01, 12)),
+    }
+
+    def unit(err, lost):
+        return {"per_run_avg_error_m2": list(err), "target_lost_steps": lost}
+
+    summary = {}
+    for t in cfg.targets:
+        summary[f"{t}/ours/n3/h2"] = unit(ours[t], 0)
+        summary[f"{t}/no_occ/n3/h2"] = unit(no_occ[t], 5 if t == "figure_eight" else 0)
+    out = ts.columns_comparison(cfg, summary)
+    fig8, walk = out["figure_eight"], out["random_walk"]
+    assert 1.8 < fig8["ratio_no_occ_over_ours"] < 2.2 and fig8["ratio_ci95"][0] > 1.2
+    assert fig8["wilcoxon_p_holm"] < 0.05 and fig8["gate"]
+    assert not walk["gate"] and walk["equivalence"]["equivalent"]
+    # the paper-scenario equivalence summary: paired interval and the TOST
+    eq = ts.equivalence(no_occ["random_walk"], ours["random_walk"])
+    assert eq["tost"]["equivalent"] and eq["runs"] == 12
+    assert eq["paired_diff_ci95_m2"][0] < eq["paired_diff_m2"] < eq["paired_diff_ci95_m2"][1]
+
+
+def test_columns_config_parses_with_the_columns(shipped_config):
+    cfg = parse_config(shipped_config("tracking/tracking_columns"), ts.TrackingStudyConfig)
+    assert cfg.scene.columns == ((1.0, 0.0, 0.15, 3.5), (-1.0, 0.0, 0.15, 3.5))
+    assert cfg.runs == 30 and cfg.evaluation.oracle_points > 0 and cfg.batch == "map"
+    # a scene without columns keeps its checkpoint keys; one with columns gets new ones
+    plain = ts.TrackingStudyConfig()
+    assert _key(plain) != _key(dataclasses.replace(plain, scene=cfg.scene))

@@ -12,3 +12,5 @@ d_ref: 1.0              # m
 velocity_std: 0.1       # quadrotor velocity noise (m/s)
 target_accel_std: 1.0   # target white acceleration (m/s²)
 clamp_noise_at_near_plane: false  # ablation: quartic noise clamped at the near plane
+columns: []             # static columns [x, y, radius, height] (m); tracking_columns has two
+column_spacing: 0.1     # a column is a stack of discs this far apart (m)
