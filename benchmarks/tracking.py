@@ -1,5 +1,7 @@
 """Tracking MPC throughput: one closed-loop MPC step (EKF + projected-Newton optimisation)
-for 1 scenario, and many independent scenarios batched with ``vmap``.
+for 1 scenario, and many independent scenarios in one jitted batch: vectorised with
+``vmap``, or one after another with ``lax.map`` on each of ``--cpu-devices`` host devices
+(the study's ``batch=map``, split over the cores).
 
 The dissertation reports 0.156 ± 0.002 s per optimisation step for 3 quadrotors (SQP with
 a FORCES-generated QP solver). Printed here: seconds per step at batch 1, and
@@ -9,6 +11,7 @@ Usage::
 
     python benchmarks/tracking.py
     python benchmarks/tracking.py --robots 3 --batches 1 8 64 --steps 20
+    python benchmarks/tracking.py --batches 8 --map-devices 1 2   # also lax.map on 1, 2 cores
 """
 
 import argparse
@@ -24,7 +27,7 @@ from omegaconf import OmegaConf
 
 from perceptjax.io import format_table, parse_config
 from perceptjax.planning import tracking as tr
-from perceptjax.planning.tracking_study import PlannerSettings
+from perceptjax.planning.tracking_study import PlannerSettings, run_batch
 from perceptjax.systems import multirobot as mr
 
 from _report import write_json  # isort: skip  (benchmarks/_report.py, beside this script)
@@ -39,8 +42,9 @@ ALTITUDE_FLOOR = _DEFAULTS.altitude_floor
 CONTINUATION = _DEFAULTS.continuation
 
 
-def measure(robots, horizon, kappa, z_min, continuation, batch, steps, use_vmap=True):
-    """Median seconds for ``steps`` closed-loop steps of ``batch`` scenarios (compiled)."""
+def measure(robots, horizon, kappa, z_min, continuation, batch, steps, use_vmap=True, mode="vmap"):
+    """Median seconds for ``steps`` closed-loop steps of ``batch`` scenarios (compiled);
+    ``mode`` ``"vmap"`` or ``"map"`` (lax.map split over every visible device)."""
     scene = mr.TrackingScene(num_robots=robots)
     planner = tr.mpc_planner(
         scene, horizon=horizon, kappa=kappa, z_min=z_min, continuation=continuation
@@ -48,7 +52,10 @@ def measure(robots, horizon, kappa, z_min, continuation, batch, steps, use_vmap=
     traj = jnp.asarray(mr.target_trajectory("figure_eight", steps))
     r0 = jnp.asarray(mr.initial_robot_positions(robots))
     one = lambda k: tr.simulate(k, planner, scene, traj, r0).error_sq  # noqa: E731
-    sim = jax.jit(jax.vmap(one) if use_vmap else one)
+    if use_vmap:
+        sim = jax.jit(lambda keys: run_batch(one, keys, mode))
+    else:
+        sim = jax.jit(one)
 
     def keys(i):
         k = jax.random.PRNGKey(i)
@@ -81,15 +88,22 @@ def main(argv=None):
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 64])
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--timeout", type=float, default=600.0, help="per vmapped batch [s]")
+    ap.add_argument("--map-devices", type=int, nargs="*", default=[],
+                    help="also lax.map batches split over this many host CPU devices")  # fmt: skip
     ap.add_argument("--only-batch", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--mode", default="vmap", help=argparse.SUPPRESS)
+    ap.add_argument("--cpu-devices", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--json", metavar="PATH",
                     help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.cpu_devices:
+        jax.config.update("jax_num_cpu_devices", args.cpu_devices)
     jax.config.update("jax_enable_x64", True)
     z_min = args.altitude_floor if args.altitude_floor > 0 else None
     common = (args.robots, args.horizon, args.kappa, z_min, args.continuation)
     if args.only_batch is not None:  # child process: one vmapped batch
-        print(f"SECONDS {measure(*common, args.only_batch, args.steps):.9g}")
+        t = measure(*common, args.only_batch, args.steps, mode=args.mode)
+        print(f"SECONDS {t:.9g}")
         return
     print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()})")
     t1 = measure(*common, 1, args.steps, use_vmap=False)
@@ -103,11 +117,14 @@ def main(argv=None):
     # (jax 0.10.2) the vmapped closed loop has deadlocked (all threads idle); a timeout
     # alone does not tell a deadlock from a slow batch
     rows = []
-    for b in args.batches:
+    runs = [(b, "vmap", 0) for b in args.batches]
+    runs += [(b, "map", k) for b in args.batches for k in args.map_devices]
+    for b, mode, k in runs:
         cmd = [sys.executable, os.path.abspath(__file__), "--only-batch", str(b)]
         cmd += ["--robots", str(args.robots), "--horizon", str(args.horizon)]
         cmd += ["--kappa", str(args.kappa), "--steps", str(args.steps)]
-        cmd += ["--altitude-floor", str(args.altitude_floor)]
+        cmd += ["--altitude-floor", str(args.altitude_floor), "--mode", mode]
+        cmd += ["--cpu-devices", str(k)]
         cmd += ["--continuation" if args.continuation else "--no-continuation"]
         try:
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
@@ -119,7 +136,8 @@ def main(argv=None):
         rate = b * args.steps / t
         rows.append(
             {
-                "scenarios (vmap)": b,
+                "scenarios": b,
+                "batch": "vmap" if mode == "vmap" else f"lax.map on {k} CPU device(s)",
                 "s per step (batch)": t / args.steps,
                 "scenario-steps/s": rate,
                 "vs unbatched": rate / (args.steps / t1),
@@ -139,7 +157,7 @@ def main(argv=None):
             "dissertation s per step": 0.156,
             "dissertation / ours": 0.156 / (t1 / args.steps),
         }
-        batched = [{"part": f"vmapped scenarios ({setting})", **r} for r in rows]
+        batched = [{"part": f"batched scenarios ({setting})", **r} for r in rows]
         write_json(args.json, __file__, argv, [one, *batched])
 
 

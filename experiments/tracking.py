@@ -52,7 +52,9 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
         k = cfg.evaluation.oracle_points
         path = ts.mr.figure_eight(200, cfg.scene.dt)[:: max(200 // k, 1)][:k]
         print(f"[tracking] static-oracle pre-check on {len(path)} figure-eight points")
-        oracle = ts.static_oracle(cfg.scene, cfg.cost, cfg.planner.kappa, path)
+        oracle = ts.static_oracle(
+            cfg.scene, cfg.cost, cfg.planner.kappa, path, margin=cfg.planner.margin
+        )
         print(
             f"[tracking] oracle: covariance gap (frustum-only / occlusion-aware) >= 2 on "
             f"{100 * oracle['fraction_gap_ge_2']:.0f} % of the points, median "

@@ -9,8 +9,14 @@ defaults:
   - evaluation: default
   - _self_
 
+# Columns moved from the issue's (±1.0, 0): with a 57° × 43° view and 3 m range no relay
+# chain reaches the lobe tips, so nothing passes x = ±1 (static-oracle gap 1.00 on all
+# points). Four columns at (±0.7, ±0.5), on the relay lines to (±1.41, ±1), block the
+# frustum-only configurations most (screened over 20 placements; docs ch. 3).
 scene:
-  columns: [[1.0, 0.0, 0.15, 3.5], [-1.0, 0.0, 0.15, 3.5]]
+  columns: [[0.7, 0.5, 0.15, 3.5], [-0.7, 0.5, 0.15, 3.5], [0.7, -0.5, 0.15, 3.5], [-0.7, -0.5, 0.15, 3.5]]
+planner:
+  margin: 0.1             # the sigmoid 0.1 m inside the visible region (both planners)
 evaluation:
   oracle_points: 40
 

@@ -179,7 +179,13 @@ def sharded_lax_map(fn: Callable, mesh: Mesh | None = None) -> Callable:
         return jax.jit(lambda xs: jax.lax.map(fn, xs))
     spec = PartitionSpec(BATCH)
     mapped = jax.jit(
-        jax.shard_map(lambda xs: jax.lax.map(fn, xs), mesh=mesh, in_specs=spec, out_specs=spec)
+        jax.shard_map(
+            lambda xs: jax.lax.map(fn, xs),
+            mesh=mesh,
+            in_specs=spec,
+            out_specs=spec,
+            check_vma=False,  # closed loops start from constants that vary after a step
+        )
     )
 
     def run(xs):

@@ -267,14 +267,20 @@ def episode_batch(cfg: TrackingStudyConfig, unit: EpisodeUnit) -> dict:
     if cfg.progress:
         t0, seen = time.perf_counter(), {"run": 0, "last": 0}
 
-        def report(steps):  # episodes run one after another (lax.map below)
+        lanes = batch_mesh(cfg.devices).size if cfg.batch == "map" else cfg.runs
+
+        def report(steps):  # each device runs its episodes one after another (batch=map)
             steps = int(steps)
-            if steps <= seen["last"]:
-                seen["run"] += 1
-            seen["last"] = steps
+            if lanes == 1:
+                if steps <= seen["last"]:
+                    seen["run"] += 1
+                seen["last"] = steps
+                where = f"run {seen['run'] + 1}/{cfg.runs}"
+            else:  # several episodes at once: no run index
+                where = f"{cfg.runs} runs, {lanes} at a time"
             print(
-                f"[tracking] {unit.name}: run {seen['run'] + 1}/{cfg.runs}, "
-                f"MPC step {steps}/{unit.steps}, {time.perf_counter() - t0:.0f}s",
+                f"[tracking] {unit.name}: {where}, MPC step {steps}/{unit.steps}, "
+                f"{time.perf_counter() - t0:.0f}s",
                 flush=True,
             )
 
@@ -471,6 +477,7 @@ def static_oracle(
     steps: int = 5,
     max_iter: int = 30,
     spread: float = 0.5,
+    margin: float = 0.0,
 ) -> dict:
     """The positive control's pre-check: does occlusion reasoning have anything to win?
 
@@ -480,9 +487,13 @@ def static_oracle(
     the occlusion-aware sigmoid availability and once with the frustum-only one, each by
     projected Newton from eight starts (the initial formation centred over the target and
     shifted by ±``spread`` m in x and y; the robots on the line from the global camera to
-    the target at the formation's altitudes, and offset ±``spread`` m across it), plus
+    the target at the formation's altitudes, and offset ±``spread`` m across it; for the
+    occlusion-aware model also the frustum-only optimum, as in the MPC's continuation), plus
     both models' collision terms. Both optima are then judged under the true, binary
     visibility (shadows of robots and columns).
+
+    ``margin`` (m) shifts both models' sigmoid this far inside the visible region (the
+    planners' ``planner.margin``).
 
     Returns ``trace_frustum_only`` and ``trace_occlusion_aware`` [P] (m², true
     visibility), ``gap`` [P] (their ratio), ``fraction_gap_ge_2`` and the optimised
@@ -510,14 +521,14 @@ def static_oracle(
             coll = coll + cost.beta * mr.column_collision_cost(x, scene, scene.occluder_radius)
 
         def avail(xx):
-            return mr.availability(xx, scene, kappa, occlusions=occ)
+            return mr.availability(xx, scene, kappa, occlusions=occ, margin=margin)
 
         return cost.alpha * trace_after(pos, txy, avail) + coll
 
     def true_avail(xx):
         return (mr.visibility_signed_distance(xx, scene, True) < 0).astype(xx.dtype)
 
-    def solve_point(txy, occ):
+    def solve_point(txy, occ, extra=None):
         lo = jnp.concatenate([txy - 3.0, jnp.full((1,), lower_z)])
         hi = jnp.concatenate([txy + 3.0, jnp.full((1,), upper_z)])
         lo, hi = jnp.tile(lo, n), jnp.tile(hi, n)
@@ -533,7 +544,7 @@ def static_oracle(
         offsets = jnp.asarray([0.0, -spread, spread])
         line = jax.vmap(lambda o: base.at[:, :2].add(o * across).reshape(-1))(offsets)
         above = jax.vmap(lambda s: formation.at[:, :2].add(txy + s).reshape(-1))(shifts)
-        starts = jnp.concatenate([above, line])
+        starts = jnp.concatenate([above, line] + ([] if extra is None else [extra[None]]))
 
         def from_start(start):
             res = projected_newton(
@@ -548,7 +559,9 @@ def static_oracle(
     @jax.jit
     def run(txy):
         p_f, tr_f = jax.vmap(lambda t: solve_point(t, False))(txy)
-        p_o, tr_o = jax.vmap(lambda t: solve_point(t, True))(txy)
+        # occlusion-aware: also from the frustum-only optimum (as the MPC's continuation),
+        # so it is never worse than that configuration under its own model
+        p_o, tr_o = jax.vmap(lambda t, e: solve_point(t, True, e))(txy, p_f)
         return p_f, tr_f, p_o, tr_o
 
     p_f, tr_f, p_o, tr_o = (np.asarray(a) for a in run(jnp.asarray(target_xy)))

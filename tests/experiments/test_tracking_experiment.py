@@ -250,7 +250,7 @@ def test_columns_comparison_and_equivalence_on_synthetic_runs():
 
 def test_columns_config_parses_with_the_columns(shipped_config):
     cfg = parse_config(shipped_config("tracking/tracking_columns"), ts.TrackingStudyConfig)
-    assert cfg.scene.columns == ((1.0, 0.0, 0.15, 3.5), (-1.0, 0.0, 0.15, 3.5))
+    assert len(cfg.scene.columns) == 4 and all(c[2:] == (0.15, 3.5) for c in cfg.scene.columns)
     assert cfg.runs == 30 and cfg.evaluation.oracle_points > 0 and cfg.batch == "map"
     # a scene without columns keeps its checkpoint keys; one with columns gets new ones
     plain = ts.TrackingStudyConfig()
