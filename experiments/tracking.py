@@ -84,6 +84,18 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
     if cfg.scene.columns:
         checks["columns"] = ts.columns_comparison(cfg, summary)
 
+    calibration = {
+        f"{m}_n{n}": ts.availability_calibration(cfg, n, m)
+        for n in cfg.evaluation.calibration_teams
+        for m in ("no_occ", "ours")
+    }
+    for k, c in calibration.items():
+        kinds = ", ".join(
+            f"{kind} {v['mean_predicted']:.2f} -> {v['delivered']:.2f}"
+            for kind, v in c["per_link_kind"].items()
+        )
+        print(f"[tracking] calibration {k} (predicted -> delivered): {kinds}")
+
     results = {
         "config": to_dict(cfg),
         "sampling_budget_Ns": samples,
@@ -91,6 +103,7 @@ def run(cfg: ts.TrackingStudyConfig, outdir: str) -> dict:
         "choices": ts.choices(cfg),
         "summary": summary,
         "static_oracle": oracle,
+        "availability_calibration": calibration,
         "team_size_avg_error_m2": team,
         "timing": timing,
         "checks": checks,

@@ -538,7 +538,9 @@ class EpisodeHistory(NamedTuple):
     by an occluder; min_altitude: [T] lowest true quadrotor altitude; iterations: [T]
     planner iterations (samples for the sampling baselines); robots: [T, n, 3] true
     quadrotor positions; target: [T, 2] true target position; estimate: [T, 2] estimated
-    target position; visible: [T, B] which blocks were received.
+    target position; visible: [T, B] which blocks were received; predicted: [T, B] the
+    availability the ``predict`` argument of :func:`simulate` expected for that step at
+    the previous step (zeros without it).
     """
 
     error_sq: jax.Array
@@ -551,6 +553,7 @@ class EpisodeHistory(NamedTuple):
     target: jax.Array
     estimate: jax.Array
     visible: jax.Array
+    predicted: jax.Array
 
 
 def initial_belief(
@@ -582,6 +585,7 @@ def simulate(
     belief0: GaussianBelief | None = None,
     report: Callable[[jax.Array], None] | None = None,
     report_every: int = 25,
+    predict: Callable | None = None,
 ) -> EpisodeHistory:
     """Closed-loop episode of ``T = len(target_states) − 1`` steps (§3.8, one MPC step):
     move the true quadrotors with the applied control plus velocity noise, deliver the
@@ -593,6 +597,10 @@ def simulate(
       report: optional ``steps_done -> None`` host callback, called (through
         ``jax.debug.callback``, also under jit) after every ``report_every`` steps and at
         the end; for progress lines, it does not change the results.
+      predict: optional ``x [d] -> [B]``, the planner's availability model; after each
+        plan it is evaluated at the state the plan predicts for the next step
+        (``f(mean, u)``) and recorded with that step (``predicted``), next to what the
+        world then delivers (``visible``): the planner's calibration.
     """
     n = scene.num_robots
     check_shape("robots0", robots0, (n, 3))
@@ -614,12 +622,18 @@ def simulate(
 
     key, k0 = jax.random.split(key)
     u0, pstate0, _ = planner.plan(planner.init(), belief0, k0)
+    num_blocks = blocks.num_blocks
+
+    def expect(mean, u):
+        if predict is None:
+            return jnp.zeros((num_blocks,), mean.dtype)
+        return predict(mr.motion(mean, u, scene))
 
     num_steps = target_states.shape[0] - 1
     every = max(int(report_every), 1)
 
     def step(carry, inp):
-        robots, belief, pstate, u, key = carry
+        robots, belief, pstate, u, key, expected = carry
         t, target = inp
         if report is not None:
             done = t + 1
@@ -655,10 +669,11 @@ def simulate(
             target[:2],
             post.mean[ts],
             visible,
+            expected,
         )
-        return (robots, post, pstate, u_next, key), rec
+        return (robots, post, pstate, u_next, key, expect(post.mean, u_next)), rec
 
     steps = jnp.arange(num_steps)
-    carry0 = (robots0, belief0, pstate0, u0, key)
+    carry0 = (robots0, belief0, pstate0, u0, key, expect(belief0.mean, u0))
     _, recs = jax.lax.scan(step, carry0, (steps, target_states[1:]))
     return EpisodeHistory(*recs)

@@ -49,6 +49,7 @@ __all__ = [
     "PlannerSettings",
     "TrackingStudyConfig",
     "calibrate_samples",
+    "availability_calibration",
     "columns_comparison",
     "static_oracle",
     "equivalence",
@@ -115,12 +116,15 @@ class EvaluationSettings:
 
     timing_steps: closed-loop steps per timed episode; low_altitude: count the steps with a
     quadrotor below this altitude (m); oracle_points: run :func:`static_oracle` on this
-    many evenly spaced figure-eight points first (0: skip).
+    many evenly spaced figure-eight points first (0: skip); calibration_teams: team sizes
+    whose planner calibration (:func:`availability_calibration`, ours and no-occ) is
+    measured on the figure eight.
     """
 
     timing_steps: Count = 30
     low_altitude: NonNegative = 0.3
     oracle_points: NonNegInt = 0
+    calibration_teams: tuple[Count, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -574,6 +578,78 @@ def static_oracle(
         "median_gap": float(np.median(gap)),
         "config_frustum_only": p_f.reshape(-1, n, 3).tolist(),
         "config_occlusion_aware": p_o.reshape(-1, n, 3).tolist(),
+    }
+
+
+def availability_calibration(
+    cfg: TrackingStudyConfig, num_robots: int, method: str = "ours", bins: int = 10
+) -> dict:
+    """How well the planner's sigmoid availability predicts what the world delivers.
+
+    ``cfg.runs`` episodes of ``method`` on the figure eight (``cfg.steps`` of it) with
+    ``num_robots`` quadrotors. After each plan, the planner's model (``planner.kappa``,
+    ``planner.margin``, occlusion-aware for ours) is evaluated at the state the plan
+    predicts for the next step; the world's binary visibility at that step is recorded
+    next to it, per link (block). Returns, over every step and link whose prediction
+    lies in each of ``bins`` equal bins of [0, 1]: ``predicted`` (mean), ``delivered``
+    (fraction received) and ``count``; per link kind (``global→robot``,
+    ``robot→robot``, ``robot→target``) the mean predicted δ̃, the mean δ̃² (the weight
+    Eq. 3.5 gives a link in the planner) and the fraction delivered; and the episodes'
+    average squared error (m²).
+    """
+    scene = cfg.scene._replace(num_robots=num_robots)
+    steps = dict(zip(cfg.targets, cfg.steps, strict=True)).get("figure_eight", cfg.steps[0])
+    s = cfg.planner
+    planner = make_planner(s, cfg.cost, method, scene, cfg.horizon, 0)
+    plan_scene = scene._replace(s_min=scene.s_min + s.near_plane_margin)
+
+    def predict(x):
+        return mr.availability(x, plan_scene, s.kappa, method != "no_occ", s.margin)
+
+    traj = jnp.asarray(mr.target_trajectory("figure_eight", steps, scene.dt))
+    r0 = jnp.asarray(mr.initial_robot_positions(num_robots))
+    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.runs)
+
+    def episode(k):
+        return tr.simulate(k, planner, scene, traj, r0, predict=predict)
+
+    h = jax.block_until_ready(run_batch(episode, keys, cfg.batch, cfg.devices))
+    pred, got = np.asarray(h.predicted)[:, 1:], np.asarray(h.visible)[:, 1:].astype(float)
+    edges = np.linspace(0, 1, bins + 1)
+    idx = np.clip(np.digitize(pred, edges) - 1, 0, bins - 1)
+    table = [
+        {
+            "bin": [float(edges[b]), float(edges[b + 1])],
+            "predicted": float(pred[idx == b].mean()) if np.any(idx == b) else None,
+            "delivered": float(got[idx == b].mean()) if np.any(idx == b) else None,
+            "count": int(np.sum(idx == b)),
+        }
+        for b in range(bins)
+    ]
+    blocks = mr.measurement_blocks(num_robots)
+    kinds = np.where(
+        blocks.observer == mr.GLOBAL,
+        "global→robot",
+        np.where(blocks.observed == num_robots, "robot→target", "robot→robot"),
+    )
+    per_kind = {}
+    for kind in ("global→robot", "robot→robot", "robot→target"):
+        sel = kinds == kind
+        if not np.any(sel):
+            continue
+        p, g = pred[..., sel], got[..., sel]
+        per_kind[kind] = {
+            "mean_predicted": float(p.mean()),
+            "mean_predicted_sq": float((p**2).mean()),
+            "delivered": float(g.mean()),
+            "partly_visible_fraction": float(np.mean((p > 0.1) & (p < 0.9))),
+        }
+    return {
+        "num_robots": num_robots,
+        "method": method,
+        "bins": table,
+        "per_link_kind": per_kind,
+        "avg_error_m2": float(np.asarray(h.error_sq).mean()),
     }
 
 

@@ -318,6 +318,21 @@ def test_static_oracle_reduces_to_no_gap_without_occluders():
     assert np.all(np.asarray(o["trace_frustum_only"]) < 2 * 0.05**2)  # below the prior
 
 
+def test_availability_calibration_records_predictions_against_deliveries():
+    from perceptjax.planning import tracking_study as ts
+
+    cfg = ts.TrackingStudyConfig(runs=2, targets=("figure_eight",), steps=(6,))
+    cfg = cfg.__class__(**{**cfg.__dict__, "planner": ts.PlannerSettings(max_iter=3)})
+    c = ts.availability_calibration(cfg, 1)
+    assert sum(b["count"] for b in c["bins"]) == 2 * 5 * 3  # runs x (T - 1) x blocks
+    for b in c["bins"]:
+        if b["count"]:
+            assert b["bin"][0] <= b["predicted"] <= b["bin"][1] and 0 <= b["delivered"] <= 1
+    # one quadrotor 1.95 m above the target sees it throughout, and the planner expects it
+    assert c["per_link_kind"]["robot→target"]["delivered"] == 1.0
+    assert c["per_link_kind"]["robot→target"]["mean_predicted"] > 0.9
+
+
 def test_level_planner_step():
     planner = tr.level_planner(SCENE)
     b = _belief()
