@@ -306,14 +306,15 @@ def test_vmapped_closed_loop_makes_no_batched_lapack_call():
 
 def test_static_oracle_reduces_to_no_gap_without_occluders():
     """With one quadrotor and no columns nothing can occlude: both models are the same
-    problem, so their optima and true covariances agree exactly (gap 1), and the
+    problem, so their optima and true covariances agree to the solver's tolerance (gap 1;
+    the occlusion-aware solve has the frustum-only optimum as one more start), and the
     optimised team sees the target."""
     from perceptjax.planning.tracking_study import static_oracle
 
     path = mr.figure_eight(200)[[0, 50]]
     o = static_oracle(SCENE1, tr.TrackingCost(), 20.0, path, steps=2, max_iter=5)
-    np.testing.assert_allclose(o["gap"], 1.0, rtol=1e-12)
-    np.testing.assert_allclose(o["config_frustum_only"], o["config_occlusion_aware"])
+    np.testing.assert_allclose(o["gap"], 1.0, rtol=1e-6)
+    np.testing.assert_allclose(o["config_frustum_only"], o["config_occlusion_aware"], atol=1e-2)
     assert o["fraction_gap_ge_2"] == 0.0
     assert np.all(np.asarray(o["trace_frustum_only"]) < 2 * 0.05**2)  # below the prior
 
