@@ -76,8 +76,7 @@ def serial_eigh(a: jax.Array):
     [n, n]) whose vmap runs the batch one matrix after another (``lax.map``) instead of
     as one batched LAPACK call: see :func:`small_spd_solve` for why batched LAPACK calls
     are avoided on the CPU. For values that are not differentiated (no autodiff rule)."""
-    w, v = jnp.linalg.eigh(a)
-    return w, v
+    return _eigh(a)
 
 
 def _eigh(a):
@@ -94,9 +93,7 @@ def _serial_eigh_vmap(axis_size, in_batched, a):
 
 
 def _lapack_inverse(s):
-    return jax.scipy.linalg.cho_solve(
-        jax.scipy.linalg.cho_factor(s, lower=True), jnp.eye(s.shape[-1], dtype=s.dtype)
-    )
+    return psd_solve(s, jnp.eye(s.shape[-1], dtype=s.dtype))
 
 
 @jax.custom_batching.custom_vmap
@@ -113,18 +110,6 @@ def _inverse_vmap_rule(axis_size, in_batched, s):
 
 
 @jax.custom_jvp
-def _inverse_core(s):
-    return _inverse_vmap_safe(s)
-
-
-@_inverse_core.defjvp
-def _inverse_core_jvp(primals, tangents):
-    (s,), (ds,) = primals, tangents
-    inv = _inverse_core(s)
-    return inv, -inv @ ds @ inv
-
-
-@jax.custom_jvp
 def spd_inverse(s: jax.Array) -> jax.Array:
     """Inverse of a symmetric positive-definite [n, n] matrix, safe and fast under vmap.
 
@@ -132,13 +117,13 @@ def spd_inverse(s: jax.Array) -> jax.Array:
     XLA elimination, vectorised over the batch, so no batched LAPACK call is made (see
     :func:`small_spd_solve`). Derivatives of any order through the rule
     ``d(S⁻¹) = −S⁻¹ dS S⁻¹`` (matrix products only, so reverse mode and Hessians work,
-    and a batch of tangents against one ``s`` keeps the unbatched factorisation). The
-    rule is set twice, here and on the inner call: a linearised ``lax.scan`` keeps only
-    a custom derivative's primal function, and the inner rule is what a second
-    derivative (a Hessian through a scan) then meets instead of the factorisation.
+    and a batch of tangents against one ``s`` keeps the unbatched factorisation). Not
+    inside ``lax.scan`` for second derivatives: a linearised scan keeps only the primal
+    function of a custom derivative, whose own derivative under ``vmap`` is a batched
+    factorisation again (the planners unroll their short rollouts instead).
     Returns the symmetrised [n, n] inverse.
     """
-    return symmetrize(_inverse_core(symmetrize(s)))
+    return symmetrize(_inverse_vmap_safe(symmetrize(s)))
 
 
 @spd_inverse.defjvp

@@ -53,7 +53,6 @@ def projected_newton(
     armijo: float = 1e-4,
     active_eps: float = 1e-3,
     ftol: float = 0.0,
-    parallel_line_search: bool = False,
 ) -> BoxNewtonResult:
     """Minimises ``fun(x, *args)`` over the box ``[lower, upper]``.
 
@@ -69,11 +68,6 @@ def projected_newton(
         ``max(1, max |λ|)``.
       active_eps: width of the ε-active set (``min(active_eps, projected-gradient norm)``).
       ftol: also stop once an iteration decreases ``f`` by less than ``ftol · (1 + |f|)``.
-      parallel_line_search: evaluate all ``max_backtracks`` step lengths ``1, 1/2, …`` at
-        once (one vectorised call of ``fun``) and take the first that passes the Armijo
-        test, instead of halving in a loop: the same step, no inner loop. Under ``vmap``
-        a loop runs every problem to the slowest one's count, so this is the faster form
-        for batches of problems; the loop is for one problem with a costly ``fun``.
     """
     check_rank("x0", x0, 1)
     x0 = jnp.asarray(x0)
@@ -118,16 +112,8 @@ def projected_newton(
             ok = jnp.isfinite(fa) & (fa <= fx + armijo * jnp.dot(g, xa - x))
             return (jnp.where(ok, a, 0.5 * a), k + 1, xa, fa, ok)
 
-        if parallel_line_search:
-            steps = 0.5 ** jnp.arange(max_backtracks, dtype=x.dtype)
-            xs = jnp.clip(x[None] + steps[:, None] * d[None], lower, upper)
-            fs = jax.vmap(f)(xs)
-            oks = jnp.isfinite(fs) & (fs <= fx + armijo * ((xs - x[None]) @ g))
-            first = jnp.argmax(oks)
-            xa, fa, ok = xs[first], fs[first], oks[first]
-        else:
-            init = (jnp.ones((), x.dtype), jnp.zeros((), jnp.int32), x, fx, jnp.zeros((), bool))
-            _, _, xa, fa, ok = jax.lax.while_loop(ls_cond, ls_body, init)
+        init = (jnp.ones((), x.dtype), jnp.zeros((), jnp.int32), x, fx, jnp.zeros((), bool))
+        _, _, xa, fa, ok = jax.lax.while_loop(ls_cond, ls_body, init)
         x_new = jnp.where(ok, xa, x)
         f_new, g_new = value_and_grad(x_new)
         converged = (_projected_grad_norm(x_new, g_new, lower, upper) < tol) | (

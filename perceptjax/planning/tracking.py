@@ -256,7 +256,6 @@ def mpc_planner(
     margin: float = 0.0,
     z_min: float | None = None,
     continuation: bool = False,
-    parallel_line_search: bool = False,
 ) -> Planner:
     """Ours: receding-horizon projected Newton over ``horizon`` × 3n bounded velocities.
 
@@ -307,7 +306,6 @@ def mpc_planner(
                 max_iter=max_iter,
                 tol=tol,
                 ftol=ftol,
-                parallel_line_search=parallel_line_search,
             )
 
         res = solve(objective, shift_controls(state.controls).reshape(-1))

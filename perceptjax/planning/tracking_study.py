@@ -530,7 +530,7 @@ def static_oracle(
         return cost.alpha * trace_after(pos, txy, avail) + coll
 
     def true_avail(xx):
-        return (mr.visibility_signed_distance(xx, scene, True) < 0).astype(xx.dtype)
+        return mr.true_visibility(xx, scene).astype(xx.dtype)
 
     def solve_point(txy, occ, extra=None):
         lo = jnp.concatenate([txy - 3.0, jnp.full((1,), lower_z)])
