@@ -21,10 +21,15 @@ per seed and object, REPS updates mid-unit; re-running in the same folder resume
 the Hydra run folder.
 """
 
-from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict
-from perceptjax.io.experiment import unit_key
-from perceptjax.learning import regrasp_plots as plots
-from perceptjax.learning import regrasp_study as study
+import os
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"  # headless rendering of the frame strip (before MuJoCo)
+
+from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict  # noqa: E402
+from perceptjax.io.experiment import unit_key  # noqa: E402
+from perceptjax.learning import regrasp_plots as plots  # noqa: E402
+from perceptjax.learning import regrasp_study as study  # noqa: E402
 
 
 def run(cfg: study.RegraspStudyConfig, outdir: str) -> dict:

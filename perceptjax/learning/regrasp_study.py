@@ -654,8 +654,8 @@ def transfer_unit(cfg: RegraspStudyConfig, seed: int, objects: dict) -> dict:
     t = cfg.transfer
     fit = rg.fit_general_policy(
         k_net,
-        jnp.asarray(U),
-        jnp.asarray(Y),
+        jnp.asarray(U, jnp.float64),
+        jnp.asarray(Y, jnp.float64),
         groups,
         hidden=t.hidden,
         seed=seed,
@@ -673,8 +673,8 @@ def transfer_unit(cfg: RegraspStudyConfig, seed: int, objects: dict) -> dict:
     if t.architecture_search:
         search = rg.architecture_search(
             k_search,
-            jnp.asarray(U),
-            jnp.asarray(Y),
+            jnp.asarray(U, jnp.float64),
+            jnp.asarray(Y, jnp.float64),
             groups,
             seed=seed,
             max_epochs=t.max_epochs,
