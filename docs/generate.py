@@ -25,7 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join("docs", "results")
 BENCHMARKS = os.path.join("benchmarks", "results")
 GENERATED = os.path.join("docs", "generated")
-EXPERIMENTS = ("selfcal", "tracking", "articulation", "pilqr")
+EXPERIMENTS = ("selfcal", "tracking", "articulation", "regrasping", "pilqr")
 
 
 # --------------------------------------------------------------------------- formatting
@@ -362,6 +362,84 @@ def render_articulation(r: dict) -> list[str]:
     return out
 
 
+def render_regrasping(r: dict) -> list[str]:
+    cfg = r["config"]
+    objs, tr = r["objects"], r.get("transfer") or {}
+    seeds = len(cfg["seeds"])
+    rows = []
+    for o, v in objs.items():
+        acc, maj = v["cv_accuracy"], v["majority_rate"]
+        rows.append(
+            {
+                "object": o,
+                "CV accuracy": f"{acc['mean']:.3f} ± {acc['std']:.3f}",
+                "majority class": f"{maj['mean']:.3f}",
+                "random-grasp success": f"{v['random_success_s1']['mean']:.3f}",
+            }
+        )
+    out = [
+        f"### R1: stability prediction ({cfg['s1']['grasps']} grasps per object, "
+        f"{cfg['s1']['folds']}-fold CV, {seeds} seed(s))",
+        "",
+        table(rows),
+        "",
+    ]
+    rows = []
+    for o, v in objs.items():
+        s = v["success_after_regrasps"]["mean"]
+        row = {"object": o, "trials": v["trials"][0]}
+        row |= {
+            ("no regrasp" if k == 0 else f"{k} regrasp(s)"): f"{100 * x:.1f}"
+            for k, x in enumerate(s)
+        }
+        row["zero adj. (1)"] = f"{100 * v['zero_adjustment_1']['mean']:.1f}"
+        row["permuted (1)"] = f"{100 * v['permuted_features_1']['mean']:.1f}"
+        if o in tr:
+            row["combined (1)"] = f"{100 * tr[o]['success']['mean'][1]:.1f}"
+        rows.append(row)
+    if "novel" in tr:
+        nov = tr["novel"]["success"]["mean"]
+        rows.append(
+            {
+                "object": "novel",
+                "no regrasp": f"{100 * nov[0]:.1f}",
+                "combined (1)": f"{100 * nov[1]:.1f}",
+            }
+        )
+    out += [
+        f"### R2 (Table 5.1): success % ({cfg['s3']['trials']} trials per object; controls "
+        "of E4 and the combined policy with one regrasp)",
+        "",
+        table(rows),
+        "",
+    ]
+    rows = []
+    for o, v in objs.items():
+        m = v["reps_mean_reward"]["mean"]
+        rows.append(
+            {
+                "object": o,
+                "mean reward per update": " ".join(f"{x:.2f}" for x in m),
+                "rule stops after": v["reps_converged_at"][0],
+            }
+        )
+    out += [
+        f"### R4 (Fig. 5.4): REPS mean reward per update ({cfg['s2']['samples']} regrasp "
+        f"samples per update, ε = {cfg['s2']['epsilon']})",
+        "",
+        table(rows),
+        "",
+    ]
+    if tr:
+        out += [
+            f"Combined network: {tr['network_parameters']} parameters, transfer examples "
+            f"{' / '.join(str(x) for x in tr['examples'])} (cylinder / box / ball), test MSE "
+            f"(standardised) {tr['test_mse']['mean']:.3f}.",
+            "",
+        ]
+    return out
+
+
 def render_pilqr(r: dict) -> list[str]:
     summary, conditions = r["summary"], r["conditions"]
     out = [f"### Task `{r['task']}`: last iteration (goal radius {num(r['goal_radius'], 3)})", ""]
@@ -469,6 +547,7 @@ RENDERERS: dict[str, Callable[[dict], list[str]]] = {
     "selfcal": render_selfcal,
     "tracking": render_tracking,
     "articulation": render_articulation,
+    "regrasping": render_regrasping,
     "pilqr": render_pilqr,
 }
 

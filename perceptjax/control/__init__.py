@@ -1,5 +1,5 @@
 """TVLG policies, dynamics fitting, LQR-FLM, PI², PILQR, MDGPS and the GPS learner
-(dissertation ch. 6)."""
+(dissertation ch. 6); episodic REPS (ch. 5)."""
 
 from perceptjax.control import (
     cost,
@@ -10,6 +10,7 @@ from perceptjax.control import (
     mdgps,
     pi2,
     pilqr,
+    reps,
     rollout,
     tvlg,
 )
@@ -29,6 +30,7 @@ from perceptjax.control.pilqr import (
     pi2_optimizer,
     pilqr_optimizer,
 )
+from perceptjax.control.reps import REPSState, reps_learner
 from perceptjax.control.tvlg import Samples, TVLGDynamics, TVLGPolicy, init_policy, make_policy
 
 __all__ = [
@@ -40,6 +42,7 @@ __all__ = [
     "Model",
     "PILQRConfig",
     "PriorConfig",
+    "REPSState",
     "RobustCost",
     "RobustTerm",
     "Samples",
@@ -67,6 +70,8 @@ __all__ = [
     "pilqr",
     "pilqr_optimizer",
     "quadratize",
+    "reps",
+    "reps_learner",
     "rollout",
     "tvlg",
 ]

@@ -2,7 +2,7 @@
 
 # `_quiet` first: it imports MJX before the modules that use it
 from perceptjax.envs import _quiet  # noqa: F401  # isort: skip
-from perceptjax.envs import articulated, base, door, point_mass, pusher, reacher, tasks
+from perceptjax.envs import articulated, base, door, point_mass, pusher, reacher, tactile, tasks
 from perceptjax.envs.base import ControlEnv, make, register, registered
 from perceptjax.envs.tasks import TaskConfig
 
@@ -18,5 +18,6 @@ __all__ = [
     "reacher",
     "register",
     "registered",
+    "tactile",
     "tasks",
 ]

@@ -436,7 +436,7 @@ def regrasp_trials(
     """
     F = pipe.features(initial.frames)
     current = initial
-    active = np.where(~pipe.predict(F))[0]
+    active = np.where(~np.asarray(pipe.predict(F), bool))[0]
     rounds = []
     for _ in range(max_regrasps):
         if active.size == 0:
@@ -445,7 +445,7 @@ def regrasp_trials(
         delta, theta = policy(pipe.phi(F[active]), F[active], active)
         g = world.regrasp(rng, failed, delta)
         Fk = pipe.features(g.frames)
-        ok = pipe.predict(Fk)
+        ok = np.asarray(pipe.predict(Fk), bool)
         world.shake(g, ok | shake_failures)
         reward = np.where(ok, np.where(g.held, 1.0, 0.5), 0.0)
         rounds.append(
