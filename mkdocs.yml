@@ -22,6 +22,7 @@ nav:
       - "Ch. 2: self-calibration": chapters/ch2-selfcal.md
       - "Ch. 3: tracking": chapters/ch3-tracking.md
       - "Ch. 4: articulation": chapters/ch4-articulation.md
+      - "Ch. 5: regrasping": chapters/ch5-regrasping.md
       - "Ch. 6: PILQR / MDGPS": chapters/ch6-pilqr.md
   - Tutorial: tutorial.md
   - Configs and sweeps: configs.md

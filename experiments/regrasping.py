@@ -39,7 +39,7 @@ def run(cfg: study.RegraspStudyConfig, outdir: str) -> dict:
     exp = Experiment(
         outdir,
         "regrasping",
-        total=len(units) * (1 + cfg.s2.updates) + len(cfg.seeds),
+        total=len(units) * (2 + cfg.s2.updates) + len(cfg.seeds),
         progress=cfg.progress,
     )
     settings = (cfg.scene, cfg.features, cfg.s1, cfg.s2, cfg.s3, cfg.transfer, cfg.sensor_noise)
@@ -48,6 +48,14 @@ def run(cfg: study.RegraspStudyConfig, outdir: str) -> dict:
             unit_key(f"object_s{s}_{o}", *settings),
             lambda s=s, o=o: study.object_unit(cfg, s, o, exp),
             name=f"{o} seed {s}",
+        )
+        for s, o in units
+    }
+    ceiling = {
+        f"{o} seed {s}": exp.unit(
+            unit_key(f"ceiling_s{s}_{o}", *settings),
+            lambda s=s, o=o: study.linear_ceiling(cfg, s, o, runs[(s, o)]["s1"]),
+            name=f"{o} seed {s} linear ceiling",
         )
         for s, o in units
     }
@@ -68,6 +76,7 @@ def run(cfg: study.RegraspStudyConfig, outdir: str) -> dict:
         "choices": study.choices(cfg),
         "objects": summary,
         "transfer": transfer,
+        "linear_ceiling": ceiling,
         "checks": study.checks(cfg, summary, transfer),
         "plots": plots.plot_all(outdir, cfg, runs, summary, transfer),
     }

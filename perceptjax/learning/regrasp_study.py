@@ -866,3 +866,54 @@ def choices(cfg: RegraspStudyConfig) -> dict:
         "shake_repeats": cfg.scene.shake_repeats,
         "friction": "impratio 10 (elliptic cones; soft friction otherwise creeps)",
     }
+
+
+# --------------------------------------------------------------------------- diagnosis
+def correction_to_nominal(world: World, pos, rot) -> np.ndarray:
+    """[B, 6] gripper-frame adjustments that take grasps ``(pos, rot)`` back to the nominal
+    top grasp: ``Δp = Rᵀ (p₀ − p)``, ``R_x R_y R_z = Rᵀ R₀``."""
+    from scipy.spatial.transform import Rotation
+
+    p0, r0 = world.nominal
+    dp = np.einsum("bji,bj->bi", rot, p0[None] - pos)
+    rel = np.einsum("bji,jk->bik", rot, r0)
+    return np.c_[dp, Rotation.from_matrix(rel).as_euler("XYZ")]
+
+
+def linear_ceiling(cfg: RegraspStudyConfig, seed: int, obj: str, s1: dict) -> dict:
+    """How far a linear map of the 5 PCA features can go (a sim-only diagnosis).
+
+    On ground-truth-failed random grasps the correction back to the nominal grasp is
+    known. Half of them fit ``Δ = W φ`` by least squares (no bias, as the policy); the
+    other half regrasp with (a) the exact correction, (b) the fitted ``W φ`` and (c) no
+    adjustment, and report R² of the fit per output and the three success rates.
+    """
+    i = TRAINING_OBJECTS.index(obj)
+    world, pipe = World(obj, cfg), Pipeline(s1, cfg.features)
+    rng = _rng(seed, i, 6)
+    n = cfg.s3.trials
+    parts = []
+    while sum(len(p.obj) for p in parts) < n:
+        g = world.random_grasps(rng, 2 * n)
+        parts.append(g.take(np.where(~g.held)[0]))
+    failed = Grasps.concat(parts).take(np.arange(n))
+    target = np.asarray(
+        rg.clip_adjustment(jnp.asarray(correction_to_nominal(world, failed.pos, failed.rot)))
+    )
+    phi = pipe.phi(pipe.features(failed.frames))
+    half = n // 2
+    W, *_ = np.linalg.lstsq(phi[:half], target[:half], rcond=None)
+    test = failed.take(np.arange(half, n))
+    pred = phi[half:] @ W
+    resid = target[half:] - pred
+    r2 = 1 - (resid**2).sum(0) / ((target[half:] - target[half:].mean(0)) ** 2).sum(0)
+    out = {"r2": r2, "n_fit": np.asarray(half), "n_test": np.asarray(n - half)}
+    for name, delta in (
+        ("exact", target[half:]),
+        ("linear_fit", pred),
+        ("zero", np.zeros_like(pred)),
+    ):
+        g = world.regrasp(rng, test, delta)
+        world.shake(g)
+        out[f"success_{name}"] = np.asarray(g.held.mean())
+    return out
