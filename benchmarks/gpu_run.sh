@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [rl] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [rl] [regrasping] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -51,6 +51,11 @@ for part in "${parts[@]}"; do
     rl)
       timeout 540 python3 benchmarks/envs.py --skip-step \
         --rl-batch 2048 --rl-steps 1000000 \
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      ;;
+    regrasping)
+      # tactile grasp trials: MJX vmapped on the GPU beside the C engine on the host cores
+      timeout 400 python3 benchmarks/regrasping.py --batch 1024 --repeats 2 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
     scaling)

@@ -430,6 +430,26 @@ def render_regrasping(r: dict) -> list[str]:
         table(rows),
         "",
     ]
+    ceiling = r.get("linear_ceiling") or {}
+    if ceiling:
+        rows = [
+            {
+                "object, seed": k,
+                "exact correction": f"{100 * v['success_exact']:.0f}",
+                "least-squares W φ": f"{100 * v['success_linear_fit']:.0f}",
+                "no adjustment": f"{100 * v['success_zero']:.0f}",
+                "R² per output (x y z roll pitch yaw)": " ".join(f"{x:.2f}" for x in v["r2"]),
+            }
+            for k, v in ceiling.items()
+        ]
+        n = next(iter(ceiling.values()))
+        out += [
+            f"### Linear ceiling: regrasp success % of ground-truth-failed grasps (W fitted on "
+            f"{n['n_fit']}, tested on {n['n_test']})",
+            "",
+            table(rows),
+            "",
+        ]
     if tr:
         out += [
             f"Combined network: {tr['network_parameters']} parameters, transfer examples "
