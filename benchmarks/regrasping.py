@@ -25,8 +25,7 @@ from perceptjax.envs import tactile as env  # noqa: E402
 
 
 def c_engine(obj: str, batch: int, threads: int, mesh: bool, repeats: int) -> dict:
-    sim = env.GraspSimulator(obj, env.HandConfig(round_as_mesh=mesh), threads=threads,
-                             chunk=batch)
+    sim = env.GraspSimulator(obj, env.HandConfig(round_as_mesh=mesh), threads=threads, chunk=batch)
     p, r = env.nominal_grasp(obj)
     pos, rot = np.tile(p, (batch, 1)), np.tile(r, (batch, 1, 1))
     objp = np.zeros((batch, 3))
@@ -54,11 +53,17 @@ def mjx_engine(obj: str, batch: int, repeats: int) -> dict:
     mj_d = sim.datas[0]
     import mujoco
 
-    mujoco.mj_setState(sim.model, mj_d, sim.initial_states(np.zeros((1, 3)), p[None],
-                                                           r[None])[0],
-                       mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    d0 = d0.replace(qpos=jnp.asarray(mj_d.qpos), mocap_pos=jnp.asarray(mj_d.mocap_pos),
-                    mocap_quat=jnp.asarray(mj_d.mocap_quat))
+    mujoco.mj_setState(
+        sim.model,
+        mj_d,
+        sim.initial_states(np.zeros((1, 3)), p[None], r[None])[0],
+        mujoco.mjtState.mjSTATE_FULLPHYSICS,
+    )
+    d0 = d0.replace(
+        qpos=jnp.asarray(mj_d.qpos),
+        mocap_pos=jnp.asarray(mj_d.mocap_pos),
+        mocap_quat=jnp.asarray(mj_d.mocap_quat),
+    )
 
     def rollout(d):
         def step(d, u):
@@ -78,8 +83,7 @@ def mjx_engine(obj: str, batch: int, repeats: int) -> dict:
         t0 = time.perf_counter()
         jax.block_until_ready(run(batch_d))
         best = min(best, time.perf_counter() - t0)
-    return {"seconds": best, "steps_per_s": batch * ctrl.shape[0] / best,
-            "compile_s": compile_s}
+    return {"seconds": best, "steps_per_s": batch * ctrl.shape[0] / best, "compile_s": compile_s}
 
 
 def main(argv=None):
@@ -98,16 +102,32 @@ def main(argv=None):
     base = c_engine(args.object, args.batch, 1, True, args.repeats)
     for name, res in [
         ("C engine, 1 thread, mesh objects", base),
-        (f"C engine, {args.threads} threads, mesh objects",
-         c_engine(args.object, args.batch, args.threads, True, args.repeats)),
-        (f"C engine, {args.threads} threads, primitive objects",
-         c_engine(args.object, args.batch, args.threads, False, args.repeats)),
-    ] + ([] if args.skip_mjx else [
-        (f"MJX ({jax.default_backend()}), vmap, mesh objects",
-         mjx_engine(args.object, args.batch, args.repeats)),
-    ]):
-        rows.append({"engine": name, "batch": args.batch, **res,
-                     "vs C 1 thread": res["steps_per_s"] / base["steps_per_s"]})
+        (
+            f"C engine, {args.threads} threads, mesh objects",
+            c_engine(args.object, args.batch, args.threads, True, args.repeats),
+        ),
+        (
+            f"C engine, {args.threads} threads, primitive objects",
+            c_engine(args.object, args.batch, args.threads, False, args.repeats),
+        ),
+    ] + (
+        []
+        if args.skip_mjx
+        else [
+            (
+                f"MJX ({jax.default_backend()}), vmap, mesh objects",
+                mjx_engine(args.object, args.batch, args.repeats),
+            ),
+        ]
+    ):
+        rows.append(
+            {
+                "engine": name,
+                "batch": args.batch,
+                **res,
+                "vs C 1 thread": res["steps_per_s"] / base["steps_per_s"],
+            }
+        )
     print(format_table(rows, list(rows[0]), floatfmt=".3g"))
     if args.json:
         part = f"tactile grasp phase, {args.object}: C engine vs MJX"
