@@ -5,10 +5,12 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 ROOT = __file__.rsplit("/tests/", 1)[0]
 
 
+@pytest.mark.slow  # end to end (about 40 s); the GPS learner's own tests cover the learning
 def test_gps_point_mass_example_learns_and_writes_outputs(tmp_path):
     cmd = [sys.executable, f"{ROOT}/examples/gps_point_mass.py", str(tmp_path), "6"]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)

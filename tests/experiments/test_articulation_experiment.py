@@ -102,6 +102,7 @@ TINY = [
 ]
 
 
+@pytest.mark.slow  # end to end (about 90 s); the harness's resume is covered in tests/io
 def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
     out, killed = str(tmp_path / "full"), str(tmp_path / "killed")
 

@@ -65,8 +65,13 @@ def test_taylor_gramian_lti_reduces_to_expm():
 def test_measure_matches_numpy_and_gradient(rng):
     m = rng.normal(size=(5, 5))
     w = jnp.asarray(m @ m.T)
+    # eigenvalues are accurate to ~eps·‖W‖ in absolute terms, whatever the conditioning of
+    # the random W (the session rng's draw depends on the test order)
     np.testing.assert_allclose(
-        observability_measure(w), np.linalg.svd(np.asarray(w), compute_uv=False).min(), rtol=1e-10
+        observability_measure(w),
+        np.linalg.svd(np.asarray(w), compute_uv=False).min(),
+        rtol=1e-10,
+        atol=1e-13 * float(np.linalg.norm(np.asarray(w), 2)),
     )
     np.testing.assert_allclose(
         observability_measure(w, indices=[0, 2]), np.linalg.eigvalsh(np.asarray(w)[:3:2, :3:2])[0]
