@@ -261,7 +261,7 @@ def _object_xml(spec: ObjectSpec, cfg: HandConfig) -> tuple[str, str, str]:
     return assets, body, static
 
 
-def _cylinder_mesh(name: str, radius: float, half: float, n: int = 24) -> str:
+def _cylinder_mesh(name: str, radius: float, half: float, n: int = 16) -> str:
     a = 2 * np.pi * np.arange(n) / n
     ring = np.stack([radius * np.cos(a), radius * np.sin(a)], -1)
     verts = np.concatenate([np.c_[ring, np.full(n, -half)], np.c_[ring, np.full(n, half)]], axis=0)
