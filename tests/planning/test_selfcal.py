@@ -46,6 +46,7 @@ def test_hover_is_unobservable_and_a_tilting_trajectory_is_not(
     assert np.all(np.isfinite(grad))
 
 
+@pytest.mark.slow  # compiles the full 18 x 18 Gramian (about 60 s); the block path is the one used
 def test_block_gramian_equals_slice_of_full(problem, block_gramian, init):
     lam = jnp.asarray(init)
     full = jax.jit(lambda lam: sc.observability_gramian(problem, lam))(lam)
