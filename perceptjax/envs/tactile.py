@@ -21,8 +21,8 @@ The scene (MJCF built by :func:`scene_xml`):
 
 Frames. The gripper frame has its origin at the palm centre and ``z`` along the approach
 axis (pointing from the palm towards the object); the nominal top grasp is
-``R₀ = R_x(π) R_z(ψ₀)``. A grasp pose is ``(p, R)`` in the world; an adjustment
-``(Δp, Δα, Δβ, Δγ)`` acts in the gripper frame: ``p' = p + R Δp``,
+``R₀ = R_z(ψ₀) R_x(π)`` (ψ₀ = 0 in the experiments). A grasp pose is ``(p, R)`` in the
+world; an adjustment ``(Δp, Δα, Δβ, Δγ)`` acts in the gripper frame: ``p' = p + R Δp``,
 ``R' = R R_x(Δα) R_y(Δβ) R_z(Δγ)`` (spec §5).
 
 The trial script (:class:`TrialTiming`, minimum-jerk segments): start 10 cm back along the

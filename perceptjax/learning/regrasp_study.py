@@ -590,8 +590,12 @@ def object_unit(cfg: RegraspStudyConfig, seed: int, obj: str, exp) -> dict:
     k1, k2, k3 = jax.random.split(key, 3)
     s1 = s1_stability(cfg, world, k1, _rng(seed, i, 1))
     pipe = Pipeline(s1, cfg.features)
+    # the REPS state is only valid with this S1's features: its digest is in the key
+    digest = {
+        k: float(np.asarray(s1[k], np.float64).sum()) for k in ("D", "svm_w", "pca_components")
+    }
     name = unit_key(
-        f"reps_s{seed}_{obj}", cfg.scene, cfg.features, cfg.s1, cfg.s2, cfg.sensor_noise
+        f"reps_s{seed}_{obj}", cfg.scene, cfg.features, cfg.s1, cfg.s2, cfg.sensor_noise, digest
     )
     state, hist = s2_reps(cfg, world, pipe, exp, name, k2)
     # S3: one set of shaken random grasps shared by the policy and the two controls
@@ -829,15 +833,9 @@ def checks(cfg: RegraspStudyConfig, summary: dict, transfer: dict | None) -> dic
 
 def table(summary: dict, transfer: dict | None) -> str:
     """A Table 5.1-style text table (success %, mean over seeds) and R1."""
-    head = [
-        "object",
-        "CV acc %",
-        "no regrasp",
-        "1 regrasp",
-        "2 regrasps",
-        "3 regrasps",
-        "combined (1)",
-    ]
+    k_max = len(next(iter(summary.values()))["success_after_regrasps"]["mean"]) - 1
+    regrasps = [f"{k} regrasp{'s' if k > 1 else ''}" for k in range(1, k_max + 1)]
+    head = ["object", "CV acc %", "no regrasp", *regrasps, "combined (1)"]
     rows = []
     for obj, s in summary.items():
         succ = s["success_after_regrasps"]["mean"]
@@ -848,10 +846,10 @@ def table(summary: dict, transfer: dict | None) -> str:
             *(f"{100 * v:.1f}" for v in succ),
             f"{100 * comb:.1f}",
         ]
-        rows.append(dict(zip(head, vals, strict=False)))
+        rows.append(dict(zip(head, vals, strict=True)))
     if transfer:
         nov = transfer["novel"]["success"]["mean"]
-        vals = ["novel", "-", f"{100 * nov[0]:.1f}", "-", "-", "-", f"{100 * nov[1]:.1f}"]
+        vals = ["novel", "-", f"{100 * nov[0]:.1f}", *(["-"] * k_max), f"{100 * nov[1]:.1f}"]
         rows.append(dict(zip(head, vals, strict=True)))
     return format_table(rows, head)
 
@@ -865,6 +863,10 @@ def choices(cfg: RegraspStudyConfig) -> dict:
         "put_down": "object returned to its pre-grasp pose (departure)",
         "shake_repeats": cfg.scene.shake_repeats,
         "friction": "impratio 10 (elliptic cones; soft friction otherwise creeps)",
+        "stopping_rule": "reported as reps_converged_at, not applied: every run does "
+        "s2.updates updates and S3 uses the last policy (departure)",
+        "s5_trials": "S5 draws its own random grasps (not S3's), so E5 compares two "
+        "independent samples of s3.trials / transfer.trials grasps",
     }
 
 
