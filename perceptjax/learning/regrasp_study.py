@@ -423,18 +423,26 @@ def s1_stability(cfg: RegraspStudyConfig, world: World, key, rng) -> dict:
 
 # --------------------------------------------------------------------------- regrasping
 def regrasp_trials(
-    world: World, pipe: Pipeline, rng, initial: Grasps, policy, max_regrasps, shake_failures: bool
+    world: World,
+    pipe: Pipeline,
+    rng,
+    initial: Grasps,
+    policy,
+    max_regrasps,
+    shake_failures: bool,
+    F0=None,
 ) -> list[dict]:
     """Regrasps each initial grasp predicted to fail, up to ``max_regrasps`` times, with
     ``policy(phi [b, n], F [b, D], trials [b]) -> (delta [b, 6], theta [b, d] | None)`` on
     the features of the most recent failed grasp. A regrasp predicted successful ends its
     sequence and is shaken (reward 0.5 / 1); one predicted to fail gets reward 0 and, with
-    ``shake_failures``, is shaken too (for the evaluation's last-grasp truth).
+    ``shake_failures``, is shaken too (for the evaluation's last-grasp truth). ``F0``: the
+    initial grasps' features, when the caller has them already.
 
     Returns per regrasp round: ``trials`` [b] (indices into ``initial``), ``predicted``,
     ``held``, ``reward``, ``theta``, and the grasps themselves (``grasps``).
     """
-    F = pipe.features(initial.frames)
+    F = pipe.features(initial.frames) if F0 is None else F0
     current = initial
     active = np.where(~np.asarray(pipe.predict(F), bool))[0]
     rounds = []
@@ -548,10 +556,13 @@ def s2_reps(cfg: RegraspStudyConfig, world: World, pipe: Pipeline, exp, name, ke
 
 
 # --------------------------------------------------------------------------- S3
-def evaluate(world: World, pipe: Pipeline, rng, initial: Grasps, policy, max_regrasps):
+def evaluate(world: World, pipe: Pipeline, rng, initial: Grasps, policy, max_regrasps, F0=None):
     """Success after 0..``max_regrasps`` regrasps (spec §6 item 11): the truth of the last
     executed grasp within the first ``k`` regrasps. ``initial`` must be shaken."""
-    rounds = regrasp_trials(world, pipe, rng, initial, policy, max_regrasps, shake_failures=True)
+    F0 = pipe.features(initial.frames) if F0 is None else F0
+    rounds = regrasp_trials(
+        world, pipe, rng, initial, policy, max_regrasps, shake_failures=True, F0=F0
+    )
     last = initial.held.copy()
     success = [last.mean()]
     for k in range(max_regrasps):
@@ -559,8 +570,7 @@ def evaluate(world: World, pipe: Pipeline, rng, initial: Grasps, policy, max_reg
             last = last.copy()
             last[rounds[k]["trials"]] = rounds[k]["held"]
         success.append(last.mean())
-    F = pipe.features(initial.frames)
-    predicted_ok = pipe.predict(F)
+    predicted_ok = pipe.predict(F0)
     return {
         "success": np.asarray(success),
         "regrasped": np.asarray(
@@ -601,16 +611,18 @@ def object_unit(cfg: RegraspStudyConfig, seed: int, obj: str, exp) -> dict:
     # S3: one set of shaken random grasps shared by the policy and the two controls
     rng = _rng(seed, i, 3)
     initial = world.random_grasps(rng, cfg.s3.trials)
-    ev = evaluate(world, pipe, rng, initial, linear_policy(state, k3), cfg.s3.max_regrasps)
-    zero = evaluate(world, pipe, rng, initial, zero_policy, 1)
+    F_init = pipe.features(initial.frames)  # shared by the policy and both controls
+    ev = evaluate(
+        world, pipe, rng, initial, linear_policy(state, k3), cfg.s3.max_regrasps, F0=F_init
+    )
+    zero = evaluate(world, pipe, rng, initial, zero_policy, 1, F0=F_init)
     perm = rng.permutation(len(initial.obj))
     pol = linear_policy(state, jax.random.fold_in(k3, 7))
-    F_init = pipe.features(initial.frames)
 
     def permuted(phi, F, trials):  # features of a randomly permuted grasp
         return pol(pipe.phi(F_init[perm[trials]]), F, trials)
 
-    shuffled = evaluate(world, pipe, rng, initial, permuted, 1)
+    shuffled = evaluate(world, pipe, rng, initial, permuted, 1, F0=F_init)
     # S4 inputs: ground-truth-failed random grasps, labelled with the policy's mean output
     need = int(round(cfg.transfer.fraction * cfg.transfer.counts[i]))
     failed = [s1["frames"][s1["labels"] == 0]]
