@@ -2,7 +2,17 @@
 
 # `_quiet` first: it imports MJX before the modules that use it
 from perceptjax.envs import _quiet  # noqa: F401  # isort: skip
-from perceptjax.envs import articulated, base, door, point_mass, pusher, reacher, tactile, tasks
+from perceptjax.envs import (
+    articulated,
+    base,
+    door,
+    goal_point_mass,
+    point_mass,
+    pusher,
+    reacher,
+    tactile,
+    tasks,
+)
 from perceptjax.envs.base import ControlEnv, make, register, registered
 from perceptjax.envs.tasks import TaskConfig
 
@@ -12,6 +22,7 @@ __all__ = [
     "articulated",
     "base",
     "door",
+    "goal_point_mass",
     "make",
     "point_mass",
     "pusher",

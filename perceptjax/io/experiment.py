@@ -122,6 +122,7 @@ class Experiment:
         record: Callable[[Mapping], Mapping] | None = None,
         check: Callable[[int, Mapping], None] | None = None,
         describe: Callable[[int, Mapping], str] | None = None,
+        checkpoint_every: int = 1,
     ):
         """Runs ``state, metrics = step(state, fold_in(key, it))`` for ``it < iterations``,
         resuming from ``checkpoints/<name>`` if an earlier run in this folder got further.
@@ -136,12 +137,17 @@ class Experiment:
           state: the initial state (also the structure a checkpoint is restored into).
           check: ``(iteration, metrics) -> None``, may raise (e.g. on non-finite values).
           describe: ``(iteration, record) -> str`` for the progress line.
+          checkpoint_every: save the state every this many iterations (and after the
+            last); a resume restarts after the last saved one, its history cut to match.
+            More than 1 where the state is large (a replay buffer).
 
         Returns:
           ``(state, history)``: the final state and ``{metric: array [iterations, ...]}``
           (``state`` is None when the folder holds a run longer than ``iterations``: its
           history is cut, its later state not returned).
         """
+        if int(checkpoint_every) < 1:
+            raise ValueError(f"`checkpoint_every` must be >= 1; got {checkpoint_every}.")
         directory = os.path.join(self.ckpt_dir, name)
         mgr = CheckpointManager(directory, max_to_keep=1)
         hist_path = os.path.join(directory, "history.npz")
@@ -168,7 +174,8 @@ class Experiment:
             rec["seconds"] = np.asarray(time.perf_counter() - t0)
             rows.append({k: np.asarray(v) for k, v in rec.items()})
             _save_npz(hist_path, _stack(rows))  # history first: it never lags the state
-            mgr.save(it + 1, state)
+            if (it + 1) % checkpoint_every == 0 or it + 1 == iterations:
+                mgr.save(it + 1, state)
             self.progress.update(
                 message=f"{name} iteration {it + 1}"
                 + (f": {describe(it, rows[-1])}" if describe is not None else "")
