@@ -52,8 +52,18 @@ def rollout(env, model: EmbeddingModel, policy_params, tasks, z, key, horizon: i
     """
     tasks = jnp.asarray(tasks, jnp.int32)
     keys = jax.random.split(key, tasks.shape[0])
+    fn = _ROLLOUTS.get((id(env), id(model), int(horizon)))
+    if fn is None:
+        fn = _ROLLOUTS[(id(env), id(model), int(horizon))] = _rollout_fn(env, model, horizon)
+    obs, act, rew = fn(policy_params, keys, tasks, jnp.asarray(z))
+    return {"obs": obs, "action": act, "reward": rew}
 
-    def one(k, task, zk):
+
+_ROLLOUTS: dict = {}  # (env, model, horizon) -> jitted rollout (one compile per shape)
+
+
+def _rollout_fn(env, model: EmbeddingModel, horizon: int):
+    def one(policy_params, k, task, zk):
         s0 = env.reset_task(k, task) if hasattr(env, "reset_task") else env.reset(k)
 
         def step(s, _):
@@ -64,8 +74,7 @@ def rollout(env, model: EmbeddingModel, policy_params, tasks, z, key, horizon: i
         _, (obs, act, rew, nxt) = jax.lax.scan(step, s0, None, length=horizon)
         return jnp.concatenate([obs, nxt[-1:]], 0), act, rew
 
-    obs, act, rew = jax.jit(jax.vmap(one))(keys, tasks, jnp.asarray(z))
-    return {"obs": obs, "action": act, "reward": rew}
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
 
 
 def state_windows(obs: jax.Array, window: int) -> jax.Array:

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import Count, NonNegInt
+from perceptjax.core.checks import Count, Fraction, NonNegInt
 from perceptjax.core.learner import iteration
 from perceptjax.envs.goal_point_mass import GoalPointMass
 from perceptjax.io.experiment import Experiment, unit_key
@@ -70,8 +70,8 @@ class EvalConfig:
     samples_per_task: Count = 10
     coverage_samples: Count = 100
     error_from: NonNegInt = 100
-    goal_share: float = 0.10
-    reach_share: float = 0.8
+    goal_share: Fraction = 0.10
+    reach_share: Fraction = 0.8
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ class PointMassStudyConfig:
       checkpoint_every: iterations between saves of the learner state (replay included).
     """
 
-    seeds: tuple[int, ...] = (0,)
+    seeds: tuple[NonNegInt, ...] = (0,)
     runs: tuple[str, ...] = tuple(RUNS)
     horizon: Count = 500
     episodes: Count = 400

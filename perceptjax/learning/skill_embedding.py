@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from perceptjax.core.checks import Count, Fraction, NonNegative, Positive, is_concrete
+from perceptjax.core.checks import Count, Fraction, NonNegative, Positive, Real, is_concrete
 from perceptjax.core.learner import Learner
 from perceptjax.learning import embedding_dists as dist
 
@@ -96,7 +96,7 @@ class EmbeddingConfig:
     dim: Count = 3
     temperature: Positive = 0.5
     task_input: bool = False
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[Count, ...] = (256, 256)
     window: Count = 5
     snippet: Count = 5
     gamma: Fraction = 0.99
@@ -115,7 +115,7 @@ class EmbeddingConfig:
     updates: Count = 100
     capacity: Count = 1_000_000
     embedding_init: NonNegative = 0.1
-    policy_init_log_std: float = -0.5
+    policy_init_log_std: Real = -0.5
 
     def validate(self) -> "EmbeddingConfig":
         if self.family not in FAMILIES:

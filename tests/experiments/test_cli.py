@@ -15,6 +15,7 @@ import pytest
 from perceptjax.control.pilqr_study import PILQRExperiment
 from perceptjax.io import ConfigError, check_overrides
 from perceptjax.io.config import _split_annotated, config_leaves
+from perceptjax.learning.embedding_study import PointMassStudyConfig
 from perceptjax.planning.articulation_study import ArticulationStudyConfig
 from perceptjax.planning.selfcal_study import SelfCalStudyConfig
 from perceptjax.planning.tracking_study import TrackingStudyConfig
@@ -25,6 +26,7 @@ SCHEMAS = {
     "tracking": TrackingStudyConfig,
     "selfcal": SelfCalStudyConfig,
     "pilqr": PILQRExperiment,
+    "embedding": PointMassStudyConfig,
 }
 
 # (experiment, overrides, key named in the error, words of the message)
