@@ -25,6 +25,7 @@ learner:
   collect_steps: 50
   updates: 100
   capacity: 200000
+  embedding_ratio: true   # p(z|t)/b(z|t) in every c_k, as printed (spec §5.2)
 eval:
   samples_per_task: 10
   coverage_samples: 100

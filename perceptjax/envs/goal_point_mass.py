@@ -263,7 +263,11 @@ class GoalPointMass(Env):
             ps = jnp.concatenate([p + h * v, v])
         nxt = self._pv(ps)
         task = state.info["task"]
-        return self._wrap(ps, task, state.info["t"] + 1, self.reward_at(nxt[:2], task))
+        new = self._wrap(ps, task, state.info["t"] + 1, self.reward_at(nxt[:2], task))
+        # keep the keys wrappers (brax's EpisodeWrapper, AutoResetWrapper) add to the state
+        return new.replace(
+            info={**state.info, **new.info}, metrics={**state.metrics, **new.metrics}
+        )
 
 
 def _factory(variant: str):

@@ -89,6 +89,8 @@ class EmbeddingConfig:
       updates: gradient steps per collect.
       capacity: replay capacity in transitions (FIFO, split evenly over the actors).
       embedding_init: scale of the random initial embedding means / logits.
+      embedding_ratio: include ``p_φ(z|t) / b(z|t)`` in every c_k (spec §5.2, as printed);
+        False uses the action ratio alone (z is fixed within the episode).
       policy_init_log_std: initial log σ of the policy (the output bias).
     """
 
@@ -115,6 +117,7 @@ class EmbeddingConfig:
     updates: Count = 100
     capacity: Count = 1_000_000
     embedding_init: NonNegative = 0.1
+    embedding_ratio: bool = True
     policy_init_log_std: Real = -0.5
 
     def validate(self) -> "EmbeddingConfig":
@@ -689,7 +692,9 @@ def skill_embedding_learner(
         else:
             log_q = log_pz = jnp.zeros_like(log_pi)
         r_hat = snip["reward"] + cfg.alpha2 * log_q + cfg.alpha3 * ent_pi
-        log_ratio = log_pi + log_pz - snip["log_b_action"] - snip["log_b_z"]
+        log_ratio = log_pi - snip["log_b_action"]
+        if cfg.embedding_ratio:
+            log_ratio = log_ratio + log_pz - snip["log_b_z"]
         c = jnp.minimum(1.0, jnp.exp(jnp.minimum(log_ratio, 0.0)))
         # E_π Q_ω'(s_{j+1}, ·) with M samples of the current policy
         nmean, nlog_std = model.policy(state.policy, snip["next_obs"], z, task)
