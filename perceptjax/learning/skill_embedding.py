@@ -42,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from brax.envs.base import Env
 
 from perceptjax.core.checks import Count, Fraction, NonNegative, Positive, Real, is_concrete
 from perceptjax.core.learner import Learner
@@ -51,11 +52,13 @@ __all__ = [
     "FAMILIES",
     "EmbeddingConfig",
     "EmbeddingState",
+    "HighLevelEnv",
     "GaussianMLP",
     "Replay",
     "EmbeddingModel",
     "embedding_distribution",
     "embedding_model",
+    "marginal_moments",
     "embedding_kl",
     "retrace_targets",
     "skill_embedding_learner",
@@ -425,6 +428,9 @@ class EmbeddingModel(NamedTuple):
 
     Attributes:
       policy: ``(params, obs, z, task) -> (mean, log_std)`` [..., A] of π_θ(a | s, z).
+      policy_cond: ``(params, obs, cond) -> (mean, log_std)`` with the conditioning vector
+        given directly (``[z; onehot(t)]`` as configured; a continuous task vector in
+        place of the one-hot for the task-selection transfer).
       log_q: ``(params, z, a, hist) -> (log q_ψ(z | a, s^H) [...], prediction [..., d])``;
         the prediction is q's mean (Gaussian) or its Bernoulli probabilities.
       q_value: ``(params, obs, a, z, task) -> Q_ω(s, clip(a), z, t)`` [...] (the executed
@@ -434,6 +440,7 @@ class EmbeddingModel(NamedTuple):
     """
 
     policy: Any
+    policy_cond: Any
     log_q: Any
     q_value: Any
     policy_net: Any
@@ -473,6 +480,10 @@ def embedding_model(cfg: EmbeddingConfig, obs_size: int, act_size: int, num_task
     def policy(params, obs, z, task):
         return policy_net.apply(params, policy_input(obs, z, task))
 
+    def policy_cond(params, obs, cond):
+        x = jnp.concatenate([obs.astype(ftype), cond.astype(ftype)], axis=-1)
+        return policy_net.apply(params, x)
+
     def q_value(params, obs, a, z, task):
         # the critic values the executed (clipped) action: an unsquashed sample beyond the
         # actuator range would let the SVG step exploit the critic's extrapolation in a
@@ -491,6 +502,7 @@ def embedding_model(cfg: EmbeddingConfig, obs_size: int, act_size: int, num_task
     p_in = obs_size + d + (num_tasks if cfg.task_input else 0)
     return EmbeddingModel(
         policy=policy,
+        policy_cond=policy_cond,
         log_q=log_q,
         q_value=q_value,
         policy_net=policy_net,
@@ -812,3 +824,83 @@ def skill_embedding_learner(
 
     learner = Learner(init=init, update=update, collect=collect)
     return learner
+
+
+class HighLevelEnv(Env):
+    """The transfer phase (spec §6): an env whose action is the skill's conditioning vector
+    and whose frozen low-level policy executes it.
+
+    An action ``u ∈ [-1, 1]^k`` becomes ``cond = center + scale ⊙ u`` (for an embedding:
+    the pre-training marginal's mean and a few of its standard deviations, so a high-level
+    policy starting at ``u = 0`` starts at the marginal mean; for task selection, ``center
+    = scale = ½`` maps onto the continuous task vector in [0, 1]^T). The low-level action
+    ``a ~ π_θ(· | s, cond)`` (or its mean with ``deterministic``) is sampled with a key kept
+    in ``state.info["low_level_rng"]`` and stepped in ``env``. Observation, reward and done
+    are ``env``'s; the flat learner (``family="none"``) trains the high level on it.
+
+    Arguments:
+      env: the base brax ``Env`` (the new task).
+      model: the pre-trained :class:`EmbeddingModel`; ``policy_params`` its frozen policy.
+      center, scale: [k] the affine map from actions to the conditioning vector.
+      deterministic: execute the low-level policy's mean.
+    """
+
+    def __init__(self, env, model, policy_params, center, scale, deterministic: bool = False):
+        center, scale = jnp.asarray(center, jnp.float32), jnp.asarray(scale, jnp.float32)
+        if center.ndim != 1 or center.shape != scale.shape:
+            raise ValueError(
+                f"`center` and `scale` must be vectors of one size; got {center.shape}, "
+                f"{scale.shape}."
+            )
+        if center.shape[0] != model.policy_in - int(env.observation_size):
+            raise ValueError(
+                f"`center` has size {center.shape[0]}, the policy's conditioning vector "
+                f"{model.policy_in - int(env.observation_size)}."
+            )
+        self.env, self.model, self.params = env, model, policy_params
+        self.center, self.scale, self.deterministic = center, scale, bool(deterministic)
+        self.horizon = getattr(env, "horizon", None)
+
+    @property
+    def observation_size(self) -> int:
+        return int(self.env.observation_size)
+
+    @property
+    def action_size(self) -> int:
+        return int(self.center.shape[0])
+
+    @property
+    def backend(self) -> str:
+        return self.env.backend
+
+    def reset(self, rng: jax.Array):
+        rng, k = jax.random.split(rng)
+        s = self.env.reset(k)
+        return s.replace(info={**s.info, "low_level_rng": rng})
+
+    def low_level_action(self, state, action):
+        """The executed low-level action [A] and the key to carry on."""
+        cond = self.center + self.scale * jnp.clip(action, -1.0, 1.0)
+        mean, log_std = self.model.policy_cond(self.params, state.obs, cond)
+        rng, k = jax.random.split(state.info["low_level_rng"])
+        a = mean if self.deterministic else dist.gaussian_sample(k, mean, log_std)
+        return jnp.clip(a, -1.0, 1.0), rng
+
+    def step(self, state, action):
+        a, rng = self.low_level_action(state, action)
+        s = self.env.step(state, a)
+        return s.replace(info={**s.info, "low_level_rng": rng})
+
+
+def marginal_moments(cfg: EmbeddingConfig, params: dict) -> tuple[jax.Array, jax.Array]:
+    """Mean and standard deviation [d] of the pre-training marginal
+    ``p̄(z) = (1/T) Σ_t p_φ(z | t)`` (Gaussian: mixture moments; Bernoulli: of the
+    Bernoulli probabilities)."""
+    if cfg.family == "bernoulli":
+        p = jax.nn.sigmoid(params["logits"])
+        m = jnp.mean(p, 0)
+        return m, jnp.sqrt(jnp.mean(p * (1 - p) + p**2, 0) - m**2)
+    mean, log_std = embedding_distribution(params, jnp.arange(params["mean"].shape[0]))
+    m = jnp.mean(mean, 0)
+    second = jnp.mean(jnp.exp(2 * log_std) + mean**2, 0)
+    return m, jnp.sqrt(jnp.maximum(second - m**2, 0.0))

@@ -58,7 +58,9 @@ def test_collect_update_shapes_and_counts(env, gaussian):
         assert np.ndim(v) == 0 and np.isfinite(float(v)), k
     assert 0.0 <= float(metrics["mean_c"]) <= 1.0
     # parameters moved; the target copy is the critic only every target_period steps
-    moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), states[0].policy, state.policy)
+    moved = jax.tree.map(
+        lambda a, b: float(jnp.max(jnp.abs(a - b))), states[0].policy, state.policy
+    )
     assert max(jax.tree.leaves(moved)) > 0
 
 
@@ -161,3 +163,35 @@ def test_learner_bad_arguments(env):
         se.skill_embedding_learner(env, se.EmbeddingConfig(**{**TINY, "collect_steps": 3}))
     with pytest.raises(ValueError, match="capacity"):
         se.skill_embedding_learner(env, se.EmbeddingConfig(**{**TINY, "capacity": 10}))
+
+
+def test_transfer_env_executes_the_frozen_skill(env, gaussian):
+    """HighLevelEnv maps u ∈ [-1, 1]^d to z = center + scale·u and steps the base env with
+    the frozen policy's action at z; the flat learner trains a high level on it."""
+    cfg, learner, _ = gaussian
+    state = learner.init(jax.random.key(5))
+    model = se.embedding_model(cfg, env.observation_size, env.action_size, env.num_tasks)
+    center, sd = se.marginal_moments(cfg, state.embedding)
+    # the marginal's moments against samples of the task mixture
+    mean, log_std = se.embedding_distribution(state.embedding, jnp.arange(env.num_tasks))
+    k1, k2 = jax.random.split(jax.random.key(6))
+    t = jax.random.randint(k1, (200_000,), 0, env.num_tasks)
+    z = mean[t] + jnp.exp(log_std[t]) * jax.random.normal(k2, (200_000, cfg.dim), mean.dtype)
+    np.testing.assert_allclose(center, z.mean(0), atol=0.02)
+    np.testing.assert_allclose(sd, z.std(0), rtol=0.02)
+    hl = se.HighLevelEnv(env, model, state.policy, center, 2 * sd, deterministic=True)
+    assert hl.action_size == cfg.dim and hl.observation_size == env.observation_size
+    s0 = hl.reset(jax.random.key(7))
+    u = jnp.array([0.5, -1.0, 0.25], jnp.float32)
+    s1 = hl.step(s0, u)
+    zc = center + 2 * sd * u
+    a, _ = model.policy(state.policy, s0.obs, zc, jnp.zeros((), jnp.int32))
+    direct = env.step(s0, jnp.clip(a, -1.0, 1.0))
+    np.testing.assert_allclose(s1.obs, direct.obs, rtol=1e-6, atol=1e-7)
+    flat = se.skill_embedding_learner(hl, se.EmbeddingConfig(family="none", **TINY), num_tasks=1)
+    st = flat.init(jax.random.key(8))
+    st, metrics = jax.jit(iteration(flat))(st, jax.random.key(9))
+    assert st.replay.action.shape[-1] == cfg.dim
+    assert all(np.isfinite(float(v)) for v in metrics.values())
+    with pytest.raises(ValueError, match="center"):
+        se.HighLevelEnv(env, model, state.policy, center[:2], sd[:2])
