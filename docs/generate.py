@@ -25,7 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join("docs", "results")
 BENCHMARKS = os.path.join("benchmarks", "results")
 GENERATED = os.path.join("docs", "generated")
-EXPERIMENTS = ("selfcal", "tracking", "articulation", "regrasping", "pilqr")
+EXPERIMENTS = ("selfcal", "tracking", "articulation", "regrasping", "pilqr", "embedding")
 
 
 # --------------------------------------------------------------------------- formatting
@@ -542,6 +542,53 @@ def _machine_line(m: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in m.items() if v is not None)
 
 
+def render_embedding(r: dict) -> list[str]:
+    cfg, runs = r["config"], r["runs"]
+
+    def ms(v):
+        v = [x for x in v if isinstance(x, int | float)]
+        if not v:
+            return "–"
+        mean = sum(v) / len(v)
+        sd = (sum((x - mean) ** 2 for x in v) / len(v)) ** 0.5
+        return f"{mean:.3f} ± {sd:.3f}" if len(v) > 1 else f"{mean:.3f}"
+
+    rows = []
+    for name, v in runs.items():
+        reach = [sum(x) / len(x) for x in v["reach"]]
+        rows.append(
+            {
+                "run": name,
+                "eval return": ms(v["final_return"]),
+                f"inference error (steps ≥ {cfg['eval']['error_from']})": ms(v["error"]),
+                "E abs(z − μ_t)": ms(v["prior_error"]),
+                "spread [m]": ms(v["spread"]),
+                "reach": ms(reach),
+                "goals ≥ 10 %": ms(v["goals_reached"]),
+                "mean c_k": ms([h["mean_c"] for h in v["health"]]),
+            }
+        )
+    out = [
+        f"### Point-mass runs ({len(cfg['seeds'])} seed(s), {cfg['episodes']} training "
+        f"episodes of {cfg['horizon']} steps each, goal radius {cfg.get('goal_radius', 0.2)} m)",
+        "",
+        table(rows),
+        "",
+    ]
+    kl_rows = []
+    for name, v in runs.items():
+        for seed, k in zip(cfg["seeds"], v["kl"], strict=True):
+            if len(k) > 1:
+                kl_rows.append(
+                    {"run": name, "seed": seed}
+                    | {f"KL(p1‖p{j + 1})": f"{k[0][j]:.4f}" for j in range(1, len(k))}
+                )
+    if kl_rows:
+        out += ["### Embedding KL between tasks (closed form, end of training)", ""]
+        out += [table(kl_rows), ""]
+    return out
+
+
 def render_performance(benchmarks: dict[str, dict]) -> list[str]:
     out = [
         "Produced by `python benchmarks/<benchmark>.py … --json benchmarks/results/<kind>.json`"
@@ -569,6 +616,7 @@ RENDERERS: dict[str, Callable[[dict], list[str]]] = {
     "articulation": render_articulation,
     "regrasping": render_regrasping,
     "pilqr": render_pilqr,
+    "embedding": render_embedding,
 }
 
 

@@ -30,7 +30,14 @@ def run(cfg: study.PointMassStudyConfig, outdir: str) -> dict:
     )
     results = {
         (s, r): exp.unit(
-            unit_key(f"run_{r}_s{s}", cfg.horizon, cfg.episodes, cfg.run_config(r), cfg.eval),
+            unit_key(
+                f"run_{r}_s{s}",
+                cfg.horizon,
+                cfg.episodes,
+                cfg.run_config(r),
+                cfg.eval,
+                *study._radius(cfg),
+            ),
             lambda s=s, r=r: study.run_unit(cfg, s, r, exp),
             name=f"{r} seed {s}",
         )

@@ -5,6 +5,7 @@
 seeds: [0]
 runs: [e1_reg, e1_noreg, e2_bernoulli, e2_gaussian, e3_dup]
 horizon: 500              # 10 ms steps (spec: 500)
+goal_radius: 0.2          # spec: 0.2 m
 episodes: 400             # training episodes per run, all actors (spec PM-dup: 1000)
 learner:
   dim: 3

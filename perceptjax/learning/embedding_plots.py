@@ -11,12 +11,12 @@ __all__ = ["plot_all"]
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
 
 
-def _goals(ax, variant: str):
+def _goals(ax, variant: str, radius: float = 0.2):
     from matplotlib.patches import Circle
 
     from perceptjax.envs.goal_point_mass import GoalPointMass
 
-    env = GoalPointMass(variant, horizon=1)
+    env = GoalPointMass(variant, horizon=1, goal_radius=radius)
     for g in np.asarray(env.goal_points):
         ax.add_patch(Circle(g, env.goal_radius, color="0.85", zorder=0))
     ax.set_aspect("equal")
@@ -45,7 +45,7 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
     if pm2:
         fig, axes = plt.subplots(1, len(pm2) + 1, figsize=(4 * (len(pm2) + 1), 3.6))
         for ax, run in zip(axes, pm2, strict=False):
-            _goals(ax, "pm2")
+            _goals(ax, "pm2", cfg.goal_radius)
             _trajectories(ax, results[(seed, run)], f"{run}: 10 z per task (seed {seed})")
         ax = axes[-1]
         for i, run in enumerate(pm2):
@@ -68,7 +68,7 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
         fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.6), squeeze=False)
         axes = axes[0]
         for ax, run in zip(axes, panels, strict=False):
-            _goals(ax, "pm4")
+            _goals(ax, "pm4", cfg.goal_radius)
             r = results[(seed, run)]
             for p in np.asarray(r["coverage_positions"]):
                 ax.plot(p[:, 0], p[:, 1], color="tab:blue", lw=0.5, alpha=0.5)

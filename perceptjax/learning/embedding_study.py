@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from perceptjax.core.checks import Count, Fraction, NonNegInt
+from perceptjax.core.checks import Count, Fraction, NonNegInt, Positive
 from perceptjax.core.learner import iteration
 from perceptjax.envs.goal_point_mass import GoalPointMass
 from perceptjax.io.experiment import Experiment, unit_key
@@ -82,6 +82,7 @@ class PointMassStudyConfig:
       seeds: one run of every entry of ``runs`` per seed.
       runs: names of :data:`RUNS`.
       horizon: episode length in steps (10 ms each; spec: 500).
+      goal_radius: radius of the goal regions (spec: 0.2 m; the reward is graded inside).
       episodes: training episodes per run (all actors together; spec PM-dup: 1000).
       learner: the embedding learner's settings (``family`` / ``alpha2`` are set per run).
       eval: :class:`EvalConfig`.
@@ -91,6 +92,7 @@ class PointMassStudyConfig:
     seeds: tuple[NonNegInt, ...] = (0,)
     runs: tuple[str, ...] = tuple(RUNS)
     horizon: Count = 500
+    goal_radius: Positive = 0.2
     episodes: Count = 400
     learner: EmbeddingConfig = field(
         default_factory=lambda: EmbeddingConfig(hidden=(64, 64), capacity=200_000)
@@ -120,6 +122,12 @@ class PointMassStudyConfig:
         return replace(self.learner, **RUNS[run][1])
 
 
+def _radius(cfg: PointMassStudyConfig) -> tuple:
+    """The goal radius as a unit-key setting only when it is not the spec's (so the keys
+    of runs made before the option existed still match)."""
+    return () if cfg.goal_radius == 0.2 else (cfg.goal_radius,)
+
+
 def _kl_row(params, num_tasks: int) -> dict:
     return {f"kl_0_{j}": embedding_kl(params, 0, j) for j in range(1, num_tasks)}
 
@@ -127,7 +135,7 @@ def _kl_row(params, num_tasks: int) -> dict:
 def run_unit(cfg: PointMassStudyConfig, seed: int, run: str, exp: Experiment) -> dict:
     """Trains one run (checkpointed through ``exp.train``) and evaluates it."""
     variant = RUNS[run][0]
-    env = GoalPointMass(variant, horizon=cfg.horizon)
+    env = GoalPointMass(variant, horizon=cfg.horizon, goal_radius=cfg.goal_radius)
     lcfg = cfg.run_config(run)
     learner = skill_embedding_learner(env, lcfg)
     inner = iteration(learner)
@@ -139,7 +147,7 @@ def run_unit(cfg: PointMassStudyConfig, seed: int, run: str, exp: Experiment) ->
         return state, metrics
 
     key = jax.random.key(seed)
-    name = unit_key(f"train_{run}_s{seed}", cfg.horizon, cfg.episodes, lcfg)
+    name = unit_key(f"train_{run}_s{seed}", cfg.horizon, cfg.episodes, lcfg, *_radius(cfg))
     state, history = exp.train(
         name,
         jax.jit(step),
