@@ -2,6 +2,8 @@
 problem (spec A4), the step rule, the residual KL cap, the replays, NaN reporting, and an
 end-to-end learning threshold of the GPS learner on the fast point-mass env."""
 
+import functools
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -16,6 +18,10 @@ from perceptjax.envs.point_mass import PointMass
 BAD_COST = ExactCost(lambda x, u, t: 10.0 * jnp.sum(jnp.abs(x)) + 0.5 * u @ u)
 
 
+# Jitted once per (algorithm, cost, config): eagerly, one update runs op by op with its
+# scans and while loops compiled anew on every call (about 20 s); compiled, about 5 s, and
+# the tests share the compiled updates of equal configurations.
+@functools.partial(jax.jit, static_argnums=(0, 3, 4))
 def _update(algorithm, state, samples, cost, config=pilqr.PILQRConfig(), ref=None):
     opt = pilqr.local_optimizer(algorithm, config)
     model = pilqr.fit_model(samples, cost) if opt.needs_model else None
@@ -26,6 +32,7 @@ def _init(algorithm, policy):
     return pilqr.local_optimizer(algorithm).init(policy)
 
 
+@functools.cache  # jax arrays are immutable: the tests share one set
 def _lq_samples(lq, N=12, seed=0):
     """Deterministic LTI rollouts of a random initial TVLG policy with stored noise."""
     policy = tvlg.init_policy(lq.T, lq.n, lq.m, sigma0=1.0)
@@ -46,9 +53,8 @@ def _lq_samples(lq, N=12, seed=0):
 
 def test_residual_vanishes_and_pilqr_matches_lqr_flm(lq):
     policy, samples = _lq_samples(lq)
-    step = jax.jit(_update, static_argnums=(0, 3))
-    new_p, met_p = step("pilqr", _init("pilqr", policy), samples, lq.cost)
-    new_l, _ = step("lqr_flm", _init("lqr_flm", policy), samples, lq.cost)
+    new_p, met_p = _update("pilqr", _init("pilqr", policy), samples, lq.cost)
+    new_l, _ = _update("lqr_flm", _init("lqr_flm", policy), samples, lq.cost)
     assert float(met_p["residual_fraction"]) < 1e-3
     assert np.all(np.asarray(met_p["rho"]) < 0.05)
     # Same gains; feed-forward differs only by the PI² average of the stored noise.
@@ -110,9 +116,17 @@ def test_replay_clip_inactive_on_an_exact_model_and_bounds_an_unstable_one(lq):
     # keeps the replayed cost within the samples' order of magnitude.
     dyn = lq.dynamics()
     dyn = dyn._replace(fxu=dyn.fxu.at[:, :, : lq.n].multiply(1.5))
-    cexp = pilqr.quadratize(lq.cost, samples.x, samples.u)
-    free = pilqr.model_costs(dyn, cexp, policy, samples.eps)
-    box = pilqr.model_costs(dyn, cexp, policy, samples.eps, pilqr.replay_bounds(samples.x, 0.5))
+
+    @jax.jit  # one compile instead of op-by-op replays
+    def replays(dyn):
+        cexp = pilqr.quadratize(lq.cost, samples.x, samples.u)
+        bounds = pilqr.replay_bounds(samples.x, 0.5)
+        return (
+            pilqr.model_costs(dyn, cexp, policy, samples.eps),
+            pilqr.model_costs(dyn, cexp, policy, samples.eps, bounds),
+        )
+
+    free, box = replays(dyn)
     chex.assert_equal_shape((free, box, samples.c))
     top = float(jnp.max(jnp.abs(samples.c)))
     assert float(jnp.max(jnp.abs(free))) > 100 * top
@@ -126,8 +140,11 @@ def test_restart_replay_is_exact_on_an_exact_model_and_removes_start_drift(lq):
     exact LTI model Ŝ equals the real cost-to-go, also when the samples start away from
     μ_{x,1}, where the single replay from μ_{x,1} leaves a residual at every step."""
     policy, samples = _lq_samples(lq)
-    dyn, cexp = lq.dynamics(), pilqr.quadratize(lq.cost, samples.x, samples.u)
-    S_hat, A = pilqr.restart_costs_to_go(dyn, cexp, policy, samples.x, samples.eps, samples.c)
+    # compiled once for both sample sets (op by op, each call compiles its scans anew)
+    quadratize = jax.jit(pilqr.quadratize, static_argnums=0)
+    restart_costs_to_go = jax.jit(pilqr.restart_costs_to_go)
+    dyn, cexp = lq.dynamics(), quadratize(lq.cost, samples.x, samples.u)
+    S_hat, A = restart_costs_to_go(dyn, cexp, policy, samples.x, samples.eps, samples.c)
     chex.assert_shape((S_hat, A), samples.c.shape)
     S = pilqr.cost_to_go(samples.c)
     np.testing.assert_allclose(S_hat, S, rtol=1e-9, atol=1e-9)
@@ -143,12 +160,12 @@ def test_restart_replay_is_exact_on_an_exact_model_and_removes_start_drift(lq):
 
         return jax.lax.scan(step, jnp.asarray(lq.x0) + d, (jnp.arange(lq.T), e))[1]
 
-    x, u, c = jax.vmap(roll)(deltas, samples.eps)
+    x, u, c = jax.jit(jax.vmap(roll))(deltas, samples.eps)
     shifted = samples._replace(x=x, u=u, c=c)
-    cexp = pilqr.quadratize(lq.cost, x, u)
-    S_hat, A = pilqr.restart_costs_to_go(dyn, cexp, policy, x, samples.eps, c)
+    cexp = quadratize(lq.cost, x, u)
+    S_hat, A = restart_costs_to_go(dyn, cexp, policy, x, samples.eps, c)
     np.testing.assert_allclose(S_hat, pilqr.cost_to_go(c), rtol=1e-9, atol=1e-9)
-    single = pilqr.model_costs(dyn, cexp, policy, samples.eps)
+    single = jax.jit(pilqr.model_costs)(dyn, cexp, policy, samples.eps)
     assert float(jnp.max(jnp.abs(c - single))) > 1e-3 * float(jnp.max(jnp.abs(c)))
     state = _init("pilqr", policy)
     _, met_r = _update("pilqr", state, shifted, lq.cost, pilqr.PILQRConfig(replay="restart"))
@@ -178,24 +195,32 @@ def test_pilqr_is_lqr_flm_then_pi2_on_the_residual(lq):
     """The composition, spelled out with the named steps, gives PILQR's update exactly."""
     policy, samples = _lq_samples(lq)
     cfg = pilqr.PILQRConfig(replay="restart")
-    model = pilqr.fit_model(samples, lq.cost)
-    res = pilqr.residual_costs(model, policy, samples, cfg)
     state = _init("pilqr", policy)
-    mu = pilqr.residual_step_rule(state.step_mult, res.rho, True, cfg)
-    eps_t = jnp.linspace(*cfg.step_base, lq.T) * mu
-    lqr = pilqr.lqr_flm_step(model, policy, eps_t, state.lqr_eta)
-    eta = jnp.maximum(
-        pilqr.pi2_temperature(res.S, cfg.pi2_epsilon, cfg.pi2_eta_min),
-        pilqr.pi2_temperature(res.S_tilde, cfg.pi2_epsilon, cfg.pi2_eta_min),
-    )
-    by_hand, _ = pilqr.pi2_step(lqr.policy, samples.eps, res.S_tilde, eta, cfg)
-    new, _ = pilqr.pilqr_optimizer(cfg).update(state, samples, model)
-    for a, b in zip(jax.tree.leaves(new.policy), jax.tree.leaves(by_hand), strict=True):
+
+    @jax.jit  # one compile; op by op this runs for about 15 s
+    def by_hand(state, samples):
+        model = pilqr.fit_model(samples, lq.cost)
+        res = pilqr.residual_costs(model, policy, samples, cfg)
+        mu = pilqr.residual_step_rule(state.step_mult, res.rho, True, cfg)
+        eps_t = jnp.linspace(*cfg.step_base, lq.T) * mu
+        lqr = pilqr.lqr_flm_step(model, policy, eps_t, state.lqr_eta)
+        eta = jnp.maximum(
+            pilqr.pi2_temperature(res.S, cfg.pi2_epsilon, cfg.pi2_eta_min),
+            pilqr.pi2_temperature(res.S_tilde, cfg.pi2_epsilon, cfg.pi2_eta_min),
+        )
+        return pilqr.pi2_step(lqr.policy, samples.eps, res.S_tilde, eta, cfg)[0]
+
+    # the update fits the same model from the same samples (and is compiled already by
+    # the restart-replay test)
+    new, _ = _update("pilqr", state, samples, lq.cost, cfg)
+    for a, b in zip(
+        jax.tree.leaves(new.policy), jax.tree.leaves(by_hand(state, samples)), strict=True
+    ):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
     # PI² alone needs no model and never reads one.
     opt = pilqr.pi2_optimizer(cfg)
     assert not opt.needs_model
-    new_pi2, met = opt.update(opt.init(policy), samples, None, None)
+    new_pi2, met = jax.jit(opt.update)(opt.init(policy), samples, None, None)
     chex.assert_trees_all_equal_shapes(new_pi2.policy, policy)
     assert np.all(np.isnan(np.asarray(met["rho"])))
 

@@ -101,8 +101,10 @@ def rollout(q0, ctrl):
 
 q0 = jnp.asarray(rng.uniform(-1, 1, (8, 1)))
 ctrl = jnp.asarray(rng.uniform(-1, 1, (8, 20, 1)))
-out["mjx"] = diff(sharded_map(rollout, mesh)(q0, ctrl), jax.jit(jax.vmap(rollout))(q0, ctrl))
-out["mjx_moved"] = float(jnp.max(jnp.abs(rollout(q0[0], ctrl[0]) - q0[0])))
+unsharded = jax.jit(jax.vmap(rollout))(q0, ctrl)
+out["mjx"] = diff(sharded_map(rollout, mesh)(q0, ctrl), unsharded)
+# (from the batch: one more rollout, eagerly, would cost about 4 s of op-by-op compiles)
+out["mjx_moved"] = float(jnp.max(jnp.abs(unsharded[0] - q0[0])))
 
 # three updates of a least-squares learner on a batch of 64, data parallel vs one device
 opt = optax.adam(0.05)
@@ -143,12 +145,18 @@ out["lax_map_shape"] = list(lm.shape)
 # the network's test episodes of an MDGPS iteration (point mass, 20 starts, split unevenly)
 env = make("point_mass")
 cfg = mdgps.MDGPSConfig()
-_, gp = mdgps.make_global_policy(jax.random.PRNGKey(3), env.observation_size, env.action_size,
-                                 cfg)  # fmt: skip
-leaves, tdef = jax.tree.flatten(gp.params)  # a policy that acts: random weights
-gp = gp._replace(params=jax.tree.unflatten(tdef, [
-    a + 0.3 * jax.random.normal(jax.random.PRNGKey(i), a.shape) for i, a in enumerate(leaves)
-]))  # fmt: skip
+
+
+@jax.jit  # one compile (eagerly, the network init and the noise per leaf take about 5 s)
+def acting_policy(key):
+    _, gp = mdgps.make_global_policy(key, env.observation_size, env.action_size, cfg)
+    leaves, tdef = jax.tree.flatten(gp.params)  # a policy that acts: random weights
+    return gp._replace(params=jax.tree.unflatten(tdef, [
+        a + 0.3 * jax.random.normal(jax.random.PRNGKey(i), a.shape) for i, a in enumerate(leaves)
+    ]))  # fmt: skip
+
+
+gp = acting_policy(jax.random.PRNGKey(3))
 keys = jax.random.split(jax.random.PRNGKey(4), 20)
 ev = [jax.jit(lambda p, k, m=m: evaluate_global(env, cfg, p, k, m))(gp, keys) for m in (mesh, None)]
 out["evaluate_global"] = diff(*ev)

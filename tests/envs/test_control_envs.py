@@ -17,6 +17,16 @@ def test_registry_names_and_unknown_name():
         envs.make("hockey")
 
 
+def _abstractly(fn):
+    """``fn()`` evaluated under an abstract trace. brax's ``observation_size`` property
+    (which the runtime ``ControlEnv`` protocol check reads too) runs ``reset`` eagerly: op
+    by op, hundreds of small MJX compiles (about 30 s for the reacher). Traced, it returns
+    the same value without running anything."""
+    out = []
+    jax.eval_shape(lambda: out.append(fn()))
+    return out[0]
+
+
 def test_point_mass_reward_is_negative_cost():
     env = envs.make("point_mass")
     s = env.reset_to(0)
@@ -48,7 +58,7 @@ def test_reacher_observation_is_a_function_of_the_tvlg_state(reacher):
     x, x2 = xs[2], xs[3]
     assert x.shape == (reacher.state_size,)
     np.testing.assert_allclose(from_state, env_obs, atol=1e-6)
-    assert env_obs.shape == (4, reacher.observation_size)
+    assert env_obs.shape == (4, _abstractly(lambda: reacher.observation_size))
     # Fingertip velocity in the state matches a finite difference of fingertip positions.
     fd = (x2[4:6] - x[4:6]) / reacher.dt
     np.testing.assert_allclose(0.5 * (x[6:8] + x2[6:8]), fd, rtol=0.2, atol=0.02)
@@ -57,8 +67,21 @@ def test_reacher_observation_is_a_function_of_the_tvlg_state(reacher):
 @jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
 def test_pusher_state_and_grasp_velocity():
     env = envs.make("gripper_pusher")
-    s = jax.jit(env.reset_to)(0)
-    x = env.tvlg_state(s)
+    u = jnp.array([0.5, 0.0, 0.0, 0.0])
+
+    # One compile for the reset, two steps (one scan body) and the TVLG states; eagerly,
+    # MJX's kinematics and site Jacobian would run op by op (about 100 small compiles).
+    @jax.jit
+    def run():
+        def body(s, _):
+            s = env.step(s, u)
+            return s, env.tvlg_state(s)
+
+        s = env.reset_to(0)
+        xs = jax.lax.scan(body, s, None, length=2)[1]
+        return jnp.concatenate([env.tvlg_state(s)[None], xs])
+
+    x, x1, x2 = run()
     assert x.shape == (env.state_size,)
     block, goal = np.asarray(x[14:16]), np.asarray(x[20:22])
     np.testing.assert_allclose(block, [0.32, 0.34])
@@ -73,10 +96,6 @@ def test_pusher_state_and_grasp_velocity():
     np.testing.assert_array_equal(fc[:2], [9.0, 12.0])
     assert np.isnan(fc[2])  # the block never moves
     # Grasp-point velocity (site Jacobian) matches a finite difference.
-    step = jax.jit(env.step)
-    s1 = step(s, jnp.array([0.5, 0.0, 0.0, 0.0]))
-    s2 = step(s1, jnp.array([0.5, 0.0, 0.0, 0.0]))
-    x1, x2 = env.tvlg_state(s1), env.tvlg_state(s2)
     dt = env.n_frames * env.mj_model.opt.timestep
     np.testing.assert_allclose(
         0.5 * (x1[11:14] + x2[11:14]), (x2[8:11] - x1[8:11]) / dt, rtol=0.2, atol=0.02
@@ -172,13 +191,13 @@ def test_every_control_env_conforms_to_the_protocol_and_the_brax_interface(name)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         env = envs.make(name)
-    assert isinstance(env, envs.ControlEnv) and isinstance(env, Env)
+    assert _abstractly(lambda: isinstance(env, envs.ControlEnv)) and isinstance(env, Env)
     T, n, m = env.horizon, env.state_size, env.action_size
     assert T >= 2 and env.num_conditions >= 1 and env.goal_radius > 0
     assert all(0 <= c < env.num_conditions for c in env.hard_conditions)
     s0 = jax.eval_shape(env.reset_to, 0)
     assert jax.eval_shape(env.tvlg_state, s0).shape == (n,)
-    assert s0.obs.shape == (env.observation_size,)
+    assert s0.obs.shape == (_abstractly(lambda: env.observation_size),)
     s1 = jax.eval_shape(env.step, s0, jax.ShapeDtypeStruct((m,), s0.obs.dtype))
     assert s1.obs.shape == s0.obs.shape and s1.reward.shape == ()
     assert jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape == s0.obs.shape

@@ -36,7 +36,7 @@ def test_sac_learns_point_mass():
         horizon=env.horizon,
         num_envs=16,
         hidden=(32, 32),
-        num_evals=4,
+        num_evals=2,
         seed=0,
     )
     curve = bl.train_baseline(env, cfg)

@@ -238,7 +238,10 @@ def test_truncated_weights_lie_in_unit_interval(log_ratios):
     c = np.asarray(_truncated_weight(lr))
     assert np.all(np.isfinite(c)) and np.all(c >= 0.0) and np.all(c <= 1.0)
     np.testing.assert_allclose(
-        c, np.minimum(1.0, np.exp(np.minimum(log_ratios, 0.0))), rtol=1e-6, atol=1e-37
+        c,
+        np.minimum(1.0, np.exp(np.minimum(np.asarray(lr, np.float64), 0.0))),
+        rtol=1e-5,  # float32 exp, compared on the same float32-rounded inputs
+        atol=1e-37,
     )
 
 

@@ -14,8 +14,11 @@ from perceptjax.trajectory import constraint_residual
 
 @pytest.fixture(scope="module")
 def problem():
+    # Taylor order 2 (the default is 3): the objective still nests Lie derivatives, and
+    # XLA compiles its value and gradient in half the time (about 45 s of CPU instead of
+    # 100 s); the expansion's order itself is checked in tests/observability/test_lie.py.
     space = sc.selfcal_space(duration=6.0, pieces=3, degree=6, continuity=4)
-    return sc.SelfCalProblem(space, quad.error_indices(("p", "p_ip")), grid_dt=0.1)
+    return sc.SelfCalProblem(space, quad.error_indices(("p", "p_ip")), grid_dt=0.1, order=2)
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +34,9 @@ def block_gramian(problem):
 @pytest.fixture(scope="module")
 def init(problem):
     key = jax.random.PRNGKey(4)
-    return sc.sample_feasible(problem, key, 0.3 * sc.calibrate_scale(problem, key, 0.9), 1)[0]
+    # 6 bisection steps (scale to within 10 %), not 14: each one compiles the constraints
+    scale = sc.calibrate_scale(problem, key, 0.9, iters=6)
+    return sc.sample_feasible(problem, key, 0.3 * scale, 1)[0]
 
 
 def test_hover_is_unobservable_and_a_tilting_trajectory_is_not(

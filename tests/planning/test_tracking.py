@@ -17,6 +17,23 @@ SCENE = mr.TrackingScene()
 SCENE1 = mr.TrackingScene(num_robots=1)
 
 
+@pytest.fixture(scope="module")
+def planners():
+    """``(planner, jax.jit(planner.plan))`` per planner configuration, built and jitted
+    once per module: each planner call makes new closures, which ``jax.jit`` would
+    compile again (5-15 s each)."""
+    cache = {}
+
+    def get(factory, *args, **kwargs):
+        key = (factory.__name__, args, tuple(sorted(kwargs.items())))
+        if key not in cache:
+            planner = factory(*args, **kwargs)
+            cache[key] = planner, jax.jit(planner.plan)
+        return cache[key]
+
+    return get
+
+
 def _belief(scene=SCENE, target=(0.1, 0.0, 0.2, 0.0)):
     r0 = jnp.asarray(mr.initial_robot_positions(scene.num_robots))
     return tr.initial_belief(r0, jnp.asarray(target))
@@ -147,14 +164,17 @@ def test_mpc_planner_improves_on_warm_start_and_respects_bounds():
 
 def test_continuation_never_worse_than_either_start():
     """With ``continuation`` the plan is no costlier (full objective) than the plain warm
-    start's or the frustum-only solution refined, and equals the cheaper of the two."""
+    start's or the frustum-only solution refined, and equals the cheaper of the two.
+
+    Horizon 1 and the three planners in one jit: the plain and frustum-only solves are
+    the continuation's own first two, so XLA compiles them about once (a third of the
+    time of three separate horizon-2 jits)."""
     b = _belief(target=(0.3, -0.2, 0.2, 0.0))
-    plain = tr.mpc_planner(SCENE, horizon=2, kappa=20.0)
-    cont = tr.mpc_planner(SCENE, horizon=2, kappa=20.0, continuation=True)
-    noocc = tr.mpc_planner(SCENE, horizon=2, kappa=20.0, occlusions=False)
-    _, s_p, i_p = jax.jit(plain.plan)(plain.init(), b, None)
-    _, s_c, i_c = jax.jit(cont.plan)(cont.init(), b, None)
-    _, s_n, _ = jax.jit(noocc.plan)(noocc.init(), b, None)
+    plain = tr.mpc_planner(SCENE, horizon=1, kappa=20.0)
+    cont = tr.mpc_planner(SCENE, horizon=1, kappa=20.0, continuation=True)
+    noocc = tr.mpc_planner(SCENE, horizon=1, kappa=20.0, occlusions=False)
+    plans = jax.jit(lambda b: [p.plan(p.init(), b, None)[1:] for p in (plain, cont, noocc)])
+    (s_p, i_p), (s_c, i_c), (s_n, _) = plans(b)
     np.testing.assert_allclose(s_c.smooth, s_n.controls, atol=1e-12)
     assert float(i_c["cost"]) <= float(i_p["cost"]) + 1e-9
     assert float(i_c["cost"]) <= float(tr.planning_cost(s_n.controls, b, SCENE, kappa=20.0)) + 1e-9
@@ -165,11 +185,11 @@ def test_continuation_never_worse_than_either_start():
 
 
 @pytest.mark.parametrize("kind", ["random", "lattice"])
-def test_sampling_planner_picks_cheapest(kind):
+def test_sampling_planner_picks_cheapest(kind, planners):
     b = _belief()
-    planner = tr.sampling_planner(SCENE, 64, horizon=2, kind=kind)
+    planner, plan = planners(tr.sampling_planner, SCENE, 64, horizon=2, kind=kind, margin=0.0)
     key = jax.random.PRNGKey(3)
-    u, _, info = jax.jit(planner.plan)(planner.init(), b, key)
+    u, _, info = plan(planner.init(), b, key)
     chex.assert_shape(u, (9,))
     if kind == "lattice":
         np.testing.assert_allclose(np.linalg.norm(np.asarray(u).reshape(3, 3), axis=1), 1.0)
@@ -220,27 +240,31 @@ def test_altitude_floor_box(rng):
     lo0, up0 = tr.control_bounds(mean, SCENE, 3, 1.0)
     np.testing.assert_array_equal(np.asarray(lo0), -1.0)
     np.testing.assert_array_equal(np.asarray(up0), 1.0)
-    planner = tr.mpc_planner(SCENE, z_min=0.5, max_iter=3)
+    planner = tr.mpc_planner(SCENE, horizon=1, z_min=0.5, max_iter=3)  # half the compile of 2
     u, _, _ = jax.jit(planner.plan)(planner.init(), GaussianBelief(mean, b.cov), None)
     assert float(u[8]) >= 1.0 - 1e-12
     with pytest.raises(ValueError, match="`z_min`"):
         tr.mpc_planner(SCENE, z_min=-1.0)
 
 
-def test_baselines_plan_with_the_margin():
+def test_baselines_plan_with_the_margin(planners):
     """``margin`` reaches the sampling and level planners' cost: the same candidates
-    (same key) cost strictly more when the visible region shrinks by 5 cm."""
+    (same key) cost strictly more when the visible region shrinks by 5 cm. (The
+    margin-0 planners are the ones the other tests use; the level planner looks one step
+    ahead, half the compile of two.)"""
     b = _belief(target=(0.4, 0.3, 0.2, 0.0))
     key = jax.random.PRNGKey(3)
     costs = []
     for margin in (0.0, 0.05):
-        planner = tr.sampling_planner(SCENE, 16, horizon=2, kind="random", margin=margin)
-        costs.append(float(jax.jit(planner.plan)(planner.init(), b, key)[2]["cost"]))
+        planner, plan = planners(
+            tr.sampling_planner, SCENE, 64, horizon=2, kind="random", margin=margin
+        )
+        costs.append(float(plan(planner.init(), b, key)[2]["cost"]))
     assert costs[1] > costs[0]
     level = []
     for margin in (0.0, 0.05):
-        planner = tr.level_planner(SCENE, margin=margin)
-        level.append(float(jax.jit(planner.plan)(planner.init(), b, None)[2]["cost"]))
+        planner, plan = planners(tr.level_planner, SCENE, horizon=1, margin=margin)
+        level.append(float(plan(planner.init(), b, None)[2]["cost"]))
     assert level[1] > level[0]
 
 
@@ -312,7 +336,7 @@ def test_static_oracle_reduces_to_no_gap_without_occluders():
     from perceptjax.planning.tracking_study import static_oracle
 
     path = mr.figure_eight(200)[[0, 50]]
-    o = static_oracle(SCENE1, tr.TrackingCost(), 20.0, path, steps=2, max_iter=5)
+    o = static_oracle(SCENE1, tr.TrackingCost(), 20.0, path, steps=1, max_iter=5)
     np.testing.assert_allclose(o["gap"], 1.0, rtol=1e-6)
     np.testing.assert_allclose(o["config_frustum_only"], o["config_occlusion_aware"], atol=1e-2)
     assert o["fraction_gap_ge_2"] == 0.0
@@ -323,7 +347,10 @@ def test_availability_calibration_records_predictions_against_deliveries():
     from perceptjax.planning import tracking_study as ts
 
     cfg = ts.TrackingStudyConfig(runs=2, targets=("figure_eight",), steps=(6,))
-    cfg = cfg.__class__(**{**cfg.__dict__, "planner": ts.PlannerSettings(max_iter=3)})
+    # the calibration only needs some plan: one solve per step, one step ahead (a fifth
+    # of the compile of the study's continuation planner over two steps)
+    planner = ts.PlannerSettings(max_iter=3, continuation=False)
+    cfg = cfg.__class__(**{**cfg.__dict__, "planner": planner, "horizon": 1})
     c = ts.availability_calibration(cfg, 1)
     assert sum(b["count"] for b in c["bins"]) == 2 * 5 * 3  # runs x (T - 1) x blocks
     for b in c["bins"]:
@@ -334,10 +361,10 @@ def test_availability_calibration_records_predictions_against_deliveries():
     assert c["per_link_kind"]["robot→target"]["mean_predicted"] > 0.9
 
 
-def test_level_planner_step():
-    planner = tr.level_planner(SCENE)
+def test_level_planner_step(planners):
+    planner, plan = planners(tr.level_planner, SCENE, horizon=1, margin=0.0)
     b = _belief()
-    u, state, info = jax.jit(planner.plan)(planner.init(), b, None)
+    u, state, info = plan(planner.init(), b, None)
     chex.assert_shape(u, (9,))
     assert np.all(np.isfinite(np.asarray(u)))
     assert int(state.levels.min()) >= 0 and int(state.levels.max()) <= 2
