@@ -22,7 +22,9 @@ TINY = [
 ]
 
 
-@pytest.mark.parametrize("name", ["embedding/embedding", "embedding/embedding_paper"])
+@pytest.mark.parametrize(
+    "name", ["embedding/embedding", "embedding/embedding_paper", "embedding/embedding_easy"]
+)
 def test_shipped_configs_parse(name, shipped_config):
     cfg = parse_config(shipped_config(name), PointMassStudyConfig)
     cfg.validate()
@@ -30,6 +32,8 @@ def test_shipped_configs_parse(name, shipped_config):
     if name.endswith("paper"):
         assert cfg.seeds == (0, 1, 2) and cfg.episodes == 1000
         assert cfg.learner.hidden == (256, 256) and cfg.learner.target_period == 500
+    if name.endswith("easy"):
+        assert cfg.goal_radius == 0.5 and cfg.horizon == 200 and cfg.eval.error_from < 200
 
 
 def test_bad_run_name_and_window(shipped_config):
