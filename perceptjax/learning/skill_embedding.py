@@ -47,6 +47,7 @@ from brax.envs.base import Env
 from perceptjax.core.checks import Count, Fraction, NonNegative, Positive, Real, is_concrete
 from perceptjax.core.learner import Learner
 from perceptjax.learning import embedding_dists as dist
+from perceptjax.learning.networks import MLP
 
 __all__ = [
     "FAMILIES",
@@ -187,27 +188,9 @@ class GaussianMLP(nn.Module):
         return mean, dist.squash_log_std(raw, lo, hi)
 
 
-class _Critic(nn.Module):
-    hidden: tuple[int, ...]
-
-    @nn.compact
-    def __call__(self, x):
-        h = x
-        for width in self.hidden:
-            h = nn.elu(nn.Dense(width)(h))
-        return nn.Dense(1)(h)[..., 0]
-
-
-class _Logits(nn.Module):
-    hidden: tuple[int, ...]
-    out: int
-
-    @nn.compact
-    def __call__(self, x):
-        h = x
-        for width in self.hidden:
-            h = nn.elu(nn.Dense(width)(h))
-        return nn.Dense(self.out)(h)
+def _critic_net(hidden):
+    """ELU MLP ``[..., i] -> [..., 1]`` (the critic; squeeze the last axis)."""
+    return MLP(hidden, 1, zero_output=False, activation=nn.elu)
 
 
 # -- the embedding p_φ(z | t) --------------------------------------------------------------
@@ -458,11 +441,11 @@ def embedding_model(cfg: EmbeddingConfig, obs_size: int, act_size: int, num_task
     h = int(cfg.window)
     hidden = tuple(int(w) for w in cfg.hidden)
     policy_net = GaussianMLP(hidden, act_size, init_log_std=cfg.policy_init_log_std)
-    critic_net = _Critic(hidden)
+    critic_net = _critic_net(hidden)
     if cfg.family == "gaussian":
         inference_net = GaussianMLP(hidden, d)
     elif cfg.family == "bernoulli":
-        inference_net = _Logits(hidden, d)
+        inference_net = MLP(hidden, d, zero_output=False, activation=nn.elu)
     else:
         inference_net = None
 
@@ -489,7 +472,7 @@ def embedding_model(cfg: EmbeddingConfig, obs_size: int, act_size: int, num_task
         # actuator range would let the SVG step exploit the critic's extrapolation in a
         a = jnp.clip(a.astype(ftype), -1.0, 1.0)
         x = jnp.concatenate([policy_input(obs, z, task), a, onehot(task)], -1)
-        return critic_net.apply(params, x)
+        return critic_net.apply(params, x)[..., 0]
 
     def log_q(params, z, a, hist):
         x = jnp.concatenate([a.astype(ftype), hist.reshape(hist.shape[:-2] + (-1,))], -1)
