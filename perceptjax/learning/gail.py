@@ -1,0 +1,644 @@
+"""Multi-modal imitation: GAIL with a latent intention (dissertation ch. 7, spec §3–§6).
+
+One stochastic policy ``π_θ(a | s, i)`` is learned from a pool of unlabelled, shuffled
+expert state-action pairs that mixes several skills. The generator reward (7.9) is
+
+    r_t = log D_w(s_t, a_t) + λ_I log p_ψ(i | s_t, a_t)                       (log form)
+    r_t = −log(1 − D_w(s_t, a_t)) + λ_I (log p_ψ(i | s_t, a_t) + log K)      (positive form)
+
+with ``D_w = σ(f_w)`` the probability that ``(s, a)`` is an expert pair (label 1) and
+``p_ψ`` the intention predictor, the InfoGAN posterior (7.11). Plain GAIL is the same
+learner with ``λ_I = 0`` (the policy still sees the intention code).
+
+One training iteration (:func:`gail_learner`'s ``collect`` then ``update``, one jitted
+function each):
+
+1. ``num_envs`` episodes of ``horizon`` steps, an intention drawn per episode
+   (:class:`perceptjax.envs.intention.IntentionWrapper`); the env reward is ignored;
+2. ``disc_steps`` Adam steps on the discriminator's cross-entropy, each on a minibatch of
+   generator pairs and as many expert pairs, both standardised with the expert data's
+   statistics plus Gaussian instance noise σ_n;
+3. ``predictor_steps`` Adam steps on ``−log p_ψ(i | s, a)`` over the batch's triples;
+4. rewards recomputed with the updated networks, without noise;
+5. PPO on the rewards: brax.training's ``compute_ppo_loss`` (its GAE and clipped
+   surrogate) over ``epochs`` × ``minibatches``; PPO stands in for the dissertation's TRPO
+   (spec §5 item 5, a reported deviation);
+6. σ_n annealed linearly to 0 at ``noise_anneal`` of ``iterations`` (or adapted to the
+   held-out discriminator accuracy).
+
+Shapes: ``d_s`` the env's own observation, ``d_c`` the intention code (K one-hot, or 1),
+``d_a`` the action; a batch holds ``[B, T, …]`` with B = ``num_envs``, T = ``horizon``.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from brax.training import types as brax_types
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.agents.ppo import networks as ppo_networks
+
+from perceptjax.core.checks import Count, Fraction, NonNegative, Positive, check_shape
+from perceptjax.core.learner import Learner
+from perceptjax.envs.intention import INTENTION_KINDS, IntentionWrapper, check_intention
+from perceptjax.learning.networks import MLP
+
+__all__ = [
+    "REWARD_FORMS",
+    "Demonstrations",
+    "GailBatch",
+    "GailConfig",
+    "GailModel",
+    "GailState",
+    "gail_learner",
+    "gail_model",
+    "gail_reward",
+    "intention_log_prob",
+    "noise_schedule",
+]
+
+REWARD_FORMS = ("log", "positive")
+_LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
+
+
+@dataclass(frozen=True)
+class GailConfig:
+    """Settings of the imitation learner (spec §4–§6; defaults are its choices).
+
+    Attributes:
+      intention: ``"categorical"`` (K values, one-hot) or ``"continuous"`` (U[-1, 1]).
+      num_intentions: K (categorical, >= 2).
+      lambda_i: intention weight λ_I (0: plain GAIL).
+      lambda_h: entropy weight λ'_H = λ_H − λ_I of the conditional Gaussian surrogate.
+      reward_form: ``"log"`` (log D + λ_I log p) or ``"positive"`` (spec §10 item 6).
+      policy_hidden, value_hidden: tanh MLP widths of π_θ and V_φ (inputs [s; e(i)]).
+      disc_hidden, predictor_hidden: tanh MLP widths of D_w and p_ψ (inputs [s; a]).
+      num_envs: episodes per iteration (B); the batch is B × horizon steps.
+      iterations: the run's length, for the noise schedule.
+      noise_std: σ₀ of the instance noise, in standardised units.
+      noise_anneal: σ_n reaches 0 at this fraction of ``iterations`` (0: constant σ₀).
+      noise_adaptive: instead, σ_n ×1.1 when held-out D accuracy > 0.8, ×0.9 below 0.6.
+      disc_steps, predictor_steps: Adam steps per iteration (n_D, n_ψ).
+      disc_batch: generator pairs (and as many expert pairs) per discriminator step; the
+        predictor's minibatch too.
+      lr_disc, lr_predictor: Adam learning rates.
+      lr_policy, epochs, minibatches, clip, gamma, gae_lambda, vf_coefficient,
+        max_grad_norm: PPO (minibatches split the B episodes).
+      init_noise_std: the policy's initial action standard deviation (pre-tanh).
+      holdout: fraction of the expert pairs held out for the D-accuracy diagnostic.
+    """
+
+    intention: str = "categorical"
+    num_intentions: int = 2
+    lambda_i: NonNegative = 1.0
+    lambda_h: NonNegative = 0.0
+    reward_form: str = "log"
+    policy_hidden: tuple[Count, ...] = (100, 100)
+    value_hidden: tuple[Count, ...] = (100, 100)
+    disc_hidden: tuple[Count, ...] = (100, 100)
+    predictor_hidden: tuple[Count, ...] = (100, 100)
+    num_envs: Count = 128
+    iterations: Count = 3000
+    noise_std: NonNegative = 0.5
+    noise_anneal: Fraction = 0.8
+    noise_adaptive: bool = False
+    disc_steps: Count = 5
+    predictor_steps: Count = 5
+    disc_batch: Count = 1024
+    lr_disc: Positive = 3e-4
+    lr_predictor: Positive = 3e-4
+    lr_policy: Positive = 3e-4
+    epochs: Count = 10
+    minibatches: Count = 32
+    clip: Positive = 0.2
+    gamma: Fraction = 0.99
+    gae_lambda: Fraction = 0.95
+    vf_coefficient: Positive = 0.5
+    max_grad_norm: Positive = 0.5
+    init_noise_std: Positive = 1.0
+    holdout: Fraction = 0.1
+
+    def validate(self) -> "GailConfig":
+        check_intention(self.intention, self.num_intentions)
+        if self.reward_form not in REWARD_FORMS:
+            raise ValueError(
+                f"`reward_form` must be one of {REWARD_FORMS}; got {self.reward_form!r}."
+            )
+        for name in ("policy_hidden", "value_hidden", "disc_hidden", "predictor_hidden"):
+            widths = getattr(self, name)
+            if not widths or any(int(w) < 1 for w in widths):
+                raise ValueError(
+                    f"`{name}` must be a non-empty tuple of widths >= 1; got {widths}."
+                )
+        if int(self.num_envs) % int(self.minibatches):
+            raise ValueError(
+                f"`minibatches` must divide `num_envs`; got {self.minibatches} and {self.num_envs}."
+            )
+        if not 0.0 <= float(self.holdout) < 1.0:
+            raise ValueError(f"`holdout` must be in [0, 1); got {self.holdout}.")
+        return self
+
+    @property
+    def code_size(self) -> int:
+        return int(self.num_intentions) if self.intention == "categorical" else 1
+
+    @property
+    def num_modes(self) -> int:
+        """K for the positive form's log K offset (1 for a continuous intention)."""
+        return int(self.num_intentions) if self.intention == "categorical" else 1
+
+
+class Demonstrations(NamedTuple):
+    """Shuffled expert pairs. ``obs`` [N, d_s] (the env's own observation, no code),
+    ``action`` [N, d_a], ``label`` [N] int32: the hidden expert of each pair, never seen by
+    the learner (used only to score segmentation, spec E6)."""
+
+    obs: jax.Array
+    action: jax.Array
+    label: jax.Array
+
+
+class GailBatch(NamedTuple):
+    """One iteration's episodes, leaves ``[B, T, …]``: ``obs`` [B, T, d_s + d_c] (the
+    policy's input), ``next_obs`` likewise, ``action`` [B, T, d_a] (executed, in the
+    control range), ``raw_action`` [B, T, d_a] (pre-tanh), ``log_prob`` [B, T],
+    ``dist_params`` [B, T, 2 d_a], ``code`` [B, T, d_c], ``env_reward`` [B, T] (logged,
+    not learned from)."""
+
+    obs: jax.Array
+    next_obs: jax.Array
+    action: jax.Array
+    raw_action: jax.Array
+    log_prob: jax.Array
+    dist_params: jax.Array
+    code: jax.Array
+    env_reward: jax.Array
+
+
+class GailState(NamedTuple):
+    """Learner state: PPO parameters and optimiser, the observation normaliser, D_w and
+    p_ψ with their optimisers, the instance-noise σ_n and the iteration counter."""
+
+    policy: Any
+    policy_opt: Any
+    normalizer: Any
+    disc: Any
+    disc_opt: Any
+    predictor: Any
+    predictor_opt: Any
+    noise: jax.Array
+    iteration: jax.Array
+
+
+# -- the pieces (spec §3, A3) -------------------------------------------------------------
+
+
+def intention_log_prob(kind: str, output: jax.Array, code: jax.Array) -> jax.Array:
+    """``log p_ψ(i | s, a)`` from the predictor's output and the code.
+
+    Args:
+      kind: ``"categorical"``: ``output`` [..., K] logits, ``code`` [..., K] one-hot;
+        ``"continuous"``: ``output`` [..., 2] (mean, pre-squash log σ), ``code`` [..., 1].
+
+    Returns:
+      [...] log-probabilities (categorical) or log-densities (continuous).
+    """
+    if kind == "categorical":
+        return jnp.sum(code * jax.nn.log_softmax(output, axis=-1), axis=-1)
+    if kind != "continuous":
+        raise ValueError(f"`kind` must be one of {INTENTION_KINDS}; got {kind!r}.")
+    mean, raw = output[..., 0], output[..., 1]
+    lo, hi = _LOG_STD_RANGE
+    log_std = lo + 0.5 * (hi - lo) * (jnp.tanh(raw) + 1.0)
+    z = (code[..., 0] - mean) * jnp.exp(-log_std)
+    return -0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi)
+
+
+def gail_reward(
+    disc_logit: jax.Array,
+    log_p: jax.Array,
+    lambda_i: float,
+    form: str = "log",
+    num_modes: int = 1,
+) -> jax.Array:
+    """The generator reward (7.9), element-wise.
+
+    Args:
+      disc_logit: f_w(s, a) [...] (D = σ(f), the probability of "expert").
+      log_p: log p_ψ(i | s, a) [...].
+      lambda_i: λ_I (0: the GAIL reward ``log D``).
+      form: ``"log"``: ``log σ(f) + λ_I log p``; ``"positive"``:
+        ``−log(1 − σ(f)) + λ_I (log p + log K)``.
+      num_modes: K of the positive form's offset.
+    """
+    if form == "log":
+        return jax.nn.log_sigmoid(disc_logit) + lambda_i * log_p
+    if form == "positive":
+        return -jax.nn.log_sigmoid(-disc_logit) + lambda_i * (log_p + math.log(num_modes))
+    raise ValueError(f"`form` must be one of {REWARD_FORMS}; got {form!r}.")
+
+
+def noise_schedule(cfg: GailConfig, iteration, noise, held_out_accuracy) -> jax.Array:
+    """σ_n for the next iteration: ``σ₀ max(0, 1 − k / (noise_anneal · iterations))`` at
+    iteration ``k + 1`` (constant σ₀ when ``noise_anneal`` = 0), or, adaptive, ``noise``
+    ×1.1 above a held-out D accuracy of 0.8 and ×0.9 below 0.6."""
+    if cfg.noise_adaptive:
+        up = jnp.where(held_out_accuracy > 0.8, 1.1, jnp.where(held_out_accuracy < 0.6, 0.9, 1.0))
+        return noise * up
+    if float(cfg.noise_anneal) == 0.0:
+        return jnp.full_like(noise, cfg.noise_std)
+    k = (iteration + 1).astype(noise.dtype)
+    span = float(cfg.noise_anneal) * float(cfg.iterations)
+    return float(cfg.noise_std) * jnp.maximum(0.0, 1.0 - k / span)
+
+
+# -- networks -----------------------------------------------------------------------------
+
+
+class GailModel(NamedTuple):
+    """The networks as pure functions.
+
+    - ``policy(state, obs [..., d_s + d_c], key, deterministic) -> (action, extras)``
+      (brax's PPO policy: extras ``log_prob``, ``raw_action``, ``distribution_params``);
+    - ``disc_logit(params, s [..., d_s], a [..., d_a]) -> f_w [...]``;
+    - ``log_p(params, s, a, code [..., d_c]) -> log p_ψ(i | s, a) [...]``;
+    - ``predict(params, s, a) -> output`` (logits [..., K] or (mean, raw log σ) [..., 2]);
+    - ``reward(state, s, a, code) -> r [...]`` (7.9) with the state's D_w and p_ψ;
+    - ``networks``: brax's PPONetworks.
+    """
+
+    policy: Any
+    disc_logit: Any
+    log_p: Any
+    predict: Any
+    reward: Any
+    networks: Any
+
+
+def _allow_promotion(fn):
+    """Traces ``fn`` with implicit rank promotion allowed (brax's networks and normaliser
+    broadcast [d] against [..., d])."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.numpy_rank_promotion("allow"):
+            return fn(*args, **kwargs)
+
+    return wrapped
+
+
+def _standardizer(demos: Demonstrations):
+    x = jnp.concatenate([demos.obs, demos.action], axis=-1)
+    mean, std = jnp.mean(x, axis=0), jnp.std(x, axis=0)
+    return mean, jnp.where(std > 1e-6, std, 1.0)
+
+
+def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
+    d_a = int(env.action_size)
+    networks = ppo_networks.make_ppo_networks(
+        env.observation_size,
+        d_a,
+        preprocess_observations_fn=running_statistics.normalize,
+        policy_hidden_layer_sizes=tuple(int(w) for w in cfg.policy_hidden),
+        value_hidden_layer_sizes=tuple(int(w) for w in cfg.value_hidden),
+        activation=nn.tanh,
+        distribution_type="tanh_normal",
+        noise_std_type="log",
+        init_noise_std=float(cfg.init_noise_std),
+    )
+    make_policy = ppo_networks.make_inference_fn(networks)
+    mean, std = _standardizer(demos)
+    disc_net = MLP(tuple(cfg.disc_hidden), 1, zero_output=False, activation=nn.tanh)
+    pred_out = cfg.code_size if cfg.intention == "categorical" else 2
+    pred_net = MLP(tuple(cfg.predictor_hidden), pred_out, zero_output=False, activation=nn.tanh)
+
+    def standardize(s, a):
+        return (jnp.concatenate([s, a], axis=-1) - mean.astype(s.dtype)) / std.astype(s.dtype)
+
+    def disc_logit(params, s, a):
+        return disc_net.apply(params, standardize(s, a))[..., 0]
+
+    def predict(params, s, a):
+        return pred_net.apply(params, standardize(s, a))
+
+    def log_p(params, s, a, code):
+        return intention_log_prob(cfg.intention, predict(params, s, a), code)
+
+    def policy(state, obs, key, deterministic=False):
+        params = (state.normalizer, state.policy.policy, state.policy.value)
+        return make_policy(params, deterministic=deterministic)(obs, key)
+
+    def reward(state, s, a, code):
+        return gail_reward(
+            disc_logit(state.disc, s, a),
+            log_p(state.predictor, s, a, code),
+            float(cfg.lambda_i),
+            cfg.reward_form,
+            cfg.num_modes,
+        )
+
+    fns = [_allow_promotion(f) for f in (policy, disc_logit, log_p, predict, reward)]
+    return GailModel(*fns, networks), disc_net, pred_net
+
+
+def gail_model(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations) -> GailModel:
+    """The networks of :func:`gail_learner` for ``env`` (an :class:`IntentionWrapper`) and
+    the standardisation statistics of ``demos`` (the same functions the learner uses)."""
+    return _build(env, cfg.validate(), _check_demos(env, demos))[0]
+
+
+# -- the learner --------------------------------------------------------------------------
+
+
+def _check_demos(env: IntentionWrapper, demos: Demonstrations) -> Demonstrations:
+    if not isinstance(demos, Demonstrations):
+        raise ValueError(f"`demos` must be a Demonstrations tuple; got {type(demos).__name__}.")
+    check_shape("demos.obs", demos.obs, (None, env.base_size))
+    n = demos.obs.shape[0]
+    check_shape("demos.action", demos.action, (n, env.action_size))
+    check_shape("demos.label", demos.label, (n,))
+    if n < 2:
+        raise ValueError(f"`demos` must hold at least 2 pairs; got {n}.")
+    obs, act = np.asarray(demos.obs), np.asarray(demos.action)
+    if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(act))):
+        raise ValueError("`demos` must be finite; got NaN or infinite entries.")
+    return Demonstrations(
+        jnp.asarray(obs, jnp.float32),
+        jnp.asarray(act, jnp.float32),
+        jnp.asarray(demos.label, jnp.int32),
+    )
+
+
+def gail_learner(
+    env: IntentionWrapper,
+    cfg: GailConfig,
+    demos: Demonstrations,
+    horizon: int,
+    holdout_seed: int = 0,
+) -> tuple[Learner, GailModel]:
+    """The imitation learner as ``Learner(init, update, collect)`` and its networks.
+
+    Args:
+      env: the task inside an :class:`IntentionWrapper` of ``cfg``'s intention kind; its
+        ``step`` must keep ``state.info`` keys (the code lives there).
+      cfg: :class:`GailConfig`.
+      demos: shuffled expert pairs of the env's own observation (no code) [N, d_s] and the
+        action [N, d_a]; a share ``cfg.holdout`` is held out for the D-accuracy diagnostic.
+      horizon: episode length T (fixed, no early termination).
+      holdout_seed: seed of the train / held-out split of ``demos``.
+
+    Returns:
+      ``(learner, model)``. ``collect(state, key) -> GailBatch``; ``update(state, batch,
+      key) -> (state, metrics)`` with metrics (scalars): ``d_loss``, ``d_acc_expert`` and
+      ``d_acc_generator`` (held out: expert pairs D never trains on, and this batch's
+      pairs before D trains on them), ``d_acc``, ``pred_loss`` and ``pred_acc`` (this
+      batch's triples before p_ψ trains on them; accuracy: argmax = i, or |μ − i| < 0.2),
+      ``noise``, ``mean_log_d``, ``mean_log_p``, ``reward``, ``env_return``, PPO's
+      ``policy_loss``, ``v_loss``, ``kl``, ``policy_std``.
+    """
+    cfg = cfg.validate()
+    if not isinstance(env, IntentionWrapper):
+        raise ValueError(f"`env` must be an IntentionWrapper; got {type(env).__name__}.")
+    if env.kind != cfg.intention or env.code_size != cfg.code_size:
+        raise ValueError(
+            f"`env` draws a {env.kind!r} intention with a code of size {env.code_size}; "
+            f"`cfg` asks for {cfg.intention!r} with {cfg.code_size}."
+        )
+    T = int(horizon)
+    if T < 1:
+        raise ValueError(f"`horizon` must be >= 1; got {horizon!r}.")
+    demos = _check_demos(env, demos)
+    model, disc_net, pred_net = _build(env, cfg, demos)
+    networks = model.networks
+    d_s, d_a, d_c = env.base_size, int(env.action_size), cfg.code_size
+    B = int(cfg.num_envs)
+
+    n = demos.obs.shape[0]
+    perm = np.random.default_rng(holdout_seed).permutation(n)
+    n_hold = int(round(float(cfg.holdout) * n))
+    hold_idx, train_idx = jnp.asarray(perm[:n_hold]), jnp.asarray(perm[n_hold:])
+    expert = jnp.concatenate([demos.obs, demos.action], axis=-1)
+    expert_train = expert[train_idx]
+    expert_hold = expert[hold_idx] if n_hold else expert_train[:1]
+    n_train = expert_train.shape[0]
+
+    ppo_opt = optax.chain(
+        optax.clip_by_global_norm(float(cfg.max_grad_norm)), optax.adam(float(cfg.lr_policy))
+    )
+    disc_opt = optax.adam(float(cfg.lr_disc))
+    pred_opt = optax.adam(float(cfg.lr_predictor))
+
+    def init(key):
+        k_pol, k_val, k_d, k_p = jax.random.split(key, 4)
+        params = ppo_losses.PPONetworkParams(
+            policy=networks.policy_network.init(k_pol), value=networks.value_network.init(k_val)
+        )
+        normalizer = running_statistics.init_state(
+            specs.Array((env.observation_size,), jnp.dtype("float32"))
+        )
+        x = jnp.zeros((1, d_s + d_a))
+        disc = disc_net.init(k_d, x)
+        pred = pred_net.init(k_p, x)
+        return GailState(
+            policy=params,
+            policy_opt=ppo_opt.init(params),
+            normalizer=normalizer,
+            disc=disc,
+            disc_opt=disc_opt.init(disc),
+            predictor=pred,
+            predictor_opt=pred_opt.init(pred),
+            noise=jnp.asarray(float(cfg.noise_std), jnp.float32),
+            iteration=jnp.zeros((), jnp.int32),
+        )
+
+    def collect(state, key):
+        k_reset, k_act = jax.random.split(key)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, B))
+
+        def step(es, k):
+            obs = es.obs.astype(jnp.float32)
+            action, extras = model.policy(state, obs, k)
+            nxt = jax.vmap(env.step)(es, action.astype(es.obs.dtype))
+            out = (
+                obs,
+                nxt.obs.astype(jnp.float32),
+                action,
+                extras["raw_action"],
+                extras["log_prob"],
+                extras["distribution_params"],
+                es.info["intention"].astype(jnp.float32),
+                nxt.reward.astype(jnp.float32),
+            )
+            return nxt, out
+
+        _, out = jax.lax.scan(step, env_state, jax.random.split(k_act, T))
+        return GailBatch(*(jnp.swapaxes(x, 0, 1) for x in out))  # [B, T, ...]
+
+    def disc_loss(params, gen, exp, key, sigma):
+        k_g, k_e = jax.random.split(key)
+        f_g = disc_net.apply(params, gen + sigma * jax.random.normal(k_g, gen.shape))[..., 0]
+        f_e = disc_net.apply(params, exp + sigma * jax.random.normal(k_e, exp.shape))[..., 0]
+        # −E_πE log D − E_π log(1 − D)
+        return -jnp.mean(jax.nn.log_sigmoid(f_e)) - jnp.mean(jax.nn.log_sigmoid(-f_g))
+
+    mean, std = _standardizer(demos)
+
+    def standardized(x):
+        return (x - mean) / std
+
+    def pred_loss(params, x, code):
+        return -jnp.mean(intention_log_prob(cfg.intention, pred_net.apply(params, x), code))
+
+    def pred_accuracy(output, code):
+        if cfg.intention == "categorical":
+            return jnp.mean(jnp.argmax(output, -1) == jnp.argmax(code, -1))
+        return jnp.mean(jnp.abs(output[..., 0] - code[..., 0]) < 0.2)
+
+    def update(state, batch, key):
+        check_shape("batch.obs", batch.obs, (B, T, d_s + d_c))
+        check_shape("batch.action", batch.action, (B, T, d_a))
+        k_d, k_p, k_ppo = jax.random.split(key, 3)
+        s = batch.obs[..., :d_s].reshape(B * T, d_s)
+        a = batch.action.reshape(B * T, d_a)
+        code = batch.code.reshape(B * T, d_c)
+        gen = standardized(jnp.concatenate([s, a], axis=-1))
+        exp_hold = standardized(expert_hold)
+
+        # held-out diagnostics, before D and p_ψ see this batch
+        acc_e = jnp.mean(disc_net.apply(state.disc, exp_hold)[..., 0] > 0)
+        acc_g = jnp.mean(disc_net.apply(state.disc, gen)[..., 0] < 0)
+        pred_acc = pred_accuracy(pred_net.apply(state.predictor, gen), code)
+
+        # 2. discriminator
+        m = min(int(cfg.disc_batch), B * T)
+
+        def d_step(carry, k):
+            params, opt = carry
+            k_g, k_e, k_n = jax.random.split(k, 3)
+            g = gen[jax.random.choice(k_g, B * T, (m,), replace=False)]
+            e = standardized(expert_train[jax.random.randint(k_e, (m,), 0, n_train)])
+            loss, grads = jax.value_and_grad(disc_loss)(params, g, e, k_n, state.noise)
+            upd, opt = disc_opt.update(grads, opt, params)
+            return (optax.apply_updates(params, upd), opt), loss
+
+        (disc, d_opt), d_losses = jax.lax.scan(
+            d_step, (state.disc, state.disc_opt), jax.random.split(k_d, int(cfg.disc_steps))
+        )
+
+        # 3. intention predictor (no instance noise)
+        def p_step(carry, k):
+            params, opt = carry
+            idx = jax.random.choice(k, B * T, (m,), replace=False)
+            loss, grads = jax.value_and_grad(pred_loss)(params, gen[idx], code[idx])
+            upd, opt = pred_opt.update(grads, opt, params)
+            return (optax.apply_updates(params, upd), opt), loss
+
+        (pred, p_opt), p_losses = jax.lax.scan(
+            p_step,
+            (state.predictor, state.predictor_opt),
+            jax.random.split(k_p, int(cfg.predictor_steps)),
+        )
+
+        # 4. rewards from the updated networks, no noise
+        f = disc_net.apply(disc, gen)[..., 0]
+        log_p = intention_log_prob(cfg.intention, pred_net.apply(pred, gen), code)
+        reward = gail_reward(f, log_p, float(cfg.lambda_i), cfg.reward_form, cfg.num_modes)
+        reward = reward.reshape(B, T)
+
+        # 5. PPO (brax's loss): finite horizon, the last step ends the episode
+        normalizer = running_statistics.update(state.normalizer, batch.obs)
+        last = (jnp.arange(T) == T - 1).astype(reward.dtype)
+        data = brax_types.Transition(
+            observation=batch.obs,
+            action=batch.action,
+            reward=reward,
+            discount=jnp.broadcast_to(1.0 - last, (B, T)),
+            next_observation=batch.next_obs,
+            extras={
+                "policy_extras": {
+                    "log_prob": batch.log_prob,
+                    "raw_action": batch.raw_action,
+                    "distribution_params": batch.dist_params,
+                },
+                "state_extras": {"truncation": jnp.zeros((B, T), reward.dtype)},
+            },
+        )
+
+        def loss_fn(params, mb, k):
+            return ppo_losses.compute_ppo_loss(
+                params,
+                normalizer,
+                mb,
+                k,
+                networks,
+                entropy_cost=float(cfg.lambda_h),
+                discounting=float(cfg.gamma),
+                gae_lambda=float(cfg.gae_lambda),
+                clipping_epsilon=float(cfg.clip),
+                vf_coefficient=float(cfg.vf_coefficient),
+            )
+
+        n_mb = int(cfg.minibatches)
+
+        def epoch(carry, k):
+            params, opt = carry
+            k_perm, k_mb = jax.random.split(k)
+            perm = jax.random.permutation(k_perm, B)
+            mbs = jax.tree.map(lambda x: x[perm].reshape((n_mb, B // n_mb) + x.shape[1:]), data)
+
+            def mb_step(c, xs):
+                p, o = c
+                mb, kk = xs
+                (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(p, mb, kk)
+                upd, o = ppo_opt.update(grads, o, p)
+                return (optax.apply_updates(p, upd), o), metrics
+
+            (params, opt), metrics = jax.lax.scan(
+                mb_step, (params, opt), (mbs, jax.random.split(k_mb, n_mb))
+            )
+            return (params, opt), metrics
+
+        (params, opt), ppo_metrics = jax.lax.scan(
+            epoch, (state.policy, state.policy_opt), jax.random.split(k_ppo, int(cfg.epochs))
+        )
+
+        acc_d = 0.5 * (acc_e + acc_g)
+        noise = noise_schedule(cfg, state.iteration, state.noise, acc_d)
+        new = GailState(
+            policy=params,
+            policy_opt=opt,
+            normalizer=normalizer,
+            disc=disc,
+            disc_opt=d_opt,
+            predictor=pred,
+            predictor_opt=p_opt,
+            noise=noise.astype(jnp.float32),
+            iteration=state.iteration + 1,
+        )
+        metrics = {
+            "d_loss": d_losses[-1],
+            "d_acc_expert": acc_e,
+            "d_acc_generator": acc_g,
+            "d_acc": acc_d,
+            "pred_loss": p_losses[-1],
+            "pred_acc": pred_acc,
+            "noise": state.noise,
+            "mean_log_d": jnp.mean(jax.nn.log_sigmoid(f)),
+            "mean_log_p": jnp.mean(log_p),
+            "reward": jnp.mean(reward),
+            "env_return": jnp.mean(jnp.sum(batch.env_reward, axis=1)),
+            "policy_loss": jnp.mean(ppo_metrics["policy_loss"]),
+            "v_loss": jnp.mean(ppo_metrics["v_loss"]),
+            "kl": jnp.mean(ppo_metrics["kl_mean"]),
+            "policy_std": jnp.mean(ppo_metrics["policy_dist_mean_std"]),
+        }
+        return new, metrics
+
+    return Learner(init, _allow_promotion(update), _allow_promotion(collect)), model

@@ -1,0 +1,206 @@
+"""The multi-modal imitation learner (perceptjax.learning.gail): shapes, the intention held
+per episode, the discriminator and predictor updates learning, the noise schedule, bad
+input, and kill-and-resume through the experiment harness."""
+
+from dataclasses import replace
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from perceptjax.envs.goal_point_mass import GoalPointMass
+from perceptjax.envs.intention import IntentionWrapper
+from perceptjax.io.experiment import Experiment
+from perceptjax.learning.gail import (
+    Demonstrations,
+    GailConfig,
+    gail_learner,
+    gail_model,
+    gail_reward,
+    noise_schedule,
+)
+
+T, B = 10, 8
+CFG = GailConfig(
+    num_envs=B,
+    minibatches=2,
+    epochs=2,
+    disc_batch=64,
+    disc_steps=20,
+    predictor_steps=20,
+    lr_disc=3e-3,
+    lr_predictor=3e-3,
+    iterations=10,
+    policy_hidden=(16,),
+    value_hidden=(16,),
+    disc_hidden=(32,),
+    predictor_hidden=(32,),
+)
+
+
+def _demos(n=400, seed=0, obs=4, act=2):
+    r = np.random.default_rng(seed)
+    return Demonstrations(
+        r.normal(size=(n, obs)) * 0.01, np.full((n, act), 0.5), np.zeros(n, np.int32)
+    )
+
+
+@pytest.fixture(scope="module")
+def setup():
+    env = IntentionWrapper(GoalPointMass("pm2", horizon=T), "categorical", 2)
+    learner, model = gail_learner(env, CFG, _demos(), horizon=T)
+    state = learner.init(jax.random.PRNGKey(0))
+    collect, update = jax.jit(learner.collect), jax.jit(learner.update)
+    batch = collect(state, jax.random.PRNGKey(1))
+    return env, learner, model, state, collect, update, batch
+
+
+def test_batch_shapes_and_intention_per_episode(setup):
+    env, _, _, _, _, _, batch = setup
+    chex.assert_shape(batch.obs, (B, T, 4 + 2))
+    chex.assert_shape(batch.next_obs, (B, T, 4 + 2))
+    chex.assert_shape([batch.action, batch.raw_action], (B, T, 2))
+    chex.assert_shape([batch.log_prob, batch.env_reward], (B, T))
+    chex.assert_shape(batch.dist_params, (B, T, 4))
+    chex.assert_shape(batch.code, (B, T, 2))
+    code = np.asarray(batch.code)
+    np.testing.assert_array_equal(code, np.broadcast_to(code[:, :1], code.shape))
+    np.testing.assert_array_equal(np.asarray(batch.obs[..., 4:]), code)  # e(i) in the input
+    np.testing.assert_allclose(code.sum(-1), 1.0)
+    assert np.all(np.abs(np.asarray(batch.action)) <= 1.0)  # tanh-squashed, control range
+    # the env's own observation steps on: next_obs[t] is obs[t + 1]
+    np.testing.assert_array_equal(np.asarray(batch.next_obs[:, :-1]), np.asarray(batch.obs[:, 1:]))
+
+
+def test_update_metrics_finite_and_state_advances(setup):
+    _, _, _, state, _, update, batch = setup
+    new, metrics = update(state, batch, jax.random.PRNGKey(2))
+    for k, v in metrics.items():
+        assert np.shape(v) == () and np.isfinite(v), k
+    assert int(new.iteration) == 1
+    changed = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), state.policy, new.policy)
+    assert any(jax.tree.leaves(changed))
+
+
+def test_discriminator_learns_to_separate(setup):
+    """Expert actions at +0.5, generator actions at −0.5: a few updates drive held-out D
+    accuracy to 1 and the cross-entropy well under its chance level 2 log 2."""
+    _, _, _, state, _, update, batch = setup
+    gen = batch._replace(action=jnp.full_like(batch.action, -0.5))
+    for i in range(4):
+        state, m = update(state, gen, jax.random.PRNGKey(10 + i))
+    _, m = update(state, gen, jax.random.PRNGKey(20))
+    assert float(m["d_acc_expert"]) == 1.0 and float(m["d_acc_generator"]) == 1.0
+    assert float(m["d_loss"]) < 0.5 * 2 * np.log(2)
+
+
+def test_predictor_learns_the_intention(setup):
+    """Generator actions that encode the intention: p_ψ's held-out accuracy reaches 1 and
+    its loss falls far under log K."""
+    _, _, _, state, _, update, batch = setup
+    sign = jnp.where(batch.code[..., :1] > 0.5, 0.7, -0.7)
+    coded = batch._replace(action=jnp.broadcast_to(sign, batch.action.shape))
+    for i in range(4):
+        state, m = update(state, coded, jax.random.PRNGKey(30 + i))
+    _, m = update(state, coded, jax.random.PRNGKey(40))
+    assert float(m["pred_acc"]) == 1.0
+    assert float(m["pred_loss"]) < 0.2 * np.log(2)
+
+
+def test_model_reward_is_the_assembled_reward(setup):
+    """A3 through the learner's own networks: model.reward = log σ(f_w) + λ_I log p_ψ."""
+    _, _, model, state, _, _, batch = setup
+    s, a, c = batch.obs[..., :4], batch.action, batch.code
+    f = model.disc_logit(state.disc, s, a)
+    lp = model.log_p(state.predictor, s, a, c)
+    np.testing.assert_allclose(
+        np.asarray(model.reward(state, s, a, c)), np.asarray(gail_reward(f, lp, 1.0)), rtol=1e-6
+    )
+    assert model.reward(state, s, a, c).shape == (B, T)
+
+
+def test_noise_schedule():
+    cfg = GailConfig(iterations=100, noise_std=0.5, noise_anneal=0.8)
+    sig = [float(noise_schedule(cfg, jnp.asarray(k), jnp.asarray(0.5), 0.7)) for k in range(100)]
+    np.testing.assert_allclose(sig[0], 0.5 * (1 - 1 / 80))
+    np.testing.assert_allclose(sig[39], 0.25)
+    assert all(s == 0.0 for s in sig[79:]) and all(np.diff(sig) <= 0)
+    const = replace(cfg, noise_anneal=0.0)
+    assert float(noise_schedule(const, jnp.asarray(99), jnp.asarray(0.1), 0.7)) == 0.5
+    ad = replace(cfg, noise_adaptive=True)
+    for acc, factor in ((0.9, 1.1), (0.5, 0.9), (0.7, 1.0)):
+        got = float(noise_schedule(ad, jnp.asarray(3), jnp.asarray(0.4), jnp.asarray(acc)))
+        np.testing.assert_allclose(got, 0.4 * factor, rtol=1e-6)
+
+
+def test_bad_input():
+    base = GoalPointMass("pm2", horizon=T)
+    env = IntentionWrapper(base, "categorical", 2)
+    with pytest.raises(ValueError, match="`intention`"):
+        IntentionWrapper(base, "gaussian", 2)
+    with pytest.raises(ValueError, match="`num_intentions`"):
+        IntentionWrapper(base, "categorical", 1)
+    with pytest.raises(ValueError, match="`intention`"):
+        gail_learner(env, replace(CFG, intention="softmax"), _demos(), T)
+    with pytest.raises(ValueError, match="`num_intentions`"):
+        gail_learner(env, replace(CFG, num_intentions=1), _demos(), T)
+    with pytest.raises(ValueError, match="`demos.obs`"):
+        gail_learner(env, CFG, _demos(obs=6), T)  # pairs of another env
+    with pytest.raises(ValueError, match="`demos.action`"):
+        gail_learner(env, CFG, _demos(act=3), T)
+    with pytest.raises(ValueError, match="`demos`"):
+        gail_learner(env, CFG, (np.zeros((5, 4)), np.zeros((5, 2))), T)
+    bad = _demos()._replace(obs=np.full((400, 4), np.nan))
+    with pytest.raises(ValueError, match="`demos` must be finite"):
+        gail_learner(env, CFG, bad, T)
+    with pytest.raises(ValueError, match="`env` must be an IntentionWrapper"):
+        gail_learner(base, CFG, _demos(), T)
+    with pytest.raises(ValueError, match="`env` draws"):
+        gail_learner(IntentionWrapper(base, "continuous"), CFG, _demos(), T)
+    with pytest.raises(ValueError, match="`minibatches`"):
+        gail_learner(env, replace(CFG, minibatches=3), _demos(), T)
+    with pytest.raises(ValueError, match="`reward_form`"):
+        gail_learner(env, replace(CFG, reward_form="exp"), _demos(), T)
+    with pytest.raises(ValueError, match="`horizon`"):
+        gail_learner(env, CFG, _demos(), 0)
+    with pytest.raises(ValueError, match="`intention` must be in"):
+        env.encode(2)
+    with pytest.raises(ValueError, match="`code`"):
+        env.reset_code(jax.random.PRNGKey(0), jnp.zeros(3))
+
+
+def test_continuous_intention_batch():
+    env = IntentionWrapper(GoalPointMass("pm2", horizon=T), "continuous")
+    cfg = replace(CFG, intention="continuous", num_intentions=1, epochs=1)
+    learner, model = gail_learner(env, cfg, _demos(), T)
+    state = learner.init(jax.random.PRNGKey(0))
+    batch = learner.collect(state, jax.random.PRNGKey(1))
+    chex.assert_shape(batch.code, (B, T, 1))
+    assert np.all(np.abs(np.asarray(batch.code)) <= 1.0)
+    _, m = learner.update(state, batch, jax.random.PRNGKey(2))
+    assert np.isfinite(m["pred_loss"]) and np.isfinite(m["mean_log_p"])
+    assert gail_model(env, cfg, _demos()).predict(
+        state.predictor, batch.obs[..., :4], batch.action
+    ).shape == (B, T, 2)
+
+
+def test_kill_and_resume_is_bitwise(tmp_path, setup):
+    """Two iterations, a 'kill', then two more from the checkpoint equal four straight."""
+    _, learner, _, state0, collect, update, _ = setup
+
+    def step(state, key):  # the module's compiled collect and update, no new compile
+        return update(state, collect(state, key), key)
+
+    key = jax.random.PRNGKey(7)
+    straight, h1 = Experiment(str(tmp_path / "a"), "t", progress=False).train(
+        "run", step, state0, key, 4
+    )
+    Experiment(str(tmp_path / "b"), "t", progress=False).train("run", step, state0, key, 2)
+    resumed, h2 = Experiment(str(tmp_path / "b"), "t", progress=False).train(
+        "run", step, state0, key, 4
+    )
+    for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(resumed), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(h1["d_loss"], h2["d_loss"])
