@@ -95,7 +95,7 @@ class GailConfig:
     """
 
     intention: str = "categorical"
-    num_intentions: int = 2
+    num_intentions: Count = 2
     lambda_i: NonNegative = 1.0
     lambda_h: NonNegative = 0.0
     reward_form: str = "log"

@@ -16,6 +16,7 @@ from perceptjax.control.pilqr_study import PILQRExperiment
 from perceptjax.io import ConfigError, check_overrides
 from perceptjax.io.config import _split_annotated, config_leaves
 from perceptjax.learning.embedding_study import PointMassStudyConfig
+from perceptjax.learning.imitation_study import ImitationStudyConfig
 from perceptjax.planning.articulation_study import ArticulationStudyConfig
 from perceptjax.planning.selfcal_study import SelfCalStudyConfig
 from perceptjax.planning.tracking_study import TrackingStudyConfig
@@ -27,6 +28,7 @@ SCHEMAS = {
     "selfcal": SelfCalStudyConfig,
     "pilqr": PILQRExperiment,
     "embedding": PointMassStudyConfig,
+    "imitation": ImitationStudyConfig,
 }
 
 # (experiment, overrides, key named in the error, words of the message)
@@ -55,6 +57,8 @@ BAD = [
     ("tracking", ["planner.kapa=5"], "planner.kapa", "planner.kappa"),
     ("selfcal", ["+trajectory.pices=3"], "trajectory.pices", "trajectory.pieces"),
     ("pilqr", ["sample=3"], "sample", "samples"),
+    ("imitation", ["learner.lambda_i=-1"], "learner.lambda_i", ">= 0"),
+    ("imitation", ["learner.lamda_i=1"], "learner.lamda_i", "learner.lambda_i"),
     # config groups and syntax
     ("pilqr", ["task=hockey"], "task", "gripper_pusher"),
     ("pilqr", ["mdgps=default", "mdgps=null"], "mdgps", "~mdgps to drop it"),

@@ -1,0 +1,38 @@
+# Multi-modal imitation on the reacher (dissertation ch. 7): default scale (minutes on CPU).
+# Paper scale, all runs, 3 seeds: python experiments/imitation.py --config-name imitation_paper
+# Each block maps onto one config object of perceptjax.learning.imitation_study / gail /
+# imitation_experts; override a key as e.g. `learner.lambda_i=3` or `eval.episodes=50`.
+seeds: [0]
+runs: [e1_info, e1_gail]
+horizon: 50               # 0.02-s steps [choice]
+iterations: 300           # spec: 3000 (separation near 1000 with TRPO)
+learner:
+  lambda_i: 1.0           # set per run (GAIL: 0)
+  lambda_h: 0.0
+  reward_form: log
+  policy_hidden: [100, 100]
+  value_hidden: [100, 100]
+  disc_hidden: [100, 100]
+  predictor_hidden: [100, 100]
+  num_envs: 128           # 128 episodes x 50 steps = 6400 steps per iteration (spec: 5000)
+  noise_std: 0.5
+  noise_anneal: 0.8
+  disc_steps: 5
+  predictor_steps: 5
+  disc_batch: 1024
+  lr_policy: 3.0e-4
+  epochs: 10
+  minibatches: 32
+  clip: 0.2
+  gamma: 0.99
+  gae_lambda: 0.95
+expert:
+  kind: ppo
+  timesteps: 3000000
+  episodes_per_skill: 100
+eval:
+  episodes: 100
+  success_radius: 0.02
+checkpoint_every: 25
+compilation_cache: true
+progress: true

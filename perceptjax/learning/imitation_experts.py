@@ -1,0 +1,235 @@
+"""Experts and demonstrations for the chapter-7 reacher tasks (spec §7, §9).
+
+The expert of skill k reaches target slot k. The reaching skill is the same for every slot,
+so one policy is trained, with brax's PPO unchanged, on the single-target reacher (reward
+``−‖tip − target‖ − 0.1‖u‖²``), and the expert of slot k runs it on the slot-k view of the
+multi-target observation (:func:`slot_observation`) **[choice]**. A scripted expert
+(task-space PD through the arm's Jacobian) is the alternative for checks and for when PPO's
+budget is not available.
+
+Demonstrations are shuffled ``(s, a)`` pairs of the multi-target env's own observation
+(no intention code) with the hidden skill label kept only for scoring (spec E6).
+"""
+
+import functools
+from dataclasses import dataclass
+
+import flax.serialization
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from perceptjax.core.checks import Count, Fraction, NonNegative, NonNegInt, Positive
+from perceptjax.envs.multi_reacher import MultiReacher
+from perceptjax.learning.baselines import ensure_brax_compat
+from perceptjax.learning.gail import Demonstrations
+
+__all__ = [
+    "EXPERT_KINDS",
+    "ExpertConfig",
+    "demonstrations",
+    "expert_policy",
+    "scripted_action",
+    "slot_observation",
+    "train_expert",
+]
+
+EXPERT_KINDS = ("ppo", "scripted")
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """How the experts are made and how many demonstrations they give.
+
+    Attributes:
+      kind: ``"ppo"`` (brax PPO on the single-target reacher) or ``"scripted"``.
+      timesteps: PPO's training budget in env steps.
+      num_envs, batch_size, minibatches, unroll, updates_per_batch, learning_rate,
+        entropy_cost, discounting: brax PPO's settings.
+      hidden: the expert policy's widths.
+      episodes_per_skill: demonstration trajectories per skill (spec: 100).
+      subsample: share of the pairs kept (spec: 25 % for the 1-target task).
+      kp, kd: the scripted expert's task-space stiffness (N/m) and joint damping (N·m·s).
+      seed: PPO's seed.
+    """
+
+    kind: str = "ppo"
+    timesteps: Count = 3_000_000
+    num_envs: Count = 256
+    batch_size: Count = 256
+    minibatches: Count = 8
+    unroll: Count = 10
+    updates_per_batch: Count = 4
+    learning_rate: Positive = 1e-3
+    entropy_cost: NonNegative = 1e-3
+    discounting: Fraction = 0.97
+    hidden: tuple[Count, ...] = (64, 64)
+    episodes_per_skill: Count = 100
+    subsample: Fraction = 1.0
+    kp: Positive = 20000.0
+    kd: Positive = 30.0
+    seed: NonNegInt = 0
+
+    def validate(self) -> "ExpertConfig":
+        if self.kind not in EXPERT_KINDS:
+            raise ValueError(f"`expert.kind` must be one of {EXPERT_KINDS}; got {self.kind!r}.")
+        if not 0.0 < float(self.subsample) <= 1.0:
+            raise ValueError(f"`expert.subsample` must be in (0, 1]; got {self.subsample}.")
+        return self
+
+
+def slot_observation(obs: jax.Array, slot, num_targets: int) -> jax.Array:
+    """The single-target observation of target ``slot`` from a multi-target one.
+
+    ``obs`` [..., 8 + 4K] = ``[cos q, sin q, q̇, tip, targets (2K), tip − targets (2K)]``
+    -> [..., 12] = ``[cos q, sin q, q̇, tip, target_slot, tip − target_slot]``.
+    """
+    K = int(num_targets)
+    tgt = jax.lax.dynamic_slice_in_dim(obs, 8 + 2 * slot, 2, axis=-1)
+    rel = jax.lax.dynamic_slice_in_dim(obs, 8 + 2 * K + 2 * slot, 2, axis=-1)
+    return jnp.concatenate([obs[..., :8], tgt, rel], axis=-1)
+
+
+def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:
+    """Trains the single-target reaching expert with brax's PPO (unchanged).
+
+    Returns:
+      ``{"params": state dict of (normalizer, policy, value) parameters, "final_distance":
+      [E] along training, "steps": [E]}``; arrays only, so it checkpoints as a unit.
+    """
+    cfg = cfg.validate()
+    ensure_brax_compat()
+    from brax.training.agents.ppo import networks as ppo_networks
+    from brax.training.agents.ppo import train as ppo
+
+    env = MultiReacher(num_targets=1, horizon=horizon)
+    curve_s, curve_d = [], []
+
+    def progress(step, metrics):
+        if "eval/episode_final_distance" in metrics:
+            curve_s.append(int(step))
+            curve_d.append(float(metrics["eval/episode_final_distance"]))
+            if log:
+                log(f"expert PPO: {step} steps, final distance {curve_d[-1]:.4f} m")
+
+    _, params, _ = ppo.train(
+        environment=env,
+        num_timesteps=int(cfg.timesteps),
+        episode_length=int(horizon),
+        num_envs=int(cfg.num_envs),
+        batch_size=int(cfg.batch_size),
+        num_minibatches=int(cfg.minibatches),
+        unroll_length=int(cfg.unroll),
+        num_updates_per_batch=int(cfg.updates_per_batch),
+        learning_rate=float(cfg.learning_rate),
+        entropy_cost=float(cfg.entropy_cost),
+        discounting=float(cfg.discounting),
+        num_evals=6,
+        normalize_observations=True,
+        deterministic_eval=True,
+        seed=int(cfg.seed),
+        progress_fn=progress,
+        network_factory=functools.partial(
+            ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=tuple(cfg.hidden)
+        ),
+    )
+    return {
+        "params": flax.serialization.to_state_dict(tuple(params)),
+        "final_distance": np.asarray(curve_d),
+        "steps": np.asarray(curve_s),
+    }
+
+
+def _ppo_policy(cfg: ExpertConfig, params_dict: dict, horizon: int):
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    env = MultiReacher(num_targets=1, horizon=horizon)
+    nets = ppo_networks.make_ppo_networks(
+        env.observation_size,
+        env.action_size,
+        preprocess_observations_fn=running_statistics.normalize,
+        policy_hidden_layer_sizes=tuple(cfg.hidden),
+    )
+    key = jax.random.PRNGKey(0)
+    template = (
+        running_statistics.init_state(jax.ShapeDtypeStruct((env.observation_size,), jnp.float32)),
+        nets.policy_network.init(key),
+        nets.value_network.init(key),
+    )
+    params = flax.serialization.from_state_dict(template, params_dict)
+    params = jax.tree.map(jnp.asarray, params)
+    act = ppo_networks.make_inference_fn(nets)((params[0], params[1]), deterministic=True)
+    return lambda obs12: act(obs12, key)[0]
+
+
+def scripted_action(env: MultiReacher, state, obs12: jax.Array, kp: float, kd: float):
+    """Task-space PD toward the slot's target: ``u = (Jᵀ kp (target − tip) − kd q̇) / gear``,
+    clipped to [-1, 1]; ``obs12`` the single-target view [12]."""
+    q = jnp.arctan2(obs12[2:4], obs12[0:2])
+    qd = obs12[4:6]
+    err = -obs12[10:12]  # target − tip
+    J = jax.jacfwd(env.fingertip_at)(q)  # [2, 2]
+    tau = J.T @ (kp * err) - kd * qd
+    gear = jnp.asarray(env.mj_model.actuator_gear[:, 0], tau.dtype)
+    return jnp.clip(tau / gear, -1.0, 1.0)
+
+
+def expert_policy(cfg: ExpertConfig, env: MultiReacher, expert: dict | None, horizon: int):
+    """``act(state, obs [d_s], slot) -> action [2]``: the expert of target ``slot``
+    (deterministic: PPO's mean action, or the scripted controller)."""
+    K = env.num_targets
+    if cfg.kind == "scripted":
+        return lambda state, obs, slot: scripted_action(
+            env, state, slot_observation(obs, slot, K), float(cfg.kp), float(cfg.kd)
+        )
+    if expert is None:
+        raise ValueError("`expert` must hold the trained PPO expert for kind='ppo'.")
+    act = _ppo_policy(cfg, expert["params"], horizon)
+    return lambda state, obs, slot: act(slot_observation(obs, slot, K))
+
+
+def demonstrations(
+    env: MultiReacher, act, cfg: ExpertConfig, key: jax.Array, skills=None
+) -> tuple[Demonstrations, dict]:
+    """Rolls out the expert of each skill (target slot) for ``episodes_per_skill`` episodes
+    of ``env.horizon`` steps and pools the pairs.
+
+    Args:
+      env: the multi-target reacher; act: :func:`expert_policy`'s function.
+      skills: the slots to demonstrate (default all ``env.num_targets``).
+
+    Returns:
+      ``(demos, stats)``: shuffled :class:`Demonstrations` (a ``subsample`` share of the
+      pairs kept) and ``stats`` with ``final_distance`` [S, E] (the expert's distance to
+      its own target at the end of each episode).
+    """
+    skills = list(range(env.num_targets)) if skills is None else list(skills)
+    E, T = int(cfg.episodes_per_skill), int(env.horizon)
+
+    @jax.jit
+    def episodes(key, slot):
+        states = jax.vmap(env.reset)(jax.random.split(key, E))
+
+        def step(st, _):
+            a = jax.vmap(act, in_axes=(0, 0, None))(st, st.obs, slot)
+            nxt = jax.vmap(env.step)(st, a)
+            return nxt, (st.obs, a)
+
+        last, (obs, actions) = jax.lax.scan(step, states, None, length=T)
+        dist = jax.vmap(env.target_distances)(last)[:, slot]
+        return obs, actions, dist
+
+    obs, actions, labels, dists = [], [], [], []
+    for s in skills:
+        o, a, d = episodes(jax.random.fold_in(key, s), s)
+        obs.append(np.asarray(o).reshape(-1, o.shape[-1]))
+        actions.append(np.asarray(a).reshape(-1, a.shape[-1]))
+        labels.append(np.full(E * T, s, np.int32))
+        dists.append(np.asarray(d))
+    obs, actions, labels = np.concatenate(obs), np.concatenate(actions), np.concatenate(labels)
+    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    perm = rng.permutation(len(obs))
+    keep = perm[: max(2, int(round(float(cfg.subsample) * len(obs))))]
+    demos = Demonstrations(obs[keep], actions[keep], labels[keep])
+    return demos, {"final_distance": np.stack(dists)}

@@ -1,0 +1,136 @@
+"""Plots of the chapter-7 reacher study (Fig. 7.3, 7.4 and the E8 diagnostics)."""
+
+import math
+import os
+
+import numpy as np
+
+from perceptjax.io.plots import save_figure
+
+__all__ = ["plot_all"]
+
+_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def _arena(ax, targets, radius):
+    from matplotlib.patches import Circle
+
+    for k, t in enumerate(np.asarray(targets)):
+        ax.add_patch(Circle(t, radius, color="0.8", zorder=0))
+        ax.annotate(str(k), t, fontsize=7, ha="center", va="center")
+    ax.plot([0], [0], "k+")
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.23, 0.23)
+    ax.set_ylim(-0.23, 0.23)
+    ax.tick_params(labelsize=7)
+
+
+def _cmap(m, M):
+    import matplotlib
+
+    if M <= len(_COLORS):
+        return _COLORS[m]
+    return matplotlib.colormaps["viridis"](m / max(M - 1, 1))
+
+
+def plot_all(outdir: str, cfg, results: dict) -> list[str]:
+    """Writes the figures of the runs present into ``outdir``; returns their file names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    seed = cfg.seeds[0]
+    runs = [r for r in cfg.runs if (seed, r) in results]
+    radius = float(cfg.eval.success_radius)
+    files = []
+    if not runs:
+        return files
+
+    # Fig. 7.3: fingertip paths per intention value, one target layout, several starts
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.2 * len(runs), 3.4), squeeze=False)
+    for ax, run in zip(axes[0], runs, strict=True):
+        res = results[(seed, run)]
+        tips = np.asarray(res["plot_tips"])  # [M, P, T+1, 2]
+        codes = np.asarray(res["codes"])
+        _arena(ax, res["plot_targets"], radius)
+        for m in range(tips.shape[0]):
+            label = f"i={np.argmax(codes[m])}" if codes.shape[1] > 1 else f"i={codes[m, 0]:+.1f}"
+            for p, path in enumerate(tips[m]):
+                ax.plot(
+                    path[:, 0],
+                    path[:, 1],
+                    color=_cmap(m, tips.shape[0]),
+                    lw=0.8,
+                    label=label if p == 0 else None,
+                )
+        ax.set_title(f"{run} (seed {seed})", fontsize=9)
+        if tips.shape[0] <= 6:
+            ax.legend(fontsize=6, loc="lower left")
+    files.append(save_figure(fig, os.path.join(outdir, "trajectories.png")))
+    plt.close(fig)
+
+    # Fig. 7.4 left: distance of each intention's final fingertip to each target
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.4 * len(runs), 3.0), squeeze=False)
+    for ax, run in zip(axes[0], runs, strict=True):
+        dm = np.asarray(results[(seed, run)]["history"]["distance_matrix"])  # [I, n, K]
+        n, K = dm.shape[1], dm.shape[2]
+        styles = ("-", "--", ":", "-.")
+        for m in range(n):
+            for k in range(K):
+                ax.plot(
+                    dm[:, m, k],
+                    color=_cmap(m, n),
+                    ls=styles[k % 4],
+                    lw=0.9,
+                    label=f"i{m}→t{k}" if n * K <= 8 else None,
+                )
+        ax.set_yscale("log")
+        ax.set_xlabel("iteration", fontsize=8)
+        ax.set_ylabel("final distance to target (m)", fontsize=8)
+        ax.set_title(run, fontsize=9)
+        if n * K <= 8:
+            ax.legend(fontsize=6)
+    files.append(save_figure(fig, os.path.join(outdir, "separation.png")))
+    plt.close(fig)
+
+    # Fig. 7.4 right: heat maps of the 1-target task's paths per intention (target on +x)
+    if "e3_one" in runs:
+        res = results[(seed, "e3_one")]
+        tips, tg = np.asarray(res["tips"]), np.asarray(res["targets"])
+        ang = np.arctan2(tg[:, 0, 1], tg[:, 0, 0])
+        c, s = np.cos(-ang), np.sin(-ang)
+        rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+        aligned = np.einsum("eij,metj->meti", rot, tips)
+        fig, axes = plt.subplots(1, tips.shape[0], figsize=(3.2 * tips.shape[0], 3.0))
+        for m, ax in enumerate(np.atleast_1d(axes)):
+            pts = aligned[m].reshape(-1, 2)
+            ax.hist2d(
+                pts[:, 0], pts[:, 1], bins=40, range=[[-0.22, 0.22], [-0.22, 0.22]], cmap="magma"
+            )
+            ax.set_aspect("equal")
+            ax.set_title(f"e3_one, intention {m} (target on +x)", fontsize=8)
+        files.append(save_figure(fig, os.path.join(outdir, "e3_heatmaps.png")))
+        plt.close(fig)
+
+    # E8: predictor loss against log K, held-out D accuracy, instance noise
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    for i, run in enumerate(runs):
+        h = results[(seed, run)]["history"]
+        col = _COLORS[i % len(_COLORS)]
+        axes[0].plot(np.asarray(h["pred_loss"]), color=col, label=run, lw=0.9)
+        lcfg = cfg.run_config(run)
+        if lcfg.intention == "categorical":
+            axes[0].axhline(math.log(lcfg.num_intentions), color=col, ls=":", lw=0.8)
+        axes[1].plot(np.asarray(h["d_acc"]), color=col, label=run, lw=0.9)
+        axes[2].plot(np.asarray(h["noise"]), color=col, label=run, lw=0.9)
+    axes[0].set_title("predictor loss (dotted: log K)", fontsize=9)
+    axes[1].axhline(0.95, color="k", ls=":", lw=0.8)
+    axes[1].set_title("held-out D accuracy", fontsize=9)
+    axes[2].set_title("instance noise σ_n", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("iteration", fontsize=8)
+        ax.legend(fontsize=6)
+    files.append(save_figure(fig, os.path.join(outdir, "diagnostics.png")))
+    plt.close(fig)
+    return [os.path.basename(f) for f in files]

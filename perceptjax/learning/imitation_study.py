@@ -1,0 +1,510 @@
+"""The reacher experiments of chapter 7 (spec §7, §8, §11 E1–E3, E6, E8), as resumable units.
+
+Runs (each per seed; :data:`RUNS` maps a name to its task and learner settings):
+
+- ``e1_info`` / ``e1_gail``: 2 targets, categorical intention (K = 2), with the intention
+  cost (λ_I = 1) and plain GAIL (λ_I = 0);
+- ``e2_cat`` / ``e2_cont`` / ``e2_gail``: 4 targets; categorical (K = 4) and continuous
+  intentions with the cost, categorical GAIL;
+- ``e3_one``: 1 target, categorical K = 2, a quarter of the expert pairs kept: two
+  distinguishable paths to the same target.
+
+The units: the expert (trained once, shared by every run and seed), the demonstrations of
+each task (once per task), and each (seed, run)'s training (checkpointed every
+``checkpoint_every`` iterations) plus its evaluation: 100 test episodes per intention
+value with the policy's mean action (spec §10 item 12), random arm starts and targets, the
+same episodes for every intention value.
+"""
+
+import math
+from dataclasses import dataclass, field, replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from perceptjax.core.checks import Count, NonNegInt, Positive
+from perceptjax.envs.intention import IntentionWrapper
+from perceptjax.envs.multi_reacher import MultiReacher
+from perceptjax.io.experiment import Experiment, unit_key
+from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
+from perceptjax.learning.imitation_experts import (
+    ExpertConfig,
+    demonstrations,
+    expert_policy,
+    train_expert,
+)
+
+__all__ = [
+    "RUNS",
+    "EvalConfig",
+    "ImitationStudyConfig",
+    "checks",
+    "choices",
+    "evaluate",
+    "expert_summary",
+    "path_classifier_accuracy",
+    "run_unit",
+    "segmentation_purity",
+    "summarize",
+    "table",
+]
+
+# name -> (targets, intention, K, λ_I, demonstration subsample)
+RUNS = {
+    "e1_info": (2, "categorical", 2, 1.0, 1.0),
+    "e1_gail": (2, "categorical", 2, 0.0, 1.0),
+    "e2_cat": (4, "categorical", 4, 1.0, 1.0),
+    "e2_cont": (4, "continuous", 1, 1.0, 1.0),
+    "e2_gail": (4, "categorical", 4, 0.0, 1.0),
+    "e3_one": (1, "categorical", 2, 1.0, 0.25),
+}
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation sizes and the spec's thresholds.
+
+    Attributes:
+      episodes: test episodes per intention value (spec: 100).
+      success_radius: "ends at a target" (spec: 2 cm).
+      continuous_values: intention values −1 … 1 for a continuous latent (spec: 11).
+      plot_episodes: arm starts per intention in the trajectory figure (fixed targets).
+    """
+
+    episodes: Count = 100
+    success_radius: Positive = 0.02
+    continuous_values: Count = 11
+    plot_episodes: Count = 6
+
+
+@dataclass(frozen=True)
+class ImitationStudyConfig:
+    """The reacher study.
+
+    Attributes:
+      seeds: one run of every entry of ``runs`` per seed.
+      runs: names of :data:`RUNS`.
+      horizon: episode length (0.02-s steps; spec choice: 50).
+      iterations: training iterations per run (spec: 3000).
+      learner: :class:`GailConfig` (``intention``, ``num_intentions``, ``lambda_i`` and
+        ``iterations`` are set per run).
+      expert: :class:`ExpertConfig` (``subsample`` is set per run).
+      eval: :class:`EvalConfig`.
+      checkpoint_every: iterations between saves of the learner state.
+    """
+
+    seeds: tuple[NonNegInt, ...] = (0,)
+    runs: tuple[str, ...] = ("e1_info", "e1_gail")
+    horizon: Count = 50
+    iterations: Count = 300
+    learner: GailConfig = field(default_factory=GailConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    checkpoint_every: Count = 25
+    compilation_cache: bool = True
+    progress: bool = True
+
+    def validate(self) -> None:
+        unknown = [r for r in self.runs if r not in RUNS]
+        if unknown:
+            raise ValueError(f"`runs`: unknown {unknown}, expected a subset of {list(RUNS)}.")
+        if not self.seeds:
+            raise ValueError("`seeds` must name at least one seed.")
+        self.expert.validate()
+        for r in self.runs:
+            self.run_config(r).validate()
+
+    def run_config(self, run: str) -> GailConfig:
+        _, kind, k, lam, _ = RUNS[run]
+        return replace(
+            self.learner,
+            intention=kind,
+            num_intentions=k if kind == "categorical" else 1,
+            lambda_i=lam,
+            iterations=int(self.iterations),
+        )
+
+    def task(self, run: str) -> tuple[int, float]:
+        """(targets, demonstration subsample) of ``run``."""
+        targets, *_, sub = RUNS[run]
+        return targets, sub
+
+
+# -- units -------------------------------------------------------------------------------
+
+
+def expert_unit(cfg: ImitationStudyConfig, exp: Experiment) -> dict | None:
+    """The trained PPO expert (None for the scripted one), trained once per folder."""
+    if cfg.expert.kind != "ppo":
+        return None
+    e = replace(cfg.expert, subsample=1.0, episodes_per_skill=1)  # key: training settings
+    return exp.unit(
+        unit_key("expert", e, cfg.horizon),
+        lambda: train_expert(
+            cfg.expert, int(cfg.horizon), log=lambda m: print(f"[{exp.label}] {m}", flush=True)
+        ),
+        name="expert (PPO, single target)",
+        describe=lambda r: f"final distance {float(np.asarray(r['final_distance'])[-1]):.4f} m",
+    )
+
+
+def demos_unit(cfg: ImitationStudyConfig, exp: Experiment, expert, targets: int, sub: float):
+    """Demonstrations of the ``targets``-target task (subsample ``sub``), made once."""
+    ecfg = replace(cfg.expert, subsample=sub)
+
+    def make():
+        env = MultiReacher(num_targets=targets, horizon=int(cfg.horizon))
+        act = expert_policy(ecfg, env, expert, int(cfg.horizon))
+        demos, stats = demonstrations(env, act, ecfg, jax.random.PRNGKey(1234 + targets))
+        return {
+            "obs": demos.obs,
+            "action": demos.action,
+            "label": demos.label,
+            "final_distance": stats["final_distance"],
+        }
+
+    return exp.unit(
+        unit_key(f"demos_{targets}", ecfg, cfg.horizon),
+        make,
+        name=f"demonstrations, {targets} target(s)",
+        describe=lambda r: (
+            f"{len(r['obs'])} pairs, expert within {cfg.eval.success_radius:g} m in "
+            f"{np.mean(np.asarray(r['final_distance']) < cfg.eval.success_radius):.0%}"
+        ),
+    )
+
+
+def expert_summary(cfg: ImitationStudyConfig, expert, demos: dict) -> dict:
+    """The expert's training curve and, per task, its success on its own target."""
+    out = {"kind": cfg.expert.kind}
+    if expert is not None:
+        out["ppo_steps"] = np.asarray(expert["steps"]).tolist()
+        out["ppo_final_distance"] = np.asarray(expert["final_distance"]).tolist()
+    r = float(cfg.eval.success_radius)
+    for (targets, sub), d in demos.items():
+        fd = np.asarray(d["final_distance"])
+        out[f"targets_{targets}"] = {
+            "pairs": int(len(d["obs"])),
+            "subsample": float(sub),
+            "expert_success": float(np.mean(fd < r)),
+            "expert_mean_final_distance": float(np.mean(fd)),
+        }
+    return out
+
+
+def _codes(env: IntentionWrapper, cfg: EvalConfig) -> jax.Array:
+    if env.kind == "categorical":
+        return jnp.eye(env.num_intentions)
+    return jnp.linspace(-1.0, 1.0, int(cfg.continuous_values))[:, None]
+
+
+def _intention_bins(code: jax.Array, kind: str, n: int) -> jax.Array:
+    if kind == "categorical":
+        return jnp.argmax(code, -1)
+    return jnp.clip(((code[..., 0] + 1.0) / 2.0 * n).astype(jnp.int32), 0, n - 1)
+
+
+def _batch_distances(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
+    """Mean final distance [n_bins, K] from each intention bin's episodes to each target."""
+    K = env.env.num_targets
+    rel = batch.next_obs[:, -1, 8 + 2 * K : 8 + 4 * K].reshape(-1, K, 2)
+    dist = jnp.linalg.norm(rel, axis=-1)  # [B, K]
+    bins = _intention_bins(batch.code[:, 0], env.kind, n_bins)
+    onehot = jax.nn.one_hot(bins, n_bins)  # [B, n]
+    count = onehot.sum(0)[:, None]
+    return jnp.where(count > 0, onehot.T @ dist / jnp.maximum(count, 1), jnp.nan)
+
+
+def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, demos) -> dict:
+    """Trains one (seed, run) and evaluates it (arrays only, so it checkpoints)."""
+    targets, _ = cfg.task(run)
+    lcfg = cfg.run_config(run)
+    base = MultiReacher(num_targets=targets, horizon=int(cfg.horizon))
+    env = IntentionWrapper(base, lcfg.intention, lcfg.num_intentions)
+    demos = Demonstrations(
+        jnp.asarray(demos["obs"]), jnp.asarray(demos["action"]), jnp.asarray(demos["label"])
+    )
+    learner, model = gail_learner(env, lcfg, demos, int(cfg.horizon), holdout_seed=seed)
+    n_bins = lcfg.num_intentions if lcfg.intention == "categorical" else 4
+
+    @jax.jit
+    def step(state, key):
+        batch = learner.collect(state, key)
+        state, metrics = learner.update(state, batch, key)
+        return state, {**metrics, "distance_matrix": _batch_distances(batch, env, n_bins)}
+
+    def describe(it, rec):
+        return (
+            f"D acc {float(rec['d_acc']):.2f}, pred loss {float(rec['pred_loss']):.3f}, "
+            f"log D {float(rec['mean_log_d']):.2f}"
+        )
+
+    def check(it, metrics):
+        bad = [k for k, v in metrics.items() if k != "distance_matrix" and not np.isfinite(v)]
+        if bad:
+            raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
+
+    state, hist = exp.train(
+        unit_key(f"train_{run}_s{seed}", lcfg, cfg.horizon, cfg.expert, *cfg.task(run)),
+        step,
+        learner.init(jax.random.PRNGKey(seed)),
+        jax.random.PRNGKey(10_000 + seed),
+        int(cfg.iterations),
+        check=check,
+        describe=describe,
+        checkpoint_every=int(cfg.checkpoint_every),
+    )
+    if state is None:
+        raise RuntimeError(f"{run} seed {seed}: the folder holds a longer run; use a new folder.")
+    ev = evaluate(env, model, state, cfg.eval, jax.random.PRNGKey(20_000 + seed))
+    if lcfg.intention == "categorical":
+        ev["purity"] = np.asarray(segmentation_purity(model, state, demos))
+    return {"history": hist, **ev}
+
+
+# -- evaluation --------------------------------------------------------------------------
+
+
+def evaluate(env: IntentionWrapper, model, state, cfg: EvalConfig, key: jax.Array) -> dict:
+    """Test episodes of every intention value with the mean action.
+
+    Returns (NumPy): ``codes`` [M, d_c]; ``final_distance`` [M, E, K] (each episode's
+    final fingertip distance to every target); ``tips`` [M, E, T + 1, 2] and ``targets``
+    [E, K, 2] (the same episodes for every value); ``plot_tips`` [M, P, T + 1, 2] and
+    ``plot_targets`` [K, 2] (P arm starts, one fixed target layout).
+    """
+    base: MultiReacher = env.env
+    codes = _codes(env, cfg)
+    E, T, P = int(cfg.episodes), int(base.horizon), int(cfg.plot_episodes)
+    k_ep, k_plot, k_tgt = jax.random.split(key, 3)
+    ep_keys = jax.random.split(k_ep, E)
+    plot_keys = jax.random.split(k_plot, P)
+    layout = base.reset(k_tgt).info["targets"]
+
+    def episode(code, k, targets=None):
+        reset = None if targets is None else (lambda r: base.reset_with(r, targets))
+        s0 = env.reset_code(k, code.astype(jnp.float32), reset)
+
+        def step(s, _):
+            a, _ = model.policy(state, s.obs, k, deterministic=True)
+            nxt = env.step(s, a)
+            return nxt, nxt.obs[6:8]
+
+        last, tips = jax.lax.scan(step, s0, None, length=T)
+        tips = jnp.concatenate([s0.obs[None, 6:8], tips])
+        return tips, base.target_distances(last), s0.info["targets"]
+
+    @jax.jit
+    def run_code(code):
+        tips, dist, tg = jax.vmap(lambda k: episode(code, k))(ep_keys)
+        ptips, _, _ = jax.vmap(lambda k: episode(code, k, layout))(plot_keys)
+        return tips, dist, tg, ptips
+
+    out = [run_code(c) for c in codes]
+    return {
+        "codes": np.asarray(codes),
+        "tips": np.stack([np.asarray(o[0]) for o in out]),
+        "final_distance": np.stack([np.asarray(o[1]) for o in out]),
+        "targets": np.asarray(out[0][2]),
+        "plot_tips": np.stack([np.asarray(o[3]) for o in out]),
+        "plot_targets": np.asarray(layout),
+    }
+
+
+def segmentation_purity(model, state, demos: Demonstrations) -> float:
+    """Cluster purity of ``argmax p_ψ(i | s, a)`` on the expert pairs against their hidden
+    skill labels (spec E6): Σ over predicted clusters of the largest label count / N."""
+    logits = model.predict(state.predictor, demos.obs, demos.action)
+    pred = np.asarray(jnp.argmax(logits, -1))
+    labels = np.asarray(demos.label)
+    total = sum(np.bincount(labels[pred == c]).max() for c in np.unique(pred))
+    return float(total / len(labels))
+
+
+def path_classifier_accuracy(tips: np.ndarray, targets: np.ndarray, seed: int = 0) -> float:
+    """5-fold cross-validated accuracy of a logistic regression telling intention values
+    apart from fingertip paths (spec E3).
+
+    Args:
+      tips: [M, E, T + 1, 2] paths per intention value; targets: [E, 1, 2] (one target).
+    Each path is rotated so its episode's target lies on +x (the target is random per
+    episode, the path's shape is what is compared) **[choice]**.
+    """
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import cross_val_score
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    M, E = tips.shape[:2]
+    ang = np.arctan2(targets[:, 0, 1], targets[:, 0, 0])  # [E]
+    c, s = np.cos(-ang), np.sin(-ang)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # [E, 2, 2]
+    aligned = np.einsum("eij,metj->meti", rot, tips)
+    X = aligned.reshape(M * E, -1)
+    y = np.repeat(np.arange(M), E)
+    clf = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000))
+    folds = min(5, E)
+    return float(np.mean(cross_val_score(clf, X, y, cv=folds)))
+
+
+def _intention_stats(ev: dict, radius: float) -> dict:
+    d = np.asarray(ev["final_distance"])  # [M, E, K]
+    M, E, K = d.shape
+    nearest = d.argmin(-1)  # [M, E]
+    ok = d.min(-1) < radius  # [M, E]
+    hist = np.stack([[np.mean(ok[m] & (nearest[m] == k)) for k in range(K)] for m in range(M)])
+    modal = hist.argmax(-1)
+    same = np.mean(np.all(nearest == nearest[:1], axis=0)) if M > 1 else 1.0
+    return {
+        "success": ok.mean(-1),  # [M]
+        "slot_share": hist,  # [M, K]
+        "modal_target": modal,  # [M]
+        "consistency": hist[np.arange(M), modal],  # [M]
+        "same_target_share": float(same),
+        "mean_final_distance": d.min(-1).mean(-1),  # [M]
+    }
+
+
+def summarize(cfg: ImitationStudyConfig, results: dict) -> dict:
+    """Per run and seed: the intention statistics, E3's classifier, E6 purity, E8 signals."""
+    out = {}
+    r = float(cfg.eval.success_radius)
+    for (seed, run), res in results.items():
+        lcfg = cfg.run_config(run)
+        st = _intention_stats(res, r)
+        hist = res["history"]
+        n = len(np.asarray(hist["pred_loss"]))
+        tail = slice(int(0.9 * n), n)
+        log_k = math.log(lcfg.num_intentions) if lcfg.intention == "categorical" else float("nan")
+        row = {
+            **{k: np.asarray(v).tolist() for k, v in st.items()},
+            "distinct_targets": int(
+                len(
+                    {
+                        int(m)
+                        for m, c in zip(st["modal_target"], st["consistency"], strict=True)
+                        if c >= 0.5
+                    }
+                )
+            ),
+            "pred_loss_end": float(np.mean(np.asarray(hist["pred_loss"])[tail])),
+            "log_k": log_k,
+            "d_acc_below_095": float(np.mean(np.asarray(hist["d_acc"]) < 0.95)),
+            "d_acc_end": float(np.mean(np.asarray(hist["d_acc"])[tail])),
+            "iterations": n,
+            "train_seconds": float(np.sum(np.asarray(hist["seconds"]))),
+        }
+        if "purity" in res:
+            row["purity"] = float(np.asarray(res["purity"]))
+        if run == "e3_one":
+            row["path_classifier"] = path_classifier_accuracy(
+                np.asarray(res["tips"]), np.asarray(res["targets"]), seed
+            )
+        out[f"{run}/s{seed}"] = row
+    return out
+
+
+def _rows(cfg, summary, run):
+    return [summary[f"{run}/s{s}"] for s in cfg.seeds if f"{run}/s{s}" in summary]
+
+
+def checks(cfg: ImitationStudyConfig, summary: dict) -> dict:
+    """The spec's gates (§11) on the runs present, per seed and over seeds."""
+    out = {}
+
+    def e1_ok(row, k):
+        return bool(
+            min(row["success"]) >= 0.9
+            and len(set(row["modal_target"])) == k
+            and min(row["consistency"]) >= 0.9
+        )
+
+    if "e1_info" in cfg.runs:
+        per = [e1_ok(row, 2) for row in _rows(cfg, summary, "e1_info")]
+        out["E1_intention_bijection"] = {"per_seed": per, "pass": bool(per and all(per))}
+    if "e1_gail" in cfg.runs:
+        per = [row["same_target_share"] >= 0.8 for row in _rows(cfg, summary, "e1_gail")]
+        out["E1_gail_collapses"] = {"per_seed": per, "pass": bool(sum(per) > len(per) / 2)}
+    if "e2_cat" in cfg.runs:
+        per = [
+            bool(len(set(row["modal_target"])) == 4 and min(row["consistency"]) >= 0.8)
+            for row in _rows(cfg, summary, "e2_cat")
+        ]
+        out["E2_categorical_4_targets"] = {"per_seed": per, "pass": bool(per and all(per))}
+    if "e2_cont" in cfg.runs:
+        per = [row["distinct_targets"] >= 2 for row in _rows(cfg, summary, "e2_cont")]
+        out["E2_continuous_2_or_more"] = {"per_seed": per, "pass": bool(per and all(per))}
+    if "e2_gail" in cfg.runs:
+        per = [row["distinct_targets"] <= 2 for row in _rows(cfg, summary, "e2_gail")]
+        out["E2_gail_at_most_2"] = {"per_seed": per, "pass": bool(sum(per) > len(per) / 2)}
+    if "e3_one" in cfg.runs:
+        per = [
+            bool(min(row["success"]) >= 0.9 and row["path_classifier"] > 0.8)
+            for row in _rows(cfg, summary, "e3_one")
+        ]
+        out["E3_two_paths"] = {"per_seed": per, "pass": bool(per and all(per))}
+    info = [r for r in cfg.runs if RUNS[r][3] > 0 and RUNS[r][1] == "categorical"]
+    gail = [r for r in cfg.runs if RUNS[r][3] == 0]
+    if info:
+        per = [
+            row["pred_loss_end"] < 0.5 * row["log_k"]
+            for r in info
+            for row in _rows(cfg, summary, r)
+        ]
+        out["E8_pred_loss_below_half_logK"] = {"per_run": per, "pass": bool(all(per))}
+    if gail:
+        per = [
+            row["pred_loss_end"] > 0.8 * row["log_k"]
+            for r in gail
+            for row in _rows(cfg, summary, r)
+        ]
+        out["E8_gail_pred_loss_near_logK"] = {"per_run": per, "pass": bool(all(per))}
+    rows = [row for r in cfg.runs for row in _rows(cfg, summary, r)]
+    if rows:
+        per = [row["d_acc_below_095"] >= 0.5 for row in rows]
+        out["E8_d_acc_below_095_most_of_training"] = {"per_run": per, "pass": bool(all(per))}
+    return out
+
+
+def table(summary: dict) -> str:
+    lines = [
+        f"{'run/seed':<16} {'success':<22} {'target':<12} {'consistency':<22} "
+        f"{'same':>5} {'pred loss':>9} {'log K':>6} {'D acc':>6} {'purity':>6} {'paths':>6}"
+    ]
+    nan = float("nan")
+    for name, row in summary.items():
+
+        def fmt(v):
+            return " ".join(f"{x:.2f}" for x in v)
+
+        lines.append(
+            f"{name:<16} {fmt(row['success']):<22} {' '.join(map(str, row['modal_target'])):<12} "
+            f"{fmt(row['consistency']):<22} {row['same_target_share']:>5.2f} "
+            f"{row['pred_loss_end']:>9.3f} {row['log_k']:>6.3f} {row['d_acc_end']:>6.2f} "
+            f"{row.get('purity', nan):>6.2f} {row.get('path_classifier', nan):>6.2f}"
+        )
+    return "\n".join(lines)
+
+
+def choices(cfg: ImitationStudyConfig) -> dict:
+    """The spec's open choices as this run makes them (written into results.json)."""
+    return {
+        "generator_update": "PPO (brax.training's loss and GAE) in place of TRPO [deviation]",
+        "policy": "tanh-squashed Gaussian, state-independent log σ (brax tanh_normal)",
+        "experts": (
+            f"{cfg.expert.kind}: one single-target reaching policy run on each target slot"
+        ),
+        "expert_actions": "deterministic (mean) actions",
+        "intention": "drawn per episode and held fixed",
+        "reward_form": cfg.learner.reward_form,
+        "lambda_h": float(cfg.learner.lambda_h),
+        "instance_noise": (
+            "adaptive"
+            if cfg.learner.noise_adaptive
+            else f"σ₀={cfg.learner.noise_std} annealed to 0 at {cfg.learner.noise_anneal:.0%}"
+        ),
+        "elbow": "unlimited (brax reacher: ±3 rad) [departure]",
+        "success_radius_m": float(cfg.eval.success_radius),
+        "e3_paths": "logistic regression, 5-fold CV, on target-aligned fingertip paths",
+    }

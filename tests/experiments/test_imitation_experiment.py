@@ -1,0 +1,114 @@
+"""The chapter-7 reacher study: configs, the evaluation statistics on known inputs, and the
+tiny experiment end to end with resume (slow)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from perceptjax.io.config import parse_config
+from perceptjax.learning import imitation_study as study
+from perceptjax.learning.imitation_study import RUNS, ImitationStudyConfig
+
+TINY = [
+    "iterations=2",
+    "expert.kind=scripted",
+    "expert.episodes_per_skill=4",
+    "eval.episodes=6",
+    "eval.plot_episodes=2",
+    "learner.num_envs=4",
+    "learner.minibatches=2",
+    "learner.epochs=1",
+    "learner.disc_batch=32",
+    "learner.policy_hidden=[8]",
+    "learner.value_hidden=[8]",
+    "learner.disc_hidden=[8]",
+    "learner.predictor_hidden=[8]",
+    "checkpoint_every=1",
+]
+
+
+@pytest.mark.parametrize("name", ["imitation/imitation", "imitation/imitation_paper"])
+def test_shipped_configs_parse(name, shipped_config):
+    cfg = parse_config(shipped_config(name), ImitationStudyConfig)
+    cfg.validate()
+    if name.endswith("paper"):
+        assert set(cfg.runs) == set(RUNS) and cfg.seeds == (0, 1, 2)
+        assert cfg.iterations == 3000
+    for run in cfg.runs:
+        lcfg = cfg.run_config(run)
+        assert lcfg.iterations == cfg.iterations
+        assert (lcfg.lambda_i == 0) == run.endswith("gail")
+
+
+def test_bad_run_and_expert(shipped_config):
+    with pytest.raises(ValueError, match="runs"):
+        parse_config(
+            shipped_config("imitation/imitation", ["runs=[e9]"]), ImitationStudyConfig
+        ).validate()
+    with pytest.raises(ValueError, match="expert.kind"):
+        parse_config(
+            shipped_config("imitation/imitation", ["expert.kind=oracle"]), ImitationStudyConfig
+        ).validate()
+
+
+def test_intention_statistics_on_known_outcomes():
+    """Two intentions, 2 targets: i0 ends at target 1, i1 at target 0 (a bijection), one
+    episode of i1 misses; a collapsed pair ends at the same target every time."""
+    E = 10
+    d = np.full((2, E, 2), 0.1)
+    d[0, :, 1] = 0.005
+    d[1, :, 0] = 0.01
+    d[1, 3, 0] = 0.05  # a miss
+    st = study._intention_stats({"final_distance": d}, 0.02)
+    np.testing.assert_allclose(st["success"], [1.0, 0.9])
+    assert list(st["modal_target"]) == [1, 0]
+    np.testing.assert_allclose(st["consistency"], [1.0, 0.9])
+    assert st["same_target_share"] == 0.0
+    d2 = np.full((2, E, 2), 0.1)
+    d2[:, :, 0] = 0.01
+    st2 = study._intention_stats({"final_distance": d2}, 0.02)
+    assert st2["same_target_share"] == 1.0 and list(st2["modal_target"]) == [0, 0]
+
+
+def test_path_classifier_separates_distinct_paths_only():
+    """Elbow-up vs elbow-down-like paths (bowing to either side of the line to the target)
+    are told apart; two draws of the same path family are not (chance level)."""
+    r = np.random.default_rng(0)
+    E, T = 40, 20
+    ang = r.uniform(-np.pi, np.pi, E)
+    targets = 0.15 * np.stack([np.cos(ang), np.sin(ang)], -1)[:, None, :]  # [E, 1, 2]
+    s = np.linspace(0, 1, T + 1)
+
+    def paths(side):
+        bow = side * 0.05 * np.sin(np.pi * s)
+        local = np.stack([0.15 * s, bow[None].repeat(E, 0)[0]], -1)  # [T+1, 2], target on +x
+        out = []
+        for e in range(E):
+            c, sn = np.cos(ang[e]), np.sin(ang[e])
+            R = np.array([[c, -sn], [sn, c]])
+            out.append(local @ R.T + r.normal(scale=0.005, size=local.shape))
+        return np.stack(out)
+
+    distinct = np.stack([paths(+1), paths(-1)])
+    same = np.stack([paths(+1), paths(+1)])
+    assert study.path_classifier_accuracy(distinct, targets) > 0.95
+    assert study.path_classifier_accuracy(same, targets) < 0.75
+
+
+@pytest.mark.slow
+def test_tiny_run_writes_results_and_resumes(tmp_path, run_main):
+    out = tmp_path / "run"
+    runs = "runs=[e1_info,e3_one]"
+    run_main("imitation", out, *TINY, runs)
+    res = json.loads((out / "results.json").read_text())
+    assert {"E1_intention_bijection", "E3_two_paths"} <= set(res["checks"])
+    row = res["runs"]["e1_info/s0"]
+    assert len(row["success"]) == 2 and 0 <= row["purity"] <= 1
+    assert res["expert"]["targets_2"]["pairs"] == 2 * 4 * 50
+    assert res["expert"]["targets_1"]["pairs"] == round(0.25 * 4 * 50)  # 1 skill, 25 %
+    for png in res["plots"]:
+        assert (out / png).stat().st_size > 0
+    run_main("imitation", out, *TINY, runs)
+    res2 = json.loads((out / "results.json").read_text())
+    assert res2["units_computed"] == 0 and res2["runs"] == res["runs"]
