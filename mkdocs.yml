@@ -24,6 +24,7 @@ nav:
       - "Ch. 4: articulation": chapters/ch4-articulation.md
       - "Ch. 5: regrasping": chapters/ch5-regrasping.md
       - "Ch. 6: PILQR / MDGPS": chapters/ch6-pilqr.md
+      - "Ch. 7: multi-modal imitation": chapters/ch7-imitation.md
       - "Ch. 8: skill embeddings": chapters/ch8-embedding.md
   - Tutorial: tutorial.md
   - Configs and sweeps: configs.md

@@ -25,7 +25,15 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join("docs", "results")
 BENCHMARKS = os.path.join("benchmarks", "results")
 GENERATED = os.path.join("docs", "generated")
-EXPERIMENTS = ("selfcal", "tracking", "articulation", "regrasping", "pilqr", "embedding")
+EXPERIMENTS = (
+    "selfcal",
+    "tracking",
+    "articulation",
+    "regrasping",
+    "pilqr",
+    "imitation",
+    "embedding",
+)
 
 
 # --------------------------------------------------------------------------- formatting
@@ -589,6 +597,66 @@ def render_embedding(r: dict) -> list[str]:
     return out
 
 
+def render_imitation(r: dict) -> list[str]:
+    cfg, runs = r["config"], r["runs"]
+
+    def vec(v):
+        return " ".join(f"{x:.2f}" for x in v)
+
+    rows = []
+    for name, v in runs.items():
+        rows.append(
+            {
+                "run / seed": name,
+                "success per intention": vec(v["success"]),
+                "target per intention": " ".join(str(t) for t in v["modal_target"]),
+                "consistency": vec(v["consistency"]),
+                "same target (share of episodes)": f"{v['same_target_share']:.2f}",
+                "predictor loss (end) / log K": (
+                    f"{v['pred_loss_end']:.3f} / {v['log_k']:.3f}"
+                    if v["log_k"] == v["log_k"]
+                    else f"{v['pred_loss_end']:.3f}"
+                ),
+                "held-out D acc (end)": f"{v['d_acc_end']:.2f}",
+                "purity": f"{v['purity']:.2f}" if "purity" in v else "–",
+                "path classifier": (
+                    f"{v['path_classifier']:.2f}" if "path_classifier" in v else "–"
+                ),
+            }
+        )
+    ex = r.get("expert", {})
+    out = [
+        f"### Reacher runs ({len(cfg['seeds'])} seed(s), {cfg['iterations']} iterations of "
+        f"{cfg['learner']['num_envs']} episodes × {cfg['horizon']} steps; "
+        f"{cfg['eval']['episodes']} test episodes per intention value, mean actions, "
+        f"success within {cfg['eval']['success_radius']} m)",
+        "",
+        table(rows),
+        "",
+    ]
+    tasks = [k for k in ex if k.startswith("targets_")]
+    if tasks:
+        out += ["### Experts and demonstrations", ""]
+        out += [
+            table(
+                [
+                    {
+                        "task": k.replace("targets_", "") + " target(s)",
+                        "pairs": ex[k]["pairs"],
+                        "kept share": ex[k]["subsample"],
+                        "expert within the success radius": f"{ex[k]['expert_success']:.2f}",
+                        "expert mean final distance [m]": (
+                            f"{ex[k]['expert_mean_final_distance']:.4f}"
+                        ),
+                    }
+                    for k in tasks
+                ]
+            ),
+            "",
+        ]
+    return out
+
+
 def render_performance(benchmarks: dict[str, dict]) -> list[str]:
     out = [
         "Produced by `python benchmarks/<benchmark>.py … --json benchmarks/results/<kind>.json`"
@@ -616,6 +684,7 @@ RENDERERS: dict[str, Callable[[dict], list[str]]] = {
     "articulation": render_articulation,
     "regrasping": render_regrasping,
     "pilqr": render_pilqr,
+    "imitation": render_imitation,
     "embedding": render_embedding,
 }
 

@@ -34,5 +34,6 @@ eval:
   episodes: 100
   success_radius: 0.02
 checkpoint_every: 25
+demo_cache: ~/.cache/perceptjax/imitation   # the expert and demonstrations, shared by runs
 compilation_cache: true
 progress: true

@@ -47,14 +47,19 @@ class ExpertConfig:
       num_envs, batch_size, minibatches, unroll, updates_per_batch, learning_rate,
         entropy_cost, discounting: brax PPO's settings.
       hidden: the expert policy's widths.
+      evals: PPO evaluations along training; the parameters of the best one (lowest mean
+        final distance) are the expert **[choice]**: PPO's last iterate can be worse than
+        an earlier one.
       episodes_per_skill: demonstration trajectories per skill (spec: 100).
+      successful_only: keep only the episodes whose expert ends within
+        ``success_radius`` of its target **[choice]**.
       subsample: share of the pairs kept (spec: 25 % for the 1-target task).
       kp, kd: the scripted expert's task-space stiffness (N/m) and joint damping (N·m·s).
       seed: PPO's seed.
     """
 
     kind: str = "ppo"
-    timesteps: Count = 3_000_000
+    timesteps: Count = 2_000_000
     num_envs: Count = 256
     batch_size: Count = 256
     minibatches: Count = 8
@@ -64,10 +69,12 @@ class ExpertConfig:
     entropy_cost: NonNegative = 1e-3
     discounting: Fraction = 0.97
     hidden: tuple[Count, ...] = (64, 64)
+    evals: Count = 11
     episodes_per_skill: Count = 100
+    successful_only: bool = True
     subsample: Fraction = 1.0
-    kp: Positive = 20000.0
-    kd: Positive = 30.0
+    kp: Positive = 100000.0
+    kd: Positive = 80.0
     seed: NonNegInt = 0
 
     def validate(self) -> "ExpertConfig":
@@ -94,8 +101,9 @@ def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:
     """Trains the single-target reaching expert with brax's PPO (unchanged).
 
     Returns:
-      ``{"params": state dict of (normalizer, policy, value) parameters, "final_distance":
-      [E] along training, "steps": [E]}``; arrays only, so it checkpoints as a unit.
+      ``{"params": state dict of the best evaluation's (normalizer, policy, value)
+      parameters, "final_distance": [E] along training, "steps": [E], "best_step",
+      "best_final_distance"}``; arrays only, so it checkpoints as a unit.
     """
     cfg = cfg.validate()
     ensure_brax_compat()
@@ -104,13 +112,22 @@ def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:
 
     env = MultiReacher(num_targets=1, horizon=horizon)
     curve_s, curve_d = [], []
+    best = {"d": float("inf"), "params": None, "step": -1}
+    pending = {}  # brax hands over an evaluation's parameters just before its metrics
+
+    def keep_params(step, make_policy, params):
+        pending.clear()
+        pending[int(step)] = jax.tree.map(np.asarray, params)
 
     def progress(step, metrics):
         if "eval/episode_final_distance" in metrics:
+            d = float(metrics["eval/episode_final_distance"])
             curve_s.append(int(step))
-            curve_d.append(float(metrics["eval/episode_final_distance"]))
+            curve_d.append(d)
+            if d < best["d"] and int(step) in pending:
+                best.update(d=d, params=pending[int(step)], step=int(step))
             if log:
-                log(f"expert PPO: {step} steps, final distance {curve_d[-1]:.4f} m")
+                log(f"expert PPO: {step} steps, final distance {d:.4f} m")
 
     _, params, _ = ppo.train(
         environment=env,
@@ -124,19 +141,24 @@ def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:
         learning_rate=float(cfg.learning_rate),
         entropy_cost=float(cfg.entropy_cost),
         discounting=float(cfg.discounting),
-        num_evals=6,
+        num_evals=int(cfg.evals),
         normalize_observations=True,
         deterministic_eval=True,
         seed=int(cfg.seed),
         progress_fn=progress,
+        policy_params_fn=keep_params,
         network_factory=functools.partial(
             ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=tuple(cfg.hidden)
         ),
     )
+    if best["params"] is not None:
+        params = best["params"]
     return {
         "params": flax.serialization.to_state_dict(tuple(params)),
         "final_distance": np.asarray(curve_d),
         "steps": np.asarray(curve_s),
+        "best_step": np.asarray(best["step"]),
+        "best_final_distance": np.asarray(best["d"]),
     }
 
 
@@ -200,9 +222,10 @@ def demonstrations(
       skills: the slots to demonstrate (default all ``env.num_targets``).
 
     Returns:
-      ``(demos, stats)``: shuffled :class:`Demonstrations` (a ``subsample`` share of the
-      pairs kept) and ``stats`` with ``final_distance`` [S, E] (the expert's distance to
-      its own target at the end of each episode).
+      ``(demos, stats)``: shuffled :class:`Demonstrations` (the successful episodes' pairs
+      where ``successful_only``, then a ``subsample`` share of them) and ``stats`` with
+      ``final_distance`` [S, E] (the expert's distance to its own target at the end of
+      every episode, kept or not).
     """
     skills = list(range(env.num_targets)) if skills is None else list(skills)
     E, T = int(cfg.episodes_per_skill), int(env.horizon)
@@ -221,12 +244,19 @@ def demonstrations(
         return obs, actions, dist
 
     obs, actions, labels, dists = [], [], [], []
+    radius = float(env.success_radius)
     for s in skills:
-        o, a, d = episodes(jax.random.fold_in(key, s), s)
-        obs.append(np.asarray(o).reshape(-1, o.shape[-1]))
-        actions.append(np.asarray(a).reshape(-1, a.shape[-1]))
-        labels.append(np.full(E * T, s, np.int32))
-        dists.append(np.asarray(d))
+        o, a, d = episodes(jax.random.fold_in(key, s), s)  # [T, E, ...], [E]
+        d = np.asarray(d)
+        keep = d < radius if cfg.successful_only else np.ones(E, bool)
+        if not keep.any():
+            raise RuntimeError(f"the expert of skill {s} reached its target in no episode.")
+        o = np.swapaxes(np.asarray(o), 0, 1)[keep]  # [E', T, d_s]
+        a = np.swapaxes(np.asarray(a), 0, 1)[keep]
+        obs.append(o.reshape(-1, o.shape[-1]))
+        actions.append(a.reshape(-1, a.shape[-1]))
+        labels.append(np.full(o.shape[0] * T, s, np.int32))
+        dists.append(d)
     obs, actions, labels = np.concatenate(obs), np.concatenate(actions), np.concatenate(labels)
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
     perm = rng.permutation(len(obs))

@@ -17,6 +17,7 @@ same episodes for every intention value.
 """
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 
 import jax
@@ -92,6 +93,9 @@ class ImitationStudyConfig:
       expert: :class:`ExpertConfig` (``subsample`` is set per run).
       eval: :class:`EvalConfig`.
       checkpoint_every: iterations between saves of the learner state.
+      demo_cache: folder (``~`` expanded) where the expert and the demonstrations are also
+        stored, keyed by their settings, and reused by later runs in other folders; empty:
+        only the run folder.
     """
 
     seeds: tuple[NonNegInt, ...] = (0,)
@@ -102,6 +106,7 @@ class ImitationStudyConfig:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint_every: Count = 25
+    demo_cache: str = ""
     compilation_cache: bool = True
     progress: bool = True
 
@@ -134,18 +139,41 @@ class ImitationStudyConfig:
 # -- units -------------------------------------------------------------------------------
 
 
+def _shared_unit(cfg: ImitationStudyConfig, exp: Experiment, key: str, fn, **kw):
+    """``exp.unit(key, fn)``, also kept in ``cfg.demo_cache`` (an orbax store per key) so
+    that a run in another folder restores it instead of recomputing it."""
+    if not cfg.demo_cache:
+        return exp.unit(key, fn, **kw)
+    from perceptjax.io.checkpoint import ResultStore
+
+    store = ResultStore(os.path.join(os.path.expanduser(cfg.demo_cache), key), exp.label)
+    try:
+        if key in store.data:
+            print(f"[{exp.label}] {key}: restored from {cfg.demo_cache}", flush=True)
+            cached = jax.tree.map(np.asarray, store.data[key])
+            return exp.unit(key, lambda: cached, **kw)
+        return store.get_or_run(key, lambda: exp.unit(key, fn, **kw))
+    finally:
+        store.close()
+
+
 def expert_unit(cfg: ImitationStudyConfig, exp: Experiment) -> dict | None:
     """The trained PPO expert (None for the scripted one), trained once per folder."""
     if cfg.expert.kind != "ppo":
         return None
     e = replace(cfg.expert, subsample=1.0, episodes_per_skill=1)  # key: training settings
-    return exp.unit(
+    return _shared_unit(
+        cfg,
+        exp,
         unit_key("expert", e, cfg.horizon),
         lambda: train_expert(
             cfg.expert, int(cfg.horizon), log=lambda m: print(f"[{exp.label}] {m}", flush=True)
         ),
         name="expert (PPO, single target)",
-        describe=lambda r: f"final distance {float(np.asarray(r['final_distance'])[-1]):.4f} m",
+        describe=lambda r: (
+            f"best evaluation's final distance {float(np.asarray(r['best_final_distance'])):.4f}"
+            f" m at {int(np.asarray(r['best_step']))} steps"
+        ),
     )
 
 
@@ -164,7 +192,9 @@ def demos_unit(cfg: ImitationStudyConfig, exp: Experiment, expert, targets: int,
             "final_distance": stats["final_distance"],
         }
 
-    return exp.unit(
+    return _shared_unit(
+        cfg,
+        exp,
         unit_key(f"demos_{targets}", ecfg, cfg.horizon),
         make,
         name=f"demonstrations, {targets} target(s)",
@@ -181,6 +211,7 @@ def expert_summary(cfg: ImitationStudyConfig, expert, demos: dict) -> dict:
     if expert is not None:
         out["ppo_steps"] = np.asarray(expert["steps"]).tolist()
         out["ppo_final_distance"] = np.asarray(expert["final_distance"]).tolist()
+        out["ppo_best_step"] = int(np.asarray(expert["best_step"]))
     r = float(cfg.eval.success_radius)
     for (targets, sub), d in demos.items():
         fd = np.asarray(d["final_distance"])

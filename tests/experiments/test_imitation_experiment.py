@@ -28,7 +28,9 @@ TINY = [
 ]
 
 
-@pytest.mark.parametrize("name", ["imitation/imitation", "imitation/imitation_paper"])
+@pytest.mark.parametrize(
+    "name", ["imitation/imitation", "imitation/imitation_paper", "imitation/imitation_e1"]
+)
 def test_shipped_configs_parse(name, shipped_config):
     cfg = parse_config(shipped_config(name), ImitationStudyConfig)
     cfg.validate()
@@ -105,8 +107,9 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, run_main):
     assert {"E1_intention_bijection", "E3_two_paths"} <= set(res["checks"])
     row = res["runs"]["e1_info/s0"]
     assert len(row["success"]) == 2 and 0 <= row["purity"] <= 1
-    assert res["expert"]["targets_2"]["pairs"] == 2 * 4 * 50
-    assert res["expert"]["targets_1"]["pairs"] == round(0.25 * 4 * 50)  # 1 skill, 25 %
+    pairs = res["expert"]["targets_2"]["pairs"]  # successful episodes of 50 steps
+    assert 0 < pairs <= 2 * 4 * 50 and pairs % 50 == 0
+    assert 0 < res["expert"]["targets_1"]["pairs"] <= round(0.25 * 4 * 50)  # 1 skill, 25 %
     for png in res["plots"]:
         assert (out / png).stat().st_size > 0
     run_main("imitation", out, *TINY, runs)
