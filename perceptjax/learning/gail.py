@@ -92,6 +92,15 @@ class GailConfig:
         max_grad_norm: PPO (minibatches split the B episodes).
       init_noise_std: the policy's initial action standard deviation (pre-tanh).
       holdout: fraction of the expert pairs held out for the D-accuracy diagnostic.
+      env_reward_weight: w, adds ``w × the env reward`` to the generator reward (0: pure
+        imitation, the method; > 0: PPO on the task reward as well, a check of the policy
+        update or a shaped variant).
+      reward_normalization: standardise each batch's rewards (mean 0, std 1) before PPO
+        **[choice]**. Every episode lasts T steps, so the shift changes no policy's ranking
+        and the scale only the step size; without it, log D falls to −4 and below as D
+        gets confident, the returns (and the value loss) grow into the hundreds, and the
+        shared gradient-norm clip leaves the policy almost no step (measured: no progress
+        in 300 iterations).
     """
 
     intention: str = "categorical"
@@ -123,6 +132,8 @@ class GailConfig:
     max_grad_norm: Positive = 0.5
     init_noise_std: Positive = 1.0
     holdout: Fraction = 0.1
+    env_reward_weight: NonNegative = 0.0
+    reward_normalization: bool = True
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -550,7 +561,10 @@ def gail_learner(
         f = disc_net.apply(disc, gen)[..., 0]
         log_p = intention_log_prob(cfg.intention, pred_net.apply(pred, gen), code)
         reward = gail_reward(f, log_p, float(cfg.lambda_i), cfg.reward_form, cfg.num_modes)
-        reward = reward.reshape(B, T)
+        reward = reward.reshape(B, T) + float(cfg.env_reward_weight) * batch.env_reward
+        ppo_reward = reward
+        if cfg.reward_normalization:
+            ppo_reward = (reward - jnp.mean(reward)) / (jnp.std(reward) + 1e-8)
 
         # 5. PPO (brax's loss): finite horizon, the last step ends the episode
         normalizer = running_statistics.update(state.normalizer, batch.obs)
@@ -558,7 +572,7 @@ def gail_learner(
         data = brax_types.Transition(
             observation=batch.obs,
             action=batch.action,
-            reward=reward,
+            reward=ppo_reward,
             discount=jnp.broadcast_to(1.0 - last, (B, T)),
             next_observation=batch.next_obs,
             extras={
