@@ -17,6 +17,8 @@ Writes ``results.json`` (with the E1–E3 / E6 / E8 checks), ``table.txt``, PNG 
 resumes) into the Hydra run folder.
 """
 
+import jax
+
 from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict
 from perceptjax.io.experiment import unit_key
 from perceptjax.learning import imitation_plots as plots
@@ -25,6 +27,7 @@ from perceptjax.learning import imitation_study as study
 
 def run(cfg: study.ImitationStudyConfig, outdir: str) -> dict:
     configure_jax(cfg.compilation_cache)
+    jax.config.update("jax_enable_x64", False)  # the learner, its networks and the env: float32
     cfg.validate()
     units = [(s, r) for s in cfg.seeds for r in cfg.runs]
     tasks = sorted({cfg.task(r) for r in cfg.runs})
