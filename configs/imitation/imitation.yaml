@@ -33,6 +33,8 @@ expert:
 eval:
   episodes: 100
   success_radius: 0.02
+  continuous_values: 11   # intention values -1, -0.8, ..., 1 (continuous latent)
+  plot_episodes: 6
 checkpoint_every: 25
 demo_cache: ~/.cache/perceptjax/imitation   # the expert and demonstrations, shared by runs
 compilation_cache: true

@@ -25,6 +25,7 @@ TINY = [
     "learner.disc_hidden=[8]",
     "learner.predictor_hidden=[8]",
     "checkpoint_every=1",
+    "demo_cache=''",
 ]
 
 
