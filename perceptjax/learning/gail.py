@@ -90,7 +90,6 @@ class GailConfig:
       lr_disc, lr_predictor: Adam learning rates.
       lr_policy, epochs, minibatches, clip, gamma, gae_lambda, vf_coefficient,
         max_grad_norm: PPO (minibatches split the B episodes).
-      init_noise_std: the policy's initial action standard deviation (pre-tanh).
       holdout: fraction of the expert pairs held out for the D-accuracy diagnostic.
       env_reward_weight: w, adds ``w × the env reward`` to the generator reward (0: pure
         imitation, the method; > 0: PPO on the task reward as well, a check of the policy
@@ -130,7 +129,6 @@ class GailConfig:
     gae_lambda: Fraction = 0.95
     vf_coefficient: Positive = 0.5
     max_grad_norm: Positive = 0.5
-    init_noise_std: Positive = 1.0
     holdout: Fraction = 0.1
     env_reward_weight: NonNegative = 0.0
     reward_normalization: bool = True
@@ -320,9 +318,9 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
         policy_hidden_layer_sizes=tuple(int(w) for w in cfg.policy_hidden),
         value_hidden_layer_sizes=tuple(int(w) for w in cfg.value_hidden),
         activation=nn.tanh,
+        # brax's PPO policy: the MLP outputs the mean and a softplus scale of a Gaussian,
+        # squashed by tanh (its noise_std_type / init_noise_std apply to "normal" only)
         distribution_type="tanh_normal",
-        noise_std_type="log",
-        init_noise_std=float(cfg.init_noise_std),
     )
     make_policy = ppo_networks.make_inference_fn(networks)
     mean, std = _standardizer(demos)

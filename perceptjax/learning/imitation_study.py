@@ -522,13 +522,21 @@ def choices(cfg: ImitationStudyConfig) -> dict:
     """The spec's open choices as this run makes them (written into results.json)."""
     return {
         "generator_update": "PPO (brax.training's loss and GAE) in place of TRPO [deviation]",
-        "policy": "tanh-squashed Gaussian, state-independent log σ (brax tanh_normal)",
+        "policy": (
+            "brax's tanh_normal PPO policy: the MLP outputs the mean and a softplus scale "
+            "(state-dependent; the spec's log σ is state-independent) [departure]"
+        ),
         "experts": (
             f"{cfg.expert.kind}: one single-target reaching policy run on each target slot"
         ),
         "expert_actions": "deterministic (mean) actions",
         "intention": "drawn per episode and held fixed",
         "reward_form": cfg.learner.reward_form,
+        "reward_normalization": (
+            "each batch's rewards standardised before PPO"
+            if cfg.learner.reward_normalization
+            else "off"
+        ),
         "lambda_h": float(cfg.learner.lambda_h),
         "instance_noise": (
             "adaptive"
