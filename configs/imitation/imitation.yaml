@@ -7,7 +7,7 @@ runs: [e1_info, e1_gail]
 horizon: 50               # 0.02-s steps [choice]
 iterations: 300           # spec: 3000 (separation near 1000 with TRPO)
 learner:
-  lambda_i: 1.0           # set per run (GAIL: 0)
+  lambda_i: 1.0           # λ_I of the intention runs (the GAIL runs use 0); spec sweep 0.1-3
   lambda_h: 0.0
   reward_form: log
   policy_hidden: [100, 100]

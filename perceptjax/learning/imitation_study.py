@@ -51,7 +51,7 @@ __all__ = [
     "table",
 ]
 
-# name -> (targets, intention, K, λ_I, demonstration subsample)
+# name -> (targets, intention, K, λ_I > 0 (learner.lambda_i) or 0 (GAIL), demo subsample)
 RUNS = {
     "e1_info": (2, "categorical", 2, 1.0, 1.0),
     "e1_gail": (2, "categorical", 2, 0.0, 1.0),
@@ -88,8 +88,8 @@ class ImitationStudyConfig:
       runs: names of :data:`RUNS`.
       horizon: episode length (0.02-s steps; spec choice: 50).
       iterations: training iterations per run (spec: 3000).
-      learner: :class:`GailConfig` (``intention``, ``num_intentions``, ``lambda_i`` and
-        ``iterations`` are set per run).
+      learner: :class:`GailConfig` (``intention``, ``num_intentions`` and ``iterations``
+        are set per run; ``lambda_i`` is the intention runs' λ_I, 0 in the GAIL runs).
       expert: :class:`ExpertConfig` (``subsample`` is set per run).
       eval: :class:`EvalConfig`.
       checkpoint_every: iterations between saves of the learner state.
@@ -126,7 +126,7 @@ class ImitationStudyConfig:
             self.learner,
             intention=kind,
             num_intentions=k if kind == "categorical" else 1,
-            lambda_i=lam,
+            lambda_i=float(self.learner.lambda_i) if lam > 0 else 0.0,  # GAIL runs: 0
             iterations=int(self.iterations),
         )
 
