@@ -42,6 +42,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
+from perceptjax.core.checks import check_count, check_positive
 from perceptjax.envs.base import register
 
 BACKENDS = ("jax", "mjx")
@@ -120,24 +121,16 @@ def multi_reacher_xml(
 """
 
 
-def _number(value, name: str, *, positive: bool) -> float:
+def _nonnegative(value, name: str) -> float:
     bad = (
         isinstance(value, bool)
         or not isinstance(value, numbers.Real)
         or not math.isfinite(value)
-        or (value <= 0 if positive else value < 0)
+        or value < 0
     )
     if bad:
-        raise ValueError(
-            f"`{name}` must be a finite number {'>' if positive else '>='} 0; got {value!r}."
-        )
+        raise ValueError(f"`{name}` must be a finite number >= 0; got {value!r}.")
     return float(value)
-
-
-def _integer(value, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise ValueError(f"`{name}` must be an int >= {low}; got {value!r}.")
-    return int(value)
 
 
 def separation_bound(num_targets: int, target_radius: float) -> float:
@@ -315,28 +308,28 @@ class MultiReacher(Env):
         reward_target: int | None = None,
         timestep: float = 0.01,
     ):
-        self.num_targets = _integer(num_targets, "num_targets", 1)
-        self.horizon = _integer(horizon, "horizon", 1)
+        self.num_targets = check_count("num_targets", num_targets)
+        self.horizon = check_count("horizon", horizon)
         if backend not in BACKENDS:
             raise ValueError(f"`backend` must be one of {BACKENDS}; got {backend!r}.")
         self._backend = backend
-        self.n_frames = _integer(n_frames, "n_frames", 1)
-        self.timestep = _number(timestep, "timestep", positive=True)
-        self.target_radius = _number(target_radius, "target_radius", positive=True)
-        self.target_min_radius = _number(target_min_radius, "target_min_radius", positive=False)
+        self.n_frames = check_count("n_frames", n_frames)
+        self.timestep = check_positive("timestep", timestep)
+        self.target_radius = check_positive("target_radius", target_radius)
+        self.target_min_radius = _nonnegative(target_min_radius, "target_min_radius")
         if self.target_min_radius >= self.target_radius:
             raise ValueError(
                 f"`target_min_radius` must be < `target_radius` ({self.target_radius!r}); "
                 f"got {target_min_radius!r}."
             )
-        self.min_separation = _number(min_separation, "min_separation", positive=False)
+        self.min_separation = _nonnegative(min_separation, "min_separation")
         bound = separation_bound(self.num_targets, self.target_radius)
         if self.min_separation >= bound:
             raise ValueError(
                 f"`min_separation` must be < 2·target_radius·sin(π/num_targets) = {bound!r} "
                 f"to place {self.num_targets} targets in the disc; got {min_separation!r}."
             )
-        self.success_radius = _number(success_radius, "success_radius", positive=True)
+        self.success_radius = check_positive("success_radius", success_radius)
         if reward_target is not None and (
             isinstance(reward_target, bool)
             or not isinstance(reward_target, numbers.Integral)

@@ -30,6 +30,7 @@ Shapes: ``d_s`` the env's own observation, ``d_c`` the intention code (K one-hot
 ``d_a`` the action; a batch holds ``[B, T, …]`` with B = ``num_envs``, T = ``horizon``.
 """
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -293,7 +294,6 @@ class GailModel(NamedTuple):
 def _allow_promotion(fn):
     """Traces ``fn`` with implicit rank promotion allowed (brax's networks and normaliser
     broadcast [d] against [..., d])."""
-    import functools
 
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
@@ -354,7 +354,7 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
         )
 
     fns = [_allow_promotion(f) for f in (policy, disc_logit, log_p, predict, reward)]
-    return GailModel(*fns, networks), disc_net, pred_net
+    return GailModel(*fns, networks), disc_net, pred_net, (mean, std)
 
 
 def gail_model(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations) -> GailModel:
@@ -424,7 +424,12 @@ def gail_learner(
     if T < 1:
         raise ValueError(f"`horizon` must be >= 1; got {horizon!r}.")
     demos = _check_demos(env, demos)
-    model, disc_net, pred_net = _build(env, cfg, demos)
+    model, disc_net, pred_net, (mean, std) = _build(env, cfg, demos)
+
+    def standardized(x):  # [..., d_s + d_a]
+        shape = (1,) * (x.ndim - 1) + mean.shape
+        return (x - mean.reshape(shape)) / std.reshape(shape)
+
     networks = model.networks
     d_s, d_a, d_c = env.base_size, int(env.action_size), cfg.code_size
     B = int(cfg.num_envs)
@@ -433,7 +438,7 @@ def gail_learner(
     perm = np.random.default_rng(holdout_seed).permutation(n)
     n_hold = int(round(float(cfg.holdout) * n))
     hold_idx, train_idx = jnp.asarray(perm[:n_hold]), jnp.asarray(perm[n_hold:])
-    expert = jnp.concatenate([demos.obs, demos.action], axis=-1)
+    expert = standardized(jnp.concatenate([demos.obs, demos.action], axis=-1))
     expert_train = expert[train_idx]
     expert_hold = expert[hold_idx] if n_hold else expert_train[:1]
     n_train = expert_train.shape[0]
@@ -497,11 +502,6 @@ def gail_learner(
         # −E_πE log D − E_π log(1 − D)
         return -jnp.mean(jax.nn.log_sigmoid(f_e)) - jnp.mean(jax.nn.log_sigmoid(-f_g))
 
-    mean, std = _standardizer(demos)
-
-    def standardized(x):
-        return (x - mean) / std
-
     def pred_loss(params, x, code):
         return -jnp.mean(intention_log_prob(cfg.intention, pred_net.apply(params, x), code))
 
@@ -518,7 +518,7 @@ def gail_learner(
         a = batch.action.reshape(B * T, d_a)
         code = batch.code.reshape(B * T, d_c)
         gen = standardized(jnp.concatenate([s, a], axis=-1))
-        exp_hold = standardized(expert_hold)
+        exp_hold = expert_hold
 
         # held-out diagnostics, before D and p_ψ see this batch
         acc_e = jnp.mean(disc_net.apply(state.disc, exp_hold)[..., 0] > 0)
@@ -532,7 +532,7 @@ def gail_learner(
             params, opt = carry
             k_g, k_e, k_n = jax.random.split(k, 3)
             g = gen[jax.random.choice(k_g, B * T, (m,), replace=False)]
-            e = standardized(expert_train[jax.random.randint(k_e, (m,), 0, n_train)])
+            e = expert_train[jax.random.randint(k_e, (m,), 0, n_train)]
             loss, grads = jax.value_and_grad(disc_loss)(params, g, e, k_n, state.noise)
             upd, opt = disc_opt.update(grads, opt, params)
             return (optax.apply_updates(params, upd), opt), loss

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.core.checks import Count, Fraction, NonNegative, NonNegInt, Positive
-from perceptjax.envs.multi_reacher import MultiReacher
+from perceptjax.envs.multi_reacher import MultiReacher, obs_layout
 from perceptjax.learning.baselines import ensure_brax_compat
 from perceptjax.learning.gail import Demonstrations
 
@@ -91,10 +91,10 @@ def slot_observation(obs: jax.Array, slot, num_targets: int) -> jax.Array:
     ``obs`` [..., 8 + 4K] = ``[cos q, sin q, q̇, tip, targets (2K), tip − targets (2K)]``
     -> [..., 12] = ``[cos q, sin q, q̇, tip, target_slot, tip − target_slot]``.
     """
-    K = int(num_targets)
-    tgt = jax.lax.dynamic_slice_in_dim(obs, 8 + 2 * slot, 2, axis=-1)
-    rel = jax.lax.dynamic_slice_in_dim(obs, 8 + 2 * K + 2 * slot, 2, axis=-1)
-    return jnp.concatenate([obs[..., :8], tgt, rel], axis=-1)
+    lay = obs_layout(num_targets)
+    tgt = jax.lax.dynamic_slice_in_dim(obs, lay["targets"][0] + 2 * slot, 2, axis=-1)
+    rel = jax.lax.dynamic_slice_in_dim(obs, lay["tip_minus_targets"][0] + 2 * slot, 2, axis=-1)
+    return jnp.concatenate([obs[..., : lay["targets"][0]], tgt, rel], axis=-1)
 
 
 def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:

@@ -97,11 +97,10 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
     # Fig. 7.4 right: heat maps of the 1-target task's paths per intention (target on +x)
     if "e3_one" in runs:
         res = results[(seed, "e3_one")]
-        tips, tg = np.asarray(res["tips"]), np.asarray(res["targets"])
-        ang = np.arctan2(tg[:, 0, 1], tg[:, 0, 0])
-        c, s = np.cos(-ang), np.sin(-ang)
-        rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-        aligned = np.einsum("eij,metj->meti", rot, tips)
+        from perceptjax.learning.imitation_study import target_aligned
+
+        tips = np.asarray(res["tips"])
+        aligned = target_aligned(tips, np.asarray(res["targets"]))
         fig, axes = plt.subplots(1, tips.shape[0], figsize=(3.2 * tips.shape[0], 3.0))
         for m, ax in enumerate(np.atleast_1d(axes)):
             pts = aligned[m].reshape(-1, 2)

@@ -49,6 +49,7 @@ __all__ = [
     "segmentation_purity",
     "summarize",
     "table",
+    "target_aligned",
 ]
 
 # name -> (targets, intention, K, λ_I > 0 (learner.lambda_i) or 0 (GAIL), demo subsample)
@@ -239,7 +240,8 @@ def _intention_bins(code: jax.Array, kind: str, n: int) -> jax.Array:
 def _batch_distances(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
     """Mean final distance [n_bins, K] from each intention bin's episodes to each target."""
     K = env.env.num_targets
-    rel = batch.next_obs[:, -1, 8 + 2 * K : 8 + 4 * K].reshape(-1, K, 2)
+    lo, hi = env.env.layout["tip_minus_targets"]
+    rel = batch.next_obs[:, -1, lo:hi].reshape(-1, K, 2)
     dist = jnp.linalg.norm(rel, axis=-1)  # [B, K]
     bins = _intention_bins(batch.code[:, 0], env.kind, n_bins)
     onehot = jax.nn.one_hot(bins, n_bins)  # [B, n]
@@ -312,6 +314,7 @@ def evaluate(env: IntentionWrapper, model, state, cfg: EvalConfig, key: jax.Arra
     ep_keys = jax.random.split(k_ep, E)
     plot_keys = jax.random.split(k_plot, P)
     layout = base.reset(k_tgt).info["targets"]
+    tip = slice(*base.layout["tip"])
 
     def episode(code, k, targets=None):
         reset = None if targets is None else (lambda r: base.reset_with(r, targets))
@@ -320,10 +323,10 @@ def evaluate(env: IntentionWrapper, model, state, cfg: EvalConfig, key: jax.Arra
         def step(s, _):
             a, _ = model.policy(state, s.obs, k, deterministic=True)
             nxt = env.step(s, a)
-            return nxt, nxt.obs[6:8]
+            return nxt, nxt.obs[tip]
 
         last, tips = jax.lax.scan(step, s0, None, length=T)
-        tips = jnp.concatenate([s0.obs[None, 6:8], tips])
+        tips = jnp.concatenate([s0.obs[None, tip], tips])
         return tips, base.target_distances(last), s0.info["targets"]
 
     @jax.jit
@@ -353,6 +356,15 @@ def segmentation_purity(model, state, demos: Demonstrations) -> float:
     return float(total / len(labels))
 
 
+def target_aligned(tips: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Paths ``tips`` [M, E, T + 1, 2] rotated about the base so that each episode's
+    (first) target ``targets`` [E, K, 2] lies on +x -> [M, E, T + 1, 2]."""
+    ang = np.arctan2(targets[:, 0, 1], targets[:, 0, 0])  # [E]
+    c, s = np.cos(-ang), np.sin(-ang)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # [E, 2, 2]
+    return np.einsum("eij,metj->meti", rot, tips)
+
+
 def path_classifier_accuracy(tips: np.ndarray, targets: np.ndarray, seed: int = 0) -> float:
     """5-fold cross-validated accuracy of a logistic regression telling intention values
     apart from fingertip paths (spec E3).
@@ -368,11 +380,7 @@ def path_classifier_accuracy(tips: np.ndarray, targets: np.ndarray, seed: int = 
     from sklearn.preprocessing import StandardScaler
 
     M, E = tips.shape[:2]
-    ang = np.arctan2(targets[:, 0, 1], targets[:, 0, 0])  # [E]
-    c, s = np.cos(-ang), np.sin(-ang)
-    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # [E, 2, 2]
-    aligned = np.einsum("eij,metj->meti", rot, tips)
-    X = aligned.reshape(M * E, -1)
+    X = target_aligned(tips, targets).reshape(M * E, -1)
     y = np.repeat(np.arange(M), E)
     clf = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000))
     folds = min(5, E)
