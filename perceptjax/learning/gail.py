@@ -89,8 +89,11 @@ class GailConfig:
       disc_batch: generator pairs (and as many expert pairs) per discriminator step; the
         predictor's minibatch too.
       lr_disc, lr_predictor: Adam learning rates.
-      lr_policy, epochs, minibatches, clip, gamma, gae_lambda, vf_coefficient,
-        max_grad_norm: PPO (minibatches split the B episodes).
+      lr_policy: PPO's Adam learning rate.
+      epochs, minibatches: PPO epochs per iteration and minibatches per epoch (the
+        minibatches split the B episodes).
+      clip, gamma, gae_lambda: PPO's ratio clip, discount and GAE λ.
+      vf_coefficient, max_grad_norm: value-loss weight and global gradient-norm clip.
       holdout: fraction of the expert pairs held out for the D-accuracy diagnostic.
       env_reward_weight: w, adds ``w × the env reward`` to the generator reward (0: pure
         imitation, the method; > 0: PPO on the task reward as well, a check of the policy

@@ -44,8 +44,9 @@ class ExpertConfig:
     Attributes:
       kind: ``"ppo"`` (brax PPO on the single-target reacher) or ``"scripted"``.
       timesteps: PPO's training budget in env steps.
-      num_envs, batch_size, minibatches, unroll, updates_per_batch, learning_rate,
-        entropy_cost, discounting: brax PPO's settings.
+      num_envs, batch_size, minibatches, unroll: brax PPO's batch settings.
+      updates_per_batch, learning_rate, entropy_cost, discounting: brax PPO's update
+        settings.
       hidden: the expert policy's widths.
       evals: PPO evaluations along training; the parameters of the best one (lowest mean
         final distance) are the expert **[choice]**: PPO's last iterate can be worse than
