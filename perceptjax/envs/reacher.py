@@ -5,13 +5,15 @@ and target) are drawn once from Gym's initial distribution with a fixed seed (sp
 ``reset`` draws fresh ones for testing and for PPO/SAC. TVLG state (10):
 ``[q (2), q̇ (2), fingertip xy (2), fingertip velocity xy (2), target xy (2)]``; the
 target is constant within an episode. Observation (networks, PPO, SAC): brax's 11 values
-plus the joint velocities (13). Cost: ``ℓ_{0,1}(fingertip − target)`` plus
+(with the true fingertip velocity; brax's leaves the offset unrotated) plus the joint
+velocities (13). Cost: ``ℓ_{0,1}(fingertip − target)`` plus
 ``½·10⁻³‖u‖²`` (spec §3.11). Control period 0.02 s (brax default), T = 50.
 """
 
 import jax
 import jax.numpy as jnp
 from brax import base as brax_base
+from brax import math as brax_math
 from brax.envs.base import State
 from brax.envs.reacher import Reacher as BraxReacher
 
@@ -64,11 +66,20 @@ class Reacher(ControlTask, BraxReacher):
     def reset_to(self, condition) -> State:
         return self._wrap(self.pipeline_init(self._q0[condition], self._qd0[condition]))
 
-    def tvlg_state(self, state: State) -> jax.Array:
-        ps = state.pipeline_state
-        tip = ps.x.take(1).do(_TIP).pos[:2]
-        tip_vel = _TIP.do(ps.xd.take(1)).vel[:2]
+    @staticmethod
+    def _state_of(ps) -> jax.Array:
+        link, motion = ps.x.take(1), ps.xd.take(1)
+        tip = link.do(_TIP).pos[:2]
+        # velocity of a point fixed in the link: v + ω × (R · offset), the offset rotated
+        # into the world frame. brax's reacher observation adds ω × offset unrotated, which
+        # is not the fingertip's velocity once the arm turns; we use the true one in the
+        # state and in the observation. [departure]
+        offset = brax_math.rotate(_TIP.pos, link.rot)
+        tip_vel = (motion.vel + jnp.cross(motion.ang, offset))[:2]
         return jnp.concatenate([ps.q[:2], ps.qd[:2], tip, tip_vel, ps.q[2:4]])
+
+    def tvlg_state(self, state: State) -> jax.Array:
+        return self._state_of(state.pipeline_state)
 
     goal_radius = 0.01
     distance_slices = ((4, 6), (8, 10))  # fingertip–target (m)
@@ -81,10 +92,11 @@ class Reacher(ControlTask, BraxReacher):
         return jnp.concatenate([jnp.cos(q), jnp.sin(q), target, tip_vel, rel, qd])
 
     def _get_obs(self, pipeline_state) -> jax.Array:
-        # brax's 11-dim observation plus the joint velocities: without them no network can
-        # reproduce the local policies' velocity feedback (with gear 200 the arm then
-        # oscillates); Gym's reacher observation has them too. [choice]
-        return jnp.concatenate([super()._get_obs(pipeline_state), pipeline_state.qd[:2]])
+        # brax's 11-dim observation (with the true fingertip velocity, see ``_state_of``)
+        # plus the joint velocities: without them no network can reproduce the local
+        # policies' velocity feedback (with gear 200 the arm then oscillates); Gym's reacher
+        # observation has them too. [choice]
+        return self.policy_observation(self._state_of(pipeline_state))
 
     def step(self, state: State, action: jax.Array) -> State:
         t, x, action, reward = self._step_reward(state, action)

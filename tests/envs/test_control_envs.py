@@ -64,6 +64,26 @@ def test_reacher_observation_is_a_function_of_the_tvlg_state(reacher):
     np.testing.assert_allclose(0.5 * (x[6:8] + x2[6:8]), fd, rtol=0.2, atol=0.02)
 
 
+@jax.numpy_rank_promotion("allow")
+def test_reacher_fingertip_velocity_is_the_time_derivative_of_the_fingertip(reacher):
+    """At a bent, moving configuration the state's fingertip velocity equals d tip/dt =
+    (∂tip/∂q) q̇, by central differences of the fingertip position along q̇. The offset of
+    the fingertip has to be rotated into the world frame (v + ω × R·r): with the unrotated
+    offset this read (-0.70, 1.38) against (-1.82, 0.32) at q = (1.27, 0.35)."""
+
+    @jax.jit
+    def state(q, qd):
+        return reacher.tvlg_state(reacher._wrap(reacher.pipeline_init(q, qd)))
+
+    eps = 1e-6
+    for q, qd in [([1.27, 0.35], [-4.0, 9.0]), ([-2.1, 1.9], [1.3, -0.8])]:
+        q = jnp.array([*q, 0.1, -0.1])
+        qd = jnp.array([*qd, 0.0, 0.0])
+        x = state(q, qd)
+        fd = (state(q + eps * qd, qd)[4:6] - state(q - eps * qd, qd)[4:6]) / (2 * eps)
+        np.testing.assert_allclose(x[6:8], fd, rtol=1e-5, atol=1e-7)
+
+
 @jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
 def test_pusher_state_and_grasp_velocity():
     env = envs.make("gripper_pusher")
