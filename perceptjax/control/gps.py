@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from perceptjax.control import dynamics as dy
 from perceptjax.control import mdgps as mdgps_lib
-from perceptjax.control.pilqr import LocalOptimizer, fit_model
+from perceptjax.control.pilqr import CONDITION_AXIS, LocalOptimizer, fit_model
 from perceptjax.control.rollout import rollout, rollout_policy_fn
 from perceptjax.control.tvlg import Samples, init_policy
 from perceptjax.core.checks import Count, Positive, check_at_least
@@ -187,7 +187,10 @@ def gps(
             models = jax.vmap(lambda s, g: fit_model(s, env.cost, g, prior.strength))(samples, gmms)
         if mdgps is not None:
             refs = jax.vmap(lambda xs: mdgps_lib.linearize(net, gp, obs_fn, xs))(samples.x)
-            new, met = jax.vmap(local.update)(state.local, samples, models, refs)
+            # one named condition axis: the MDGPS step rule averages over it
+            new, met = jax.vmap(local.update, axis_name=CONDITION_AXIS)(
+                state.local, samples, models, refs
+            )
         else:
             new, met = jax.vmap(lambda s, smp, mdl: local.update(s, smp, mdl, None))(
                 state.local, samples, models

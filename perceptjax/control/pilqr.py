@@ -294,18 +294,53 @@ def _expected_cost(policy, dyn, cexp):
     return jnp.sum(expected_quadratic_cost(cexp, mean, marg.xu_cov))
 
 
+CONDITION_AXIS = "condition"
+"""The ``vmap`` axis name of the conditions in :func:`perceptjax.control.gps.gps`; the MDGPS
+step rule averages over it."""
+
+
+def mean_over_conditions(x: jax.Array) -> jax.Array:
+    """``x`` averaged over the conditions where the caller vmaps with
+    ``axis_name=CONDITION_AXIS``; ``x`` itself in a single-condition call."""
+    try:
+        return jax.lax.pmean(x, CONDITION_AXIS)
+    except NameError:  # no vmapped condition axis: one condition
+        return x
+
+
 def classic_step_rule(
-    step_mult, first, previous: tuple, current: tuple, config: PILQRConfig = PILQRConfig()
+    step_mult,
+    first,
+    previous: tuple,
+    current: tuple,
+    config: PILQRConfig = PILQRConfig(),
+    shared: bool = False,
 ):
-    """LQR-FLM's μ (public GPS): with ``previous = (p^(k-2), dyn^(k-1), ĉ^(k-1))`` and
-    ``current = (p^(k-1), dyn^(k), ĉ^(k))``, the predicted improvement of the last step
-    (under the previous model) against the actual one (the current policy under the current
-    model) scales μ by ``pred / (2 (pred − act))`` clipped to [0.1, 5]."""
-    prev_policy, prev_dyn, prev_cexp = previous
-    policy, dyn, cexp = current
-    before = _expected_cost(prev_policy, prev_dyn, prev_cexp)
-    predicted = _expected_cost(policy, prev_dyn, prev_cexp)
-    actual = _expected_cost(policy, dyn, cexp)
+    """LQR-FLM's μ (public GPS) from the last step's predicted and actual improvement.
+
+    ``previous = (p_start, p_result, dyn^(k-1), ĉ^(k-1))``: the policy the last step
+    started from and the one it produced, with the model it was computed under;
+    ``current = (p_now, dyn^(k), ĉ^(k))``: the policy the new samples measure, under the
+    new model. With ``J(p, model)`` the expected cost (forward marginals),
+    ``predicted = J(p_start, prev) − J(p_result, prev)`` and
+    ``actual = J(p_start, prev) − J(p_now, cur)``; μ is scaled by
+    ``pred / (2 max(1e-4, pred − act))`` clipped to [0.1, 5], then to
+    ``classic_mu_bounds``.
+
+    - LQR-FLM alone: ``p_start = p^(k-2)``, ``p_result = p_now = p^(k-1)``.
+    - MDGPS (``shared=True``): ``p_start`` the previous iteration's linearised network,
+      ``p_result`` the previous C-step's output and ``p_now`` the current linearised
+      network (the local step started from the network, not from p^(k-2)); the three
+      costs are averaged over the conditions first (:func:`mean_over_conditions`), so one
+      μ is shared by all of them (the MDGPS rule of the GPS code).
+    """
+    p_start, p_result, prev_dyn, prev_cexp = previous
+    p_now, dyn, cexp = current
+    before = _expected_cost(p_start, prev_dyn, prev_cexp)
+    predicted = _expected_cost(p_result, prev_dyn, prev_cexp)
+    actual = _expected_cost(p_now, dyn, cexp)
+    if shared:
+        before, predicted, actual = (mean_over_conditions(v) for v in (before, predicted, actual))
     pred_imp = before - predicted
     act_imp = before - actual
     factor = jnp.clip(pred_imp / (2.0 * jnp.maximum(1e-4, pred_imp - act_imp)), 0.1, 5.0)
@@ -384,8 +419,9 @@ class PILQRState(NamedTuple):
 
 
 class LQRFLMState(NamedTuple):
-    """Attributes as :class:`PILQRState`, plus p^(k-2), the previous model's dynamics and
-    cost (``prev_policy``, ``prev_dyn``, ``prev_cexp``) for the classic step rule."""
+    """Attributes as :class:`PILQRState`, plus the policy the last step started from
+    (``prev_policy``: p^(k-2), or with MDGPS the previous linearised network) and the
+    previous model's dynamics and cost (``prev_dyn``, ``prev_cexp``), for the step rule."""
 
     policy: TVLGPolicy
     lqr_eta: jax.Array
@@ -446,7 +482,9 @@ def pilqr_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
 
 def lqr_flm_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
     """LQR-FLM with the classic step rule (public GPS); ρ_t is logged from the model replay
-    (the same diagnostic as PILQR's) but not used."""
+    (the same diagnostic as PILQR's) but not used. With a KL reference ``ref`` (MDGPS) the
+    step rule is the MDGPS one: measured from the linearised network, one μ shared by the
+    conditions (:func:`classic_step_rule`)."""
 
     def init(policy: TVLGPolicy) -> LQRFLMState:
         eta, mult, it = _start(policy)
@@ -469,15 +507,17 @@ def lqr_flm_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
         old = state.policy
         T, dt = samples.c.shape[-1], samples.x.dtype
         res = residual_costs(model, old, samples, config)
+        start = old if ref is None else ref  # the policy this step starts from
         mu = classic_step_rule(
             state.step_mult,
             state.iteration == 0,
-            (state.prev_policy, state.prev_dyn, state.prev_cexp),
-            (old, model.dyn, model.cexp),
+            (state.prev_policy, old, state.prev_dyn, state.prev_cexp),
+            (start, model.dyn, model.cexp),
             config,
+            shared=ref is not None,
         )
         epsilon = _ramp(*config.step_base, T, dt) * mu
-        lqr = lqr_flm_step(model, old if ref is None else ref, epsilon, state.lqr_eta)
+        lqr = lqr_flm_step(model, start, epsilon, state.lqr_eta)
         metrics = {
             **_base_metrics(samples, model, lqr.policy),
             **_residual_metrics(res, samples.c),
@@ -487,7 +527,9 @@ def lqr_flm_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
             "epsilon": epsilon,
             "pi2_kl": jnp.full(T, jnp.nan, dt),
         }
-        new = LQRFLMState(lqr.policy, lqr.eta, mu, state.iteration + 1, old, model.dyn, model.cexp)
+        new = LQRFLMState(
+            lqr.policy, lqr.eta, mu, state.iteration + 1, start, model.dyn, model.cexp
+        )
         return new, metrics
 
     return LocalOptimizer(init, update)

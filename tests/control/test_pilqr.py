@@ -225,6 +225,67 @@ def test_pilqr_is_lqr_flm_then_pi2_on_the_residual(lq):
     assert np.all(np.isnan(np.asarray(met["rho"])))
 
 
+def test_mdgps_step_rule_measures_from_the_network_and_is_shared(lq):
+    """With the linearised network as the KL reference (MDGPS), LQR-FLM's step rule compares
+    the previous network's cost, the previous C-step's prediction and the current network's
+    cost (GPS code), with one μ from the costs averaged over the conditions.
+
+    Same samples and model twice, and a network that did not move: the predicted
+    improvement is real (the C-step's policy is better than the network) but the actual
+    one is 0, so μ halves (pred / 2 pred). Measuring local p^(k-2) → p^(k-1) instead (the
+    rule without a reference) sees actual = predicted and multiplies μ by 5."""
+    policy, s0 = _lq_samples(lq)
+    _, s1 = _lq_samples(lq, seed=1)
+    stack = lambda *trees: jax.tree.map(lambda *a: jnp.stack(a), *trees)
+    pick = lambda tree, c: jax.tree.map(lambda a: a[c], tree)
+    samples = stack(s0, s1)  # [M=2, N, ...]
+    # The "networks": fixed TVLG policies (the initial gains shrunk towards 0).
+    refs = stack(policy, policy)
+    refs = refs._replace(K=refs.K * jnp.array([0.3, 0.7])[:, None, None, None])
+    opt = pilqr.local_optimizer("lqr_flm")
+
+    @jax.jit
+    def two_iterations(samples, refs, refs2):
+        def one(st, smp, ref, ref2):
+            model = pilqr.fit_model(smp, lq.cost)
+            st1, _ = opt.update(st, smp, model, ref)
+            _, met = opt.update(st1, smp, model, ref2)
+            return st1, met["step_mult"], model
+
+        return jax.vmap(one, axis_name=pilqr.CONDITION_AXIS)(
+            jax.vmap(opt.init)(stack(policy, policy)), samples, refs, refs2
+        )
+
+    st1, mu, models = two_iterations(samples, refs, refs)
+    np.testing.assert_allclose(np.asarray(mu), 0.5, rtol=1e-10)  # halved, on both
+    cost = lambda p, c: float(
+        pilqr._expected_cost(pick(p, c), pick(models, c).dyn, pick(models, c).cexp)
+    )
+    for c in range(2):  # the network's cost is above the C-step's prediction
+        assert cost(refs, c) - cost(st1.policy, c) > 0
+    # Condition 1's network moves half way to its C-step policy: per condition the factors
+    # would differ (0.5 and ~1); shared, both conditions get the one from the mean costs.
+    half = jax.tree.map(lambda r, p: 0.5 * (r + p), pick(refs, 1), pick(st1.policy, 1))
+    refs2 = stack(pick(refs, 0), half._replace(chol=pick(refs, 1).chol, cov=pick(refs, 1).cov))
+    _, mu2, _ = two_iterations(samples, refs, refs2)
+    before = np.mean([cost(refs, c) for c in range(2)])
+    pred = before - np.mean([cost(st1.policy, c) for c in range(2)])
+    act = before - np.mean([cost(refs2, c) for c in range(2)])
+    expected = np.clip(pred / (2 * max(1e-4, pred - act)), 0.1, 5.0)
+    mu2 = np.asarray(mu2)
+    np.testing.assert_allclose(mu2[0], mu2[1], rtol=1e-12)
+    np.testing.assert_allclose(mu2, expected, rtol=1e-8)
+    assert 0.5 < expected < 1.0
+    # Without a reference (LQR-FLM alone) the same data grows μ: actual = predicted.
+    st, _ = _update("lqr_flm", _init("lqr_flm", policy), s0, lq.cost)
+    _, met = _update("lqr_flm", st, s0, lq.cost)
+    np.testing.assert_allclose(np.asarray(met["step_mult"]), 5.0, rtol=1e-10)
+    # One condition, no vmapped axis: the rule reads that condition alone.
+    st, _ = _update("lqr_flm", _init("lqr_flm", policy), s0, lq.cost, ref=pick(refs, 0))
+    _, met = _update("lqr_flm", st, s0, lq.cost, ref=pick(refs, 0))
+    np.testing.assert_allclose(np.asarray(met["step_mult"]), 0.5, rtol=1e-10)
+
+
 @pytest.fixture(scope="module")
 def point_mass_runs():
     """8 GPS iterations of PILQR and of PI² on one point-mass condition, 10 samples each
