@@ -43,11 +43,15 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
     test_keys = jax.random.split(jax.random.PRNGKey(10_000 + cfg.seed), cfg.test_episodes)
     # What a learning run depends on (not `iterations`, so a finished run can be extended).
     settings = (cfg.task, cfg.local, cfg.prior, cfg.mdgps, cfg.sigma0, cfg.seed, cfg.test_episodes)
+    if cfg.init.kind != "zero":  # (keeps the keys of earlier zero-init runs)
+        settings += (cfg.init,)
+    init_policies = cfg.init.policies(env, conditions, cfg.sigma0)
     results = {}
     for alg in cfg.algorithms:
         N = cfg.samples_for(alg)
+        opt = local_optimizer(alg, cfg.local)
         learner = gps(
-            env, local_optimizer(alg, cfg.local), conditions, N, cfg.sigma0, cfg.prior, cfg.mdgps
+            env, opt, conditions, N, cfg.sigma0, cfg.prior, cfg.mdgps, init_policies=init_policies
         )
         step = study.gps_step(learner, env, cfg.mdgps, test_keys, batch_mesh(cfg.devices))
         results[alg] = []

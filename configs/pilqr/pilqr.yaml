@@ -24,6 +24,12 @@ pi2_sample_multiplier: 1    # A.1.4: PI2 with 10x samples
 # 0.2 gave 0.068 / 0.046 m (LQR-FLM 0.170 / 0.419, PI2 0.112 / 0.284); seed=1: PILQR
 # 0.053 / 0.182, LQR-FLM 0.099 / 0.149, PI2 0.131 / 0.431.
 sigma0: 0.2
+# perceptjax.control.pilqr_study.InitialPolicy: zero = N(0, sigma0^2 I) (spec 3.9); pd = the
+# public GPS code's PD controller holding the start configuration, noise std sigma0.
+init:
+  kind: zero
+  pos_gain: 10.0
+  vel_gain: 0.1
 seeds: 1
 seed: 0
 test_episodes: 300          # MDGPS network evaluation on random starts (spec: reacher 300, door 100)

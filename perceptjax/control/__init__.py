@@ -31,7 +31,14 @@ from perceptjax.control.pilqr import (
     pilqr_optimizer,
 )
 from perceptjax.control.reps import REPSState, reps_learner
-from perceptjax.control.tvlg import Samples, TVLGDynamics, TVLGPolicy, init_policy, make_policy
+from perceptjax.control.tvlg import (
+    Samples,
+    TVLGDynamics,
+    TVLGPolicy,
+    init_policy,
+    make_policy,
+    pd_policy,
+)
 
 __all__ = [
     "GMM",
@@ -57,6 +64,7 @@ __all__ = [
     "fit_model",
     "gps",
     "init_policy",
+    "pd_policy",
     "local_optimizer",
     "lqr_flm",
     "lqr_flm_optimizer",

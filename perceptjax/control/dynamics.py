@@ -64,8 +64,11 @@ def fit_gmm(
     max_iters: int = 100,
     tol: float = 1e-5,
     reg: float = 1e-6,
+    init: GMM | None = None,
+    warm: jax.Array | bool = True,
 ) -> GMM:
-    """EM for a full-covariance GMM, from a fresh random start (spec §3.1).
+    """EM for a full-covariance GMM (spec §3.1), from a fresh random start or warm-started
+    from a previous fit (the public GPS code's ``warmstart``).
 
     Arguments:
       key: PRNG key for the initial assignment.
@@ -75,6 +78,9 @@ def fit_gmm(
       max_iters: EM iterations at most; stops earlier when the mean log-likelihood
         improves by less than ``tol``.
       reg: added to every cluster covariance's diagonal.
+      init: a GMM with K clusters to start EM from (None: the random start).
+      warm: bool scalar (may be traced): use ``init`` (True) or the random start (False),
+        e.g. ``iteration > 0`` inside a jitted learner.
     """
     if data.ndim != 2:
         raise ValueError(f"`data` must have shape (P, d); got shape {data.shape}.")
@@ -103,6 +109,15 @@ def fit_gmm(
 
     resp0 = jax.nn.one_hot(jax.random.randint(key, (P,), 0, K), K, dtype=data.dtype)
     g0 = m_step(resp0)
+    if init is not None:
+        if init.means.shape != (K, d):
+            raise ValueError(
+                f"`init` must have {K} clusters of dimension {d}; got means of shape "
+                f"{init.means.shape}."
+            )
+        # one M-step from the previous fit's responsibilities on the new data
+        g_warm = m_step(responsibilities(init, data))
+        g0 = jax.tree.map(lambda a, b: jnp.where(warm, a, b), g_warm, g0)
 
     def cond(s):
         i, _, ll, ll_prev = s

@@ -32,7 +32,7 @@ from perceptjax.control import dynamics as dy
 from perceptjax.control import mdgps as mdgps_lib
 from perceptjax.control.pilqr import CONDITION_AXIS, LocalOptimizer, fit_model
 from perceptjax.control.rollout import rollout, rollout_policy_fn
-from perceptjax.control.tvlg import Samples, init_policy
+from perceptjax.control.tvlg import Samples, TVLGPolicy, init_policy
 from perceptjax.core.checks import Count, Positive, check_at_least
 from perceptjax.core.learner import Learner
 from perceptjax.core.sharding import constrain_batch
@@ -50,6 +50,8 @@ class PriorConfig(NamedTuple):
       em_iters: EM iterations (spec: 100).
       pool: one prior pooled over all conditions (reacher, N = 3) instead of one each.
       strength: weight of the prior's normal-inverse-Wishart pseudo-counts.
+      warm_start: start each iteration's EM from the previous iteration's GMM (public GPS
+        code) instead of a fresh random assignment.
     """
 
     buffer: Count = 20
@@ -57,6 +59,7 @@ class PriorConfig(NamedTuple):
     em_iters: Count = 100
     pool: bool = False
     strength: Positive = 1.0
+    warm_start: bool = True
 
     def validate(self) -> "PriorConfig":
         check_at_least(self, ("buffer", "max_clusters", "em_iters"), 1)
@@ -74,6 +77,9 @@ class GPSState(NamedTuple):
       count: int scalar, trajectories written per condition so far.
       global_policy: the MDGPS :class:`~perceptjax.control.mdgps.GlobalPolicy` (None
         without MDGPS).
+      gmm: the last fitted prior :class:`~perceptjax.control.dynamics.GMM`, leaves
+        stacked over M (one copy per condition when pooled), the next EM's warm start
+        (None for a local optimiser without a model).
     """
 
     local: Any
@@ -81,6 +87,7 @@ class GPSState(NamedTuple):
     buffer_u: jax.Array
     count: jax.Array
     global_policy: Any
+    gmm: Any = None
 
 
 def gps(
@@ -91,6 +98,7 @@ def gps(
     sigma0: float = 0.5,
     prior: PriorConfig = PriorConfig(),
     mdgps: mdgps_lib.MDGPSConfig | None = None,
+    init_policies: TVLGPolicy | None = None,
 ) -> Learner:
     """GPS with TVLG local policies on ``env``'s ``conditions``.
 
@@ -99,9 +107,13 @@ def gps(
       local: local optimiser (:func:`perceptjax.control.pilqr.local_optimizer`).
       conditions: indices of the M training conditions.
       samples: N rollouts per condition per iteration (>= 2).
-      sigma0: std of the initial policies ``N(0, σ₀² I)``.
+      sigma0: std of the initial policies ``N(0, σ₀² I)`` (and of the MDGPS network's
+        initial Σ^π).
       prior: the GMM dynamics prior (unused by a local optimiser that needs no model).
       mdgps: train a global network policy with MDGPS (None: local policies only).
+      init_policies: the M initial local policies, leaves stacked over the conditions
+        (K [M, T, m, n], ...), e.g. :func:`perceptjax.control.tvlg.pd_policy` per
+        condition; None: ``N(0, σ₀² I)`` everywhere.
 
     Returns:
       ``Learner(init, update, collect)``: ``init(key) -> GPSState`` (``key`` initialises the
@@ -134,9 +146,19 @@ def gps(
     obs_fn = env.policy_observation
     net = None if mdgps is None else mdgps_lib.make_network(m, mdgps)
 
+    if init_policies is not None and init_policies.K.shape != (M, T, m, n):
+        raise ValueError(
+            f"`init_policies` must be stacked over the {M} conditions with K of shape "
+            f"{(M, T, m, n)}; got {init_policies.K.shape}."
+        )
+    d_tuple = 2 * n + m
+
     def init(key: jax.Array) -> GPSState:
-        st = local.init(init_policy(T, n, m, sigma0))
-        states = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), st)
+        if init_policies is None:
+            st = local.init(init_policy(T, n, m, sigma0))
+            states = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), st)
+        else:
+            states = jax.vmap(local.init)(init_policies)
         gp = None
         if mdgps is not None:
             obs_size = int(obs_fn(jnp.zeros(n)).shape[0])
@@ -144,12 +166,17 @@ def gps(
             # Fitting θ to the initial N(0, σ₀² I) local policies gives a zero mean (the
             # zero-initialised output layer) and Σ^π = σ₀² I.
             gp = gp._replace(cov=sigma0**2 * gp.cov, chol=sigma0 * gp.chol)
+        gmm = None
+        if local.needs_model:  # a placeholder until the first fit (identity covariances)
+            eye = jnp.broadcast_to(jnp.eye(d_tuple), (M, K, d_tuple, d_tuple))
+            gmm = dy.GMM(jnp.zeros((M, K)), jnp.zeros((M, K, d_tuple)), eye)
         return GPSState(
             local=states,
             buffer_x=jnp.zeros((M, B, T, n)),
             buffer_u=jnp.zeros((M, B, T, m)),
             count=jnp.zeros((), jnp.int32),
             global_policy=gp,
+            gmm=gmm,
         )
 
     def collect(state: GPSState, key: jax.Array) -> Samples:
@@ -165,7 +192,7 @@ def gps(
         count = state.count + N
         bx, bu = state.buffer_x, state.buffer_u
         gp = state.global_policy
-        models = None
+        models, gmms = None, state.gmm
         if local.needs_model:  # (PI² alone reads no model: no buffer, prior or fit)
             # Ring buffer of the last B trajectories per condition (mask: filled slots).
             slots = (state.count + jnp.arange(min(N, B))) % B
@@ -173,16 +200,27 @@ def gps(
             bu = bu.at[:, slots].set(samples.u[:, -B:])
             mask_t = jnp.repeat((jnp.arange(B) < count).astype(bx.dtype), T - 1)
 
-            def gmm_for(xb, ub, k, mask):
-                return dy.fit_gmm(k, dy.tuples(xb, ub), K, mask=mask, max_iters=prior.em_iters)
+            warm = prior.warm_start & (state.count > 0)
+
+            def gmm_for(xb, ub, k, mask, previous):
+                return dy.fit_gmm(
+                    k,
+                    dy.tuples(xb, ub),
+                    K,
+                    mask=mask,
+                    max_iters=prior.em_iters,
+                    init=previous,
+                    warm=warm,
+                )
 
             if prior.pool:
                 pooled = (bx.reshape(M * B, T, n), bu.reshape(M * B, T, m))
-                gmm = gmm_for(*pooled, k_gmm, jnp.tile(mask_t, M))
+                previous = jax.tree.map(lambda a: a[0], state.gmm)
+                gmm = gmm_for(*pooled, k_gmm, jnp.tile(mask_t, M), previous)
                 gmms = jax.tree.map(lambda a: jnp.broadcast_to(a, (M, *a.shape)), gmm)
             else:
-                gmms = jax.vmap(gmm_for, in_axes=(0, 0, 0, None))(
-                    bx, bu, jax.random.split(k_gmm, M), mask_t
+                gmms = jax.vmap(gmm_for, in_axes=(0, 0, 0, None, 0))(
+                    bx, bu, jax.random.split(k_gmm, M), mask_t, state.gmm
                 )
             models = jax.vmap(lambda s, g: fit_model(s, env.cost, g, prior.strength))(samples, gmms)
         if mdgps is not None:
@@ -208,7 +246,7 @@ def gps(
             gp, met["s_step_loss"] = mdgps_lib.s_step(
                 net, gp, obs_fn, samples.x, new.policy, k_sgd, mdgps
             )
-        return GPSState(new, bx, bu, count, gp), met
+        return GPSState(new, bx, bu, count, gp, gmms), met
 
     return Learner(init=init, update=update, collect=collect)
 

@@ -18,12 +18,20 @@ from perceptjax.control.diagnostics import check_finite, step_rule_at_contact
 from perceptjax.control.gps import PriorConfig, evaluate_global
 from perceptjax.control.mdgps import MDGPSConfig
 from perceptjax.control.pilqr import ALGORITHMS, PILQRConfig
-from perceptjax.core.checks import Count, NonNegInt, Positive, Range, check_at_least
+from perceptjax.control.tvlg import TVLGPolicy, pd_policy
+from perceptjax.core.checks import (
+    Count,
+    NonNegative,
+    NonNegInt,
+    Positive,
+    Range,
+    check_at_least,
+)
 from perceptjax.core.learner import Learner, iteration
 from perceptjax.envs.tasks import TaskConfig
 from perceptjax.learning.baselines import SUBSTITUTES, BaselineSweep, episodes_to_reach
 
-__all__ = ["PILQRExperiment", "checks", "gps_step", "record", "summarize"]
+__all__ = ["InitialPolicy", "PILQRExperiment", "checks", "gps_step", "record", "summarize"]
 
 RECORDED = (
     "final_distance",
@@ -40,6 +48,44 @@ RECORDED = (
 )
 
 
+INITS = ("zero", "pd")
+
+
+@dataclass(frozen=True)
+class InitialPolicy:
+    """The local policies' start.
+
+    Attributes:
+      kind: ``"zero"``: ``N(0, σ₀² I)`` (spec §3.9); ``"pd"``: the public GPS code's PD
+        controller holding each condition's start configuration, with exploration std
+        σ₀ (:func:`perceptjax.control.tvlg.pd_policy`).
+      pos_gain, vel_gain: the PD gains k_p, k_v (normalised actions per rad, per rad/s).
+    """
+
+    kind: Literal["zero", "pd"] = "zero"
+    pos_gain: Positive = 10.0
+    vel_gain: NonNegative = 0.1
+
+    def validate(self) -> "InitialPolicy":
+        if self.kind not in INITS:
+            raise ValueError(f"`init.kind` must be one of {INITS}; got {self.kind!r}.")
+        return self
+
+    def policies(self, env, conditions, sigma0: float) -> TVLGPolicy | None:
+        """The stacked initial policies [M, ...] for ``gps(init_policies=...)`` (None for
+        ``"zero"``)."""
+        if self.kind == "zero":
+            return None
+        # the start states under jit: eagerly, MJX's reset runs op by op
+        x0 = jax.jit(jax.vmap(lambda c: env.tvlg_state(env.reset_to(c))))(
+            jax.numpy.asarray(conditions)
+        )
+        one = lambda x: pd_policy(
+            env.horizon, x, env.action_size, self.pos_gain, self.vel_gain, sigma0
+        )
+        return jax.tree.map(lambda *a: jax.numpy.stack(a), *[one(x) for x in x0])
+
+
 @dataclass(frozen=True)
 class PILQRExperiment:
     """Settings of the ch. 6 experiment.
@@ -49,6 +95,7 @@ class PILQRExperiment:
       algorithms: local optimisers to compare (``pilqr``, ``lqr_flm``, ``pi2``).
       iterations: GPS iterations per run; samples: N episodes per condition per iteration
         (PI² gets ``pi2_sample_multiplier`` × N, as in A.1.4); sigma0: initial policy std.
+      init: the initial local policies (zero mean, or GPS's PD controller).
       seeds: runs per algorithm (iteration keys fold in the run index); seed: base seed.
       test_episodes: random starts the MDGPS network is evaluated on.
       local, prior, mdgps, baselines: library config objects (``mdgps`` None: local
@@ -61,6 +108,7 @@ class PILQRExperiment:
     samples: Annotated[int, Range(ge=2)] = 10  # PI²'s KL bound must be < log N
     pi2_sample_multiplier: Count = 1
     sigma0: Positive = 0.5
+    init: InitialPolicy = InitialPolicy()
     seeds: Count = 1
     seed: NonNegInt = 0
     test_episodes: Count = 300
@@ -75,6 +123,7 @@ class PILQRExperiment:
 
     def validate(self) -> "PILQRExperiment":
         check_at_least(self, ("iterations", "seeds", "pi2_sample_multiplier", "test_episodes"), 1)
+        self.init.validate()
         if self.samples < 2:
             raise ValueError(f"`samples` must be >= 2; got {self.samples}")
         if self.sigma0 <= 0:

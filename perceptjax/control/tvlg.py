@@ -112,6 +112,51 @@ def init_policy(horizon: int, state_dim: int, action_dim: int, sigma0: float = 0
     )
 
 
+def pd_policy(
+    horizon: int,
+    x0: jax.Array,
+    action_dim: int,
+    pos_gain: float = 10.0,
+    vel_gain: float = 0.1,
+    sigma: float = 1.0,
+) -> TVLGPolicy:
+    """The public GPS code's PD initial controller (``init_pd``): the joint positions held at
+    the start, ``u_t = −k_p (q_t − q_0) − k_v q̇_t + σ ε_t``, the same at every step.
+
+    The TVLG state must start with the m actuated joint positions and then their m
+    velocities (``x[:m]``, ``x[m:2m]``), as in the reacher, pusher and door states.
+    GPS's defaults are ``k_p = 10`` and ``k_v = 0.01 k_p``, with a large exploration
+    variance (``init_var = 10``): the noise saturates the torque limits.
+
+    Arguments:
+      horizon: T; x0: [n] the condition's initial TVLG state; action_dim: m.
+      pos_gain, vel_gain: k_p, k_v (action units per rad and per rad/s).
+      sigma: exploration std (actions are clipped to [-1, 1] by the environments).
+
+    Returns:
+      a :class:`TVLGPolicy` with K [T, m, n], k [T, m], cov and chol [T, m, m].
+    """
+    check_positive("sigma", sigma)
+    x0 = jnp.asarray(x0)
+    T, n, m = int(horizon), int(x0.shape[-1]), int(action_dim)
+    if x0.ndim != 1 or n < 2 * m:
+        raise ValueError(
+            f"`x0` must be one TVLG state [n] with n >= 2 * action_dim = {2 * m} (positions "
+            f"then velocities of the joints); got shape {x0.shape}."
+        )
+    dtype = x0.dtype
+    eye = jnp.eye(m, dtype=dtype)
+    K = -jnp.concatenate([pos_gain * eye, vel_gain * eye, jnp.zeros((m, n - 2 * m), dtype)], axis=1)
+    k = -K @ x0
+    cov = jnp.broadcast_to(sigma**2 * eye, (T, m, m))
+    return TVLGPolicy(
+        K=jnp.broadcast_to(K, (T, m, n)),
+        k=jnp.broadcast_to(k, (T, m)),
+        cov=cov,
+        chol=jnp.broadcast_to(sigma * eye, (T, m, m)),
+    )
+
+
 def policy_action(policy: TVLGPolicy, t, x: jax.Array, eps: jax.Array) -> jax.Array:
     """``u_t = K_t x + k_t + L_t ε`` for state ``x`` [n] and standard-normal ``eps`` [m]."""
     return policy.K[t] @ x + policy.k[t] + policy.chol[t] @ eps

@@ -58,6 +58,27 @@ def test_gmm_separates_two_clusters():
     )
 
 
+def test_gmm_warm_start_is_a_fixed_point_and_switchable():
+    """EM started from a converged fit stays there (one iteration, no drift), while the
+    random start needs its iterations; ``warm=False`` falls back to the random start even
+    with an ``init`` (the first GPS iteration), and a wrong ``init`` is named."""
+    rng = np.random.default_rng(0)
+    data = jnp.asarray(
+        np.vstack([rng.normal([-3.0, 0.0], 0.3, (100, 2)), rng.normal([3.0, 1.0], 0.5, (60, 2))])
+    )
+    key = jax.random.PRNGKey(1)
+    fit = dy.fit_gmm(key, data, 2, max_iters=200, tol=1e-12)
+    warm = dy.fit_gmm(jax.random.PRNGKey(7), data, 2, max_iters=1, init=fit)
+    for a, b in zip(jax.tree.leaves(warm), jax.tree.leaves(fit), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-8)
+    cold = dy.fit_gmm(jax.random.PRNGKey(7), data, 2, max_iters=1)
+    assert float(jnp.max(jnp.abs(cold.means - fit.means))) > 0.1
+    off = dy.fit_gmm(jax.random.PRNGKey(7), data, 2, max_iters=1, init=fit, warm=False)
+    np.testing.assert_allclose(off.means, cold.means)
+    with pytest.raises(ValueError, match="`init`"):
+        dy.fit_gmm(key, data, 3, init=fit)
+
+
 def test_num_clusters_rule():
     assert dy.gmm_num_clusters(30) == 2
     assert dy.gmm_num_clusters(400) == 10

@@ -286,6 +286,28 @@ def test_mdgps_step_rule_measures_from_the_network_and_is_shared(lq):
     np.testing.assert_allclose(np.asarray(met["step_mult"]), 0.5, rtol=1e-10)
 
 
+def test_pd_initial_policy_holds_the_start_configuration():
+    """GPS's PD initial controller: zero mean action at the start state, −k_p Δq − k_v q̇
+    away from it, on the joints only; the learner starts from the given per-condition
+    policies and rejects a wrong stack."""
+    x0 = jnp.array([0.3, -0.2, 0.0, 0.0, 5.0, 6.0])  # [q (2), q̇ (2), other (2)]
+    p = tvlg.pd_policy(4, x0, 2, pos_gain=10.0, vel_gain=0.5, sigma=2.0)
+    chex.assert_shape((p.K, p.k, p.cov), ((4, 2, 6), (4, 2), (4, 2, 2)))
+    np.testing.assert_allclose(tvlg.policy_mean(p, 2, x0), 0.0, atol=1e-12)
+    x = x0 + jnp.array([0.1, 0.0, 0.0, 1.0, 3.0, 3.0])
+    np.testing.assert_allclose(tvlg.policy_mean(p, 3, x), [-1.0, -0.5], atol=1e-12)
+    np.testing.assert_allclose(p.cov[0], 4.0 * np.eye(2))
+    with pytest.raises(ValueError, match="`x0`"):
+        tvlg.pd_policy(4, jnp.zeros(3), 2)
+    env = PointMass(horizon=6)
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), p, p)
+    stacked = jax.tree.map(lambda a: a[:, :1].repeat(6, 1), stacked)  # T = 6
+    learner = gps.gps(env, pilqr.local_optimizer("pi2"), [0, 1], 4, init_policies=stacked)
+    np.testing.assert_allclose(learner.init(jax.random.PRNGKey(0)).local.policy.k, stacked.k)
+    with pytest.raises(ValueError, match="`init_policies`"):
+        gps.gps(env, pilqr.local_optimizer("pi2"), [0], 4, init_policies=stacked)
+
+
 @pytest.fixture(scope="module")
 def point_mass_runs():
     """8 GPS iterations of PILQR and of PI² on one point-mass condition, 10 samples each

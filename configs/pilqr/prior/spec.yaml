@@ -3,3 +3,4 @@ buffer: 20
 max_clusters: 20
 em_iters: 100
 pool: false
+warm_start: true            # EM starts from the previous iteration's GMM (public GPS code)
