@@ -77,6 +77,7 @@ def test_goal_ramp_outside_the_pusher_warns():
         parse_config({"task": {"name": "reacher", "goal_ramp": "quadratic"}}, PILQRExperiment)
 
 
+@pytest.mark.slow  # three processes end to end (about 50 s); resume is covered in tests/io
 def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
     args = [*POINT_MASS, "task.conditions=[0,1]", "samples=6", "progress=true"]
     full, killed = tmp_path / "full", tmp_path / "killed"

@@ -176,10 +176,11 @@ def test_continuous_intention_batch():
     cfg = replace(CFG, intention="continuous", num_intentions=1, epochs=1)
     learner, model = gail_learner(env, cfg, _demos(), T)
     state = learner.init(jax.random.PRNGKey(0))
-    batch = learner.collect(state, jax.random.PRNGKey(1))
+    # compiled: eagerly, collect's scan and the update's epochs run op by op
+    batch = jax.jit(learner.collect)(state, jax.random.PRNGKey(1))
     chex.assert_shape(batch.code, (B, T, 1))
     assert np.all(np.abs(np.asarray(batch.code)) <= 1.0)
-    _, m = learner.update(state, batch, jax.random.PRNGKey(2))
+    _, m = jax.jit(learner.update)(state, batch, jax.random.PRNGKey(2))
     assert np.isfinite(m["pred_loss"]) and np.isfinite(m["mean_log_p"])
     assert gail_model(env, cfg, _demos()).predict(
         state.predictor, batch.obs[..., :4], batch.action

@@ -105,7 +105,6 @@ def test_belief_updates_jit_and_vmap():
     ps, rs = jax.vmap(lambda q: ar.forward(art, q))(qs)
     track = ar.Track(ps + jnp.asarray(rng.normal(size=(12, 3))) * 0.002, rs)
 
-    @jax.jit
     def loop(key):
         k1, k2, k3 = jax.random.split(key, 3)
         b = asel.init_belief(k1, track, 40)
@@ -114,7 +113,13 @@ def test_belief_updates_jit_and_vmap():
         b = asel.manipulation_correction(b, ps[-1], rs[-1], jnp.array([1.0, 0, 0]), 1)
         return asel.model_fractions(b), b
 
-    fr, b = loop(jax.random.PRNGKey(0))
+    # one compile for both: jit of the vmapped loop (a batch of 3 beliefs); the first
+    # batch entry is the single-belief run
+    frs, bs = jax.jit(jax.vmap(loop))(
+        jnp.stack([jax.random.PRNGKey(0), *jax.random.split(jax.random.PRNGKey(1), 2)])
+    )
+    chex.assert_shape(frs, (3, 4))
+    fr, b = frs[0], jax.tree.map(lambda a: a[0], bs)
     chex.assert_shape(fr, (4,))
     np.testing.assert_allclose(jnp.sum(jnp.exp(b.log_weights)), 1.0, rtol=1e-12)
     assert float(fr[ar.RIGID]) < 1e-6  # "moved" rules out rigid
@@ -122,8 +127,6 @@ def test_belief_updates_jit_and_vmap():
     # explained by large-radius rotations and, nearly as well, by the free body)
     assert float(fr[ar.PRISMATIC]) > 0.3
     assert 0.0 <= float(asel.type_entropy_bits(fr)) <= 2.0
-    frs, _ = jax.vmap(loop)(jax.random.split(jax.random.PRNGKey(1), 3))
-    chex.assert_shape(frs, (3, 4))
     spread = asel.parameter_spread(b, ar.PRISMATIC, ps[0])
     chex.assert_shape(spread, (9,))
     assert np.all(np.isfinite(np.asarray(spread)))
