@@ -1,5 +1,6 @@
 """MuJoCo articulated scenes (ch. 4): demonstrations, tracker noise, action outcomes."""
 
+import jax
 import numpy as np
 import pytest
 
@@ -28,8 +29,9 @@ def test_door_demonstration_is_a_short_opening_about_the_hinge():
     )
     demo = obj.demonstration(np.random.default_rng(0))
     # noise-free: the marker moves on a circle of radius 0.40 m (handle to hinge)
-    fit = ar.mlesac_fit(
-        __import__("jax").random.PRNGKey(1),
+    # compiled: eagerly the fit runs op by op (about 10 s here against 2 s)
+    fit = jax.jit(ar.mlesac_fit, static_argnums=(1,), static_argnames=("iterations",))(
+        jax.random.PRNGKey(1),
         ar.ROTATIONAL,
         ar.Track(demo.positions, demo.rotations),
         iterations=5,

@@ -84,7 +84,8 @@ def test_bad_inputs_name_the_argument():
 def _mixed(x, labels, w, dims=(6, 8, 9, 0)):
     from perceptjax.estimation.information import mixed_kde_entropy
 
-    return float(mixed_kde_entropy(x, labels, w, dims))
+    # compiled (dims static): eagerly each call runs op by op, about 7x slower
+    return float(jax.jit(mixed_kde_entropy, static_argnums=(3,))(x, labels, w, dims))
 
 
 def test_mixed_kde_entropy_scale_equivariance():
