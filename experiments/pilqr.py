@@ -49,9 +49,15 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
     results = {}
     for alg in cfg.algorithms:
         N = cfg.samples_for(alg)
-        opt = local_optimizer(alg, cfg.local)
         learner = gps(
-            env, opt, conditions, N, cfg.sigma0, cfg.prior, cfg.mdgps, init_policies=init_policies
+            env,
+            local_optimizer(alg, cfg.local),
+            conditions,
+            N,
+            cfg.sigma0,
+            cfg.prior,
+            cfg.mdgps,
+            init_policies=init_policies,
         )
         step = study.gps_step(learner, env, cfg.mdgps, test_keys, batch_mesh(cfg.devices))
         results[alg] = []

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.control.diagnostics import check_finite, step_rule_at_contact
@@ -76,14 +77,18 @@ class InitialPolicy:
         ``"zero"``)."""
         if self.kind == "zero":
             return None
-        # the start states under jit: eagerly, MJX's reset runs op by op
-        x0 = jax.jit(jax.vmap(lambda c: env.tvlg_state(env.reset_to(c))))(
-            jax.numpy.asarray(conditions)
-        )
-        one = lambda x: pd_policy(
-            env.horizon, x, env.action_size, self.pos_gain, self.vel_gain, sigma0
-        )
-        return jax.tree.map(lambda *a: jax.numpy.stack(a), *[one(x) for x in x0])
+
+        # under jit: eagerly, MJX's reset runs op by op
+        @jax.jit
+        def stacked(cs):
+            x0 = jax.vmap(lambda c: env.tvlg_state(env.reset_to(c)))(cs)
+            return jax.vmap(
+                lambda x: pd_policy(
+                    env.horizon, x, env.action_size, self.pos_gain, self.vel_gain, sigma0
+                )
+            )(x0)
+
+        return stacked(jnp.asarray(conditions))
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ and come in from the block's far side); block–goal distances 0.22 / 0.24 / 0.3
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from brax.envs.base import State
 
@@ -231,8 +232,6 @@ def scripted_push(env: GripperPusher, condition: int, natural_frequency: float =
       ``{"final_distance": block–goal distance (m) at the end, "block_path": [T, 2],
       "actions": [T, 4]}``.
     """
-    import mujoco
-
     if not 0 <= int(condition) < env.num_conditions:
         raise ValueError(f"`condition` must be in [0, {env.num_conditions}); got {condition}.")
     m = env.mj_model

@@ -101,8 +101,10 @@ class Reacher(ControlTask, BraxReacher):
     def step(self, state: State, action: jax.Array) -> State:
         t, x, action, reward = self._step_reward(state, action)
         ps = self.pipeline_step(state.pipeline_state, action)
-        nxt = state.replace(pipeline_state=ps, obs=self._get_obs(ps), reward=reward)
-        dist = jnp.linalg.norm(self.tvlg_state(nxt)[4:6] - x[8:10])
+        x_next = self._state_of(ps)  # once: the observation and the distance both read it
+        obs = self.policy_observation(x_next)
+        nxt = state.replace(pipeline_state=ps, obs=obs, reward=reward)
+        dist = jnp.linalg.norm(x_next[4:6] - x[8:10])
         final = self.last_step_metric(t, dist)
         metrics = {**state.metrics, "distance": dist, "final_distance": final}
         return nxt.replace(metrics=metrics, info={**state.info, "t": t + 1})
