@@ -6,7 +6,8 @@ iteration over all M conditions, vmapped and jittable:
 
 1. ``collect``: N rollouts of every condition's TVLG policy with stored noise
    (:func:`~perceptjax.control.rollout.rollout`) → :class:`~perceptjax.control.tvlg.Samples`
-   with leaves [M, N, ...];
+   with leaves [M, N, ...]; with on-policy MDGPS (``MDGPSConfig.on_policy``) the rollouts
+   are of the network ``μ_θ(o(x)) + L^π ε`` instead;
 2. ``update``: the samples enter a ring buffer of the last B trajectories per condition; a
    GMM prior is fitted on the buffer (per condition, or pooled over conditions), the model
    (TVLG dynamics with the prior, quadratic cost) on the new samples; the local optimiser
@@ -31,7 +32,7 @@ import jax.numpy as jnp
 from perceptjax.control import dynamics as dy
 from perceptjax.control import mdgps as mdgps_lib
 from perceptjax.control.pilqr import CONDITION_AXIS, LocalOptimizer, fit_model
-from perceptjax.control.rollout import rollout, rollout_policy_fn
+from perceptjax.control.rollout import rollout, rollout_policy_fn, rollout_stochastic
 from perceptjax.control.tvlg import Samples, TVLGPolicy, init_policy
 from perceptjax.core.checks import Count, Positive, check_at_least
 from perceptjax.core.learner import Learner
@@ -145,6 +146,7 @@ def gps(
     cond_idx = jnp.asarray(conditions)
     obs_fn = env.policy_observation
     net = None if mdgps is None else mdgps_lib.make_network(m, mdgps)
+    on_policy = mdgps is not None and mdgps.on_policy
 
     if init_policies is not None and init_policies.K.shape != (M, T, m, n):
         raise ValueError(
@@ -182,10 +184,28 @@ def gps(
     def collect(state: GPSState, key: jax.Array) -> Samples:
         k_roll = jax.random.split(key, 3)[0]
         keys = jax.random.split(k_roll, M)
-        smp, _ = jax.vmap(lambda p, c, k: rollout(env, p, c, k, N))(
-            state.local.policy, cond_idx, keys
-        )
-        return smp
+
+        def from_local():
+            smp, _ = jax.vmap(lambda p, c, k: rollout(env, p, c, k, N))(
+                state.local.policy, cond_idx, keys
+            )
+            return smp
+
+        if not on_policy:
+            return from_local()
+        gp = state.global_policy
+        act = lambda x, t, e: mdgps_lib.sample_action(net, gp, obs_fn(x), e)
+        dt = state.local.policy.k.dtype
+
+        def from_network():
+            smp, _ = jax.vmap(lambda c, k: rollout_stochastic(env, act, c, k, N, T, m, dt))(
+                cond_idx, keys
+            )
+            return smp
+
+        # The first iteration samples the initial local policies (public GPS code), so a
+        # PD start means the same for on- and off-policy MDGPS.
+        return jax.lax.cond(state.count == 0, from_local, from_network)
 
     def update(state: GPSState, samples: Samples, key: jax.Array):
         _, k_gmm, k_sgd = jax.random.split(key, 3)
@@ -223,11 +243,34 @@ def gps(
                     bx, bu, jax.random.split(k_gmm, M), mask_t, state.gmm
                 )
             models = jax.vmap(lambda s, g: fit_model(s, env.cost, g, prior.strength))(samples, gmms)
+        if mdgps is not None and init_policies is not None:
+            # First iteration: fit the network to the given initial local policies before
+            # linearising it (public GPS code); the default zero-mean start needs no fit.
+            gp = jax.lax.cond(
+                state.count == 0,
+                lambda: mdgps_lib.s_step(
+                    net,
+                    gp,
+                    obs_fn,
+                    samples.x,
+                    state.local.policy,
+                    jax.random.fold_in(k_sgd, 1),
+                    mdgps,
+                )[0],
+                lambda: gp,
+            )
         if mdgps is not None:
             refs = jax.vmap(lambda xs: mdgps_lib.linearize(net, gp, obs_fn, xs))(samples.x)
+            # on-policy: the samples were drawn from the network, i.e. (to first order)
+            # from its linearisation, whose noise the replay and PI² reparameterise
+            samplers = None
+            if on_policy:  # (the first iteration's samples came from the local policies)
+                samplers = jax.tree.map(
+                    lambda a, b: jnp.where(state.count == 0, a, b), state.local.policy, refs
+                )
             # one named condition axis: the MDGPS step rule averages over it
             new, met = jax.vmap(local.update, axis_name=CONDITION_AXIS)(
-                state.local, samples, models, refs
+                state.local, samples, models, refs, samplers
             )
         else:
             new, met = jax.vmap(lambda s, smp, mdl: local.update(s, smp, mdl, None))(

@@ -32,7 +32,17 @@ from perceptjax.learning.networks import MLP
 
 
 class MDGPSConfig(NamedTuple):
-    """S-step settings (spec §3.10 choices)."""
+    """The global policy and its S-step (spec §3.10 choices).
+
+    Attributes:
+      hidden: widths of the network's hidden layers.
+      learning_rate, batch_size, sgd_steps, weight_decay: the S-step's AdamW settings.
+      normalize_observations: whiten the network's inputs (see the module docstring).
+      on_policy: draw every iteration's samples from the network
+        ``u = μ_θ(o(x)) + L^π ε`` instead of the local TVLG policies (on-policy MDGPS,
+        Montgomery & Levine 2016; the dissertation's door). The C-step then starts from and
+        is bounded against the network linearised at these samples.
+    """
 
     hidden: tuple[Count, ...] = (32, 32)
     learning_rate: Positive = 1e-3
@@ -40,6 +50,7 @@ class MDGPSConfig(NamedTuple):
     sgd_steps: Count = 2000
     weight_decay: NonNegative = 1e-4
     normalize_observations: bool = False
+    on_policy: bool = False
 
     def validate(self) -> "MDGPSConfig":
         if not self.hidden or min(self.hidden) < 1:
@@ -92,6 +103,12 @@ def mean_action(net, gp: GlobalPolicy, o: jax.Array) -> jax.Array:
     """``μ_θ(o)`` [..., m] for observations ``o`` [..., o] (whitened inside)."""
     shift = jnp.broadcast_to(gp.obs_shift, o.shape)
     return net.apply(gp.params, (o - shift) / jnp.broadcast_to(gp.obs_scale, o.shape))
+
+
+def sample_action(net, gp: GlobalPolicy, o: jax.Array, eps: jax.Array) -> jax.Array:
+    """A sample ``μ_θ(o) + L^π ε`` [m] of the global policy for one observation ``o`` [o]
+    and standard-normal noise ``eps`` [m]."""
+    return mean_action(net, gp, o) + gp.chol @ eps
 
 
 def linearize(net, gp: GlobalPolicy, obs_fn: Callable, x: jax.Array) -> TVLGPolicy:

@@ -59,6 +59,7 @@ from perceptjax.core.checks import NonNegative, Positive
 
 ALGORITHMS = ("pilqr", "lqr_flm", "pi2")
 REPLAYS = ("single", "restart")
+STEP_RULES = ("adaptive", "constant")
 
 
 class PILQRConfig(NamedTuple):
@@ -92,12 +93,17 @@ class PILQRConfig(NamedTuple):
     # description, T replays per sample), so Ŝ_{i,t} carries no drift from before t and ρ_t
     # measures the model's error from t on. [choice: both allowed by the spec]
     replay: str = "single"
+    # The KL step's multiplier μ_t: "adaptive" (PILQR's residual rule, LQR-FLM's classic
+    # rule) or "constant" (μ = 1, ε_t = ε^base_t; the public GPS code's door setting).
+    step_rule: str = "adaptive"
 
     def validate(self) -> "PILQRConfig":
         if self.pi2_epsilon <= 0:
             raise ValueError(f"`pi2_epsilon` must be > 0; got {self.pi2_epsilon}.")
         if self.replay not in REPLAYS:
             raise ValueError(f"`replay` must be one of {REPLAYS}; got {self.replay!r}.")
+        if self.step_rule not in STEP_RULES:
+            raise ValueError(f"`step_rule` must be one of {STEP_RULES}; got {self.step_rule!r}.")
         if self.replay_margin is not None and self.replay_margin < 0:
             raise ValueError(f"`replay_margin` must be >= 0 or None; got {self.replay_margin}.")
         if self.covariance_damping < 0:
@@ -277,7 +283,9 @@ def residual_costs(
 def residual_step_rule(step_mult, rho, first, config: PILQRConfig = PILQRConfig()):
     """PILQR's μ_t [T] (spec §3.8): ×``step_shrink`` where ρ_t > ``rho_high``,
     ×``step_grow`` where ρ_t < ``rho_low``, clipped to the ramps ``mu_min``..``mu_max``;
-    unchanged on the first iteration (``first``)."""
+    unchanged on the first iteration (``first``) and with ``step_rule="constant"``."""
+    if config.step_rule == "constant":
+        return step_mult
     T, dt = rho.shape[0], rho.dtype
     mu = jnp.where(
         rho > config.rho_high,
@@ -333,7 +341,11 @@ def classic_step_rule(
       network (the local step started from the network, not from p^(k-2)); the three
       costs are averaged over the conditions first (:func:`mean_over_conditions`), so one
       μ is shared by all of them (the MDGPS rule of the GPS code).
+
+    With ``config.step_rule == "constant"`` μ is returned unchanged.
     """
+    if config.step_rule == "constant":
+        return step_mult
     p_start, p_result, prev_dyn, prev_cexp = previous
     p_now, dyn, cexp = current
     before = _expected_cost(p_start, prev_dyn, prev_cexp)
@@ -400,8 +412,14 @@ def _check_samples(policy: TVLGPolicy, samples: Samples) -> None:
 
 class LocalOptimizer(NamedTuple):
     """A TVLG local optimiser of one condition: ``init(policy) -> state`` and
-    ``update(state, samples, model, ref) -> (state, metrics)``; ``needs_model`` tells the
-    caller whether ``update`` reads ``model`` (a :class:`Model`; PI² alone does not)."""
+    ``update(state, samples, model, ref, sampler) -> (state, metrics)``; ``needs_model``
+    tells the caller whether ``update`` reads ``model`` (a :class:`Model`; PI² alone does
+    not).
+
+    ``ref`` is the KL reference of the LQR-FLM step (None: the local policy p^(k-1); MDGPS:
+    the linearised network). ``sampler`` is the TVLG policy the samples were drawn from,
+    whose stored noise the model replay and PI² reparameterise (None: p^(k-1); on-policy
+    MDGPS: the linearised network)."""
 
     init: Callable
     update: Callable
@@ -452,9 +470,15 @@ def pilqr_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
         eta, mult, it = _start(policy)
         return PILQRState(policy=policy, lqr_eta=eta, step_mult=mult, iteration=it)
 
-    def update(state: PILQRState, samples: Samples, model: Model, ref: TVLGPolicy | None = None):
+    def update(
+        state: PILQRState,
+        samples: Samples,
+        model: Model,
+        ref: TVLGPolicy | None = None,
+        sampler: TVLGPolicy | None = None,
+    ):
         _check_samples(state.policy, samples)
-        old = state.policy
+        old = state.policy if sampler is None else sampler
         T, dt = samples.c.shape[-1], samples.x.dtype
         res = residual_costs(model, old, samples, config)
         mu = residual_step_rule(state.step_mult, res.rho, state.iteration == 0, config)
@@ -502,11 +526,17 @@ def lqr_flm_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
         )
         return LQRFLMState(policy, eta, mult, it, policy, dyn, cexp)
 
-    def update(state: LQRFLMState, samples: Samples, model: Model, ref: TVLGPolicy | None = None):
+    def update(
+        state: LQRFLMState,
+        samples: Samples,
+        model: Model,
+        ref: TVLGPolicy | None = None,
+        sampler: TVLGPolicy | None = None,
+    ):
         _check_samples(state.policy, samples)
-        old = state.policy
+        old = state.policy  # the last step's result
         T, dt = samples.c.shape[-1], samples.x.dtype
-        res = residual_costs(model, old, samples, config)
+        res = residual_costs(model, old if sampler is None else sampler, samples, config)
         start = old if ref is None else ref  # the policy this step starts from
         mu = classic_step_rule(
             state.step_mult,
@@ -536,18 +566,20 @@ def lqr_flm_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
 
 
 def pi2_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
-    """PI² alone on the total cost-to-go S from p^(k-1) (no model, no KL reference; the
-    ``model`` and ``ref`` arguments are ignored)."""
+    """PI² alone on the total cost-to-go S from the sampling policy (p^(k-1), or the
+    ``sampler`` given: the linearised network in on-policy MDGPS); no model and no KL
+    reference (``model`` and ``ref`` are ignored)."""
 
     def init(policy: TVLGPolicy) -> PI2State:
         return PI2State(policy=policy, iteration=jnp.zeros((), jnp.int32))
 
-    def update(state: PI2State, samples: Samples, model=None, ref=None):
+    def update(state: PI2State, samples: Samples, model=None, ref=None, sampler=None):
         _check_samples(state.policy, samples)
         T, dt = samples.c.shape[-1], samples.x.dtype
         S = cost_to_go(samples.c)
         eta = pi2_temperature(S, config.pi2_epsilon, config.pi2_eta_min)
-        new, weights = pi2_step(state.policy, samples.eps, S, eta, config)
+        start = state.policy if sampler is None else sampler
+        new, weights = pi2_step(start, samples.eps, S, eta, config)
         nan = jnp.full(T, jnp.nan, dt)
         metrics = {
             **_base_metrics(samples, None, new),

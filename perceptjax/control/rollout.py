@@ -28,18 +28,36 @@ def rollout(env: ControlEnv, policy: TVLGPolicy, condition, key: jax.Array, num_
       [N,T]) and the environment observations [N, T, o] at every step (for MDGPS).
     """
     T, m, _ = policy.K.shape
-    eps = jax.random.normal(key, (num_samples, T, m), policy.k.dtype)
+    act = lambda x, t, e: policy_action(policy, t, x, e)
+    return rollout_stochastic(env, act, condition, key, num_samples, T, m, policy.k.dtype)
+
+
+def rollout_stochastic(
+    env: ControlEnv,
+    act: Callable,
+    condition,
+    key: jax.Array,
+    num_samples: int,
+    horizon: int,
+    action_size: int,
+    dtype=jnp.float32,
+):
+    """N episodes of a stochastic policy ``act(x [n], t, ε [m]) -> u [m]`` with its
+    standard-normal noise ε stored, from ``env.reset_to(condition)`` (e.g. the MDGPS
+    network ``μ_θ(o(x)) + L^π ε`` for on-policy sampling). Returns ``(samples, obs)`` as
+    :func:`rollout`, with the TVLG states in ``dtype``."""
+    eps = jax.random.normal(key, (num_samples, horizon, action_size), dtype)
     start = env.reset_to(condition)
 
     def one(e):
         def step(s, inp):
             t, e_t = inp
-            x = env.tvlg_state(s).astype(policy.k.dtype)
-            u = policy_action(policy, t, x, e_t)
+            x = env.tvlg_state(s).astype(dtype)
+            u = act(x, t, e_t)
             c = env.cost.value(x, u, t)
             return env.step(s, u.astype(s.obs.dtype)), (x, u, c, s.obs)
 
-        _, (x, u, c, obs) = jax.lax.scan(step, start, (jnp.arange(T), e))
+        _, (x, u, c, obs) = jax.lax.scan(step, start, (jnp.arange(horizon), e))
         return x, u, c, obs
 
     x, u, c, obs = jax.vmap(one)(eps)

@@ -23,6 +23,11 @@ door), so the cost is a function of x.
 
 Conditions: the base at the four corners of the square (training); ``reset`` draws a
 uniform position in the square (testing).
+
+Network input (``observation``): ``"state"``, the whole TVLG state (28), or ``"joints"``,
+the joint angles and velocities only (arm q and q̇, door angle and angular velocity; 14),
+the network input of the public GPS door. With ``"joints"`` the network does not see the
+base position: the arm starts in the same configuration from every base.
 """
 
 import jax
@@ -42,6 +47,7 @@ HANDLE_Z = 0.45
 HANDLE_OFF = 0.06  # bar axis distance from the panel face
 HANDLE_Y = -0.40  # along the closed panel, relative to the hinge
 ABOVE = 0.05
+OBSERVATIONS = ("state", "joints")
 
 _XML = f"""
 <mujoco model="door_opening">
@@ -134,8 +140,11 @@ class DoorOpening(MJXTask):
 
     state_size = 28
 
-    def __init__(self, horizon: int = 100, torque_weight: float = 1e-3):
+    def __init__(self, horizon: int = 100, torque_weight: float = 1e-3, observation: str = "state"):
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"`observation` must be one of {OBSERVATIONS}; got {observation!r}.")
         super().__init__(_XML)
+        self.observation = observation
         self.horizon = int(horizon)
         self.num_conditions = len(CORNERS)
         self._corners = jnp.asarray(CORNERS)
@@ -187,6 +196,11 @@ class DoorOpening(MJXTask):
         inside = jax.vmap(lambda th: handle_points(th)[0])(late[..., 12].reshape(-1))
         inside = inside.reshape(*late.shape[:-1], 3)
         return jnp.min(jnp.linalg.norm(late[..., 14:17] - inside, axis=-1), axis=-1)
+
+    def policy_observation(self, x):
+        """Network input of TVLG states ``x`` [..., 28]: ``x`` itself, or ``x[..., :14]``
+        (joint angles and velocities) with ``observation="joints"``."""
+        return x[..., :14] if self.observation == "joints" else x
 
     def _start(self, base):
         q = jnp.concatenate([jnp.asarray(ARM_Q0, base.dtype), jnp.zeros(1, base.dtype)])

@@ -6,6 +6,7 @@ from typing import Annotated, NamedTuple
 
 from perceptjax.core.checks import NonNegInt, Range
 from perceptjax.envs.base import ControlEnv, make, registered
+from perceptjax.envs.door import OBSERVATIONS
 from perceptjax.envs.pusher import GOAL_RAMPS
 
 __all__ = ["TaskConfig"]
@@ -23,12 +24,15 @@ class TaskConfig(NamedTuple):
       horizon: episode length T (None: the task's default; pusher 100, reacher 50).
       goal_ramp: gripper pusher only: block–goal weight ``none`` (constant 4) or
         ``quadratic`` (4 (t/T)², the public GPS configuration).
+      observation: door only: the MDGPS network's input, ``state`` (the TVLG state) or
+        ``joints`` (joint angles and velocities).
     """
 
     name: str = "gripper_pusher"
     conditions: tuple[NonNegInt, ...] | None = None
     horizon: Annotated[int, Range(ge=2)] | None = None
     goal_ramp: str = "none"
+    observation: str = "state"
 
     def validate(self) -> "TaskConfig":
         if self.name not in CONTROL_TASKS or self.name not in registered():
@@ -41,6 +45,15 @@ class TaskConfig(NamedTuple):
                 f"ignored for task {self.name!r}",
                 stacklevel=2,
             )
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(
+                f"`observation` must be one of {OBSERVATIONS}; got {self.observation!r}."
+            )
+        if self.observation != "state" and self.name != "door_opening":
+            raise ValueError(
+                f"`observation` ({self.observation!r}) applies to door_opening only; "
+                f"task {self.name!r} takes `state`."
+            )
         if self.horizon is not None and self.horizon < 2:
             raise ValueError(f"`horizon` must be null or >= 2; got {self.horizon}.")
         return self
@@ -50,6 +63,8 @@ class TaskConfig(NamedTuple):
         kw = {} if self.horizon is None else {"horizon": int(self.horizon)}
         if self.goal_ramp != "none" and self.name == "gripper_pusher":
             kw["goal_ramp"] = self.goal_ramp
+        if self.observation != "state":
+            kw["observation"] = self.observation
         return make(self.name, **kw)
 
     def condition_indices(self, env: ControlEnv) -> tuple[int, ...]:

@@ -9,3 +9,6 @@ replay_margin: null         # PILQR: clip the model replay to the samples' range
 replay: restart
 step_base: [0.4, 0.2]       # KL step (nats per time step) at t = 1 and t = T (spec 3.8)
 covariance_damping: 2.0     # PI2 covariance damping exponent (spec 3.6: 2)
+# KL step multiplier: adaptive (PILQR's residual rule / LQR-FLM's classic rule) or constant
+# (mu = 1, the public GPS door setting).
+step_rule: adaptive

@@ -3,3 +3,4 @@ name: door_opening
 conditions: null            # all four corners
 horizon: null
 goal_ramp: none
+observation: state          # network input: state (the TVLG state, 28) | joints (q, qdot, 14)

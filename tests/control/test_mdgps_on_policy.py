@@ -1,0 +1,123 @@
+"""On-policy MDGPS (samples from the network), the constant step rule and the sampler
+argument of the local optimisers, the door's joint-space network input."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from perceptjax.control import gps, mdgps, pilqr, tvlg
+from perceptjax.core.learner import iteration
+from perceptjax.envs import TaskConfig
+from perceptjax.envs.door import DoorOpening
+from perceptjax.envs.point_mass import PointMass
+
+N = 3
+
+
+@pytest.fixture(scope="module")
+def on_policy_run():
+    """Two GPS iterations of on-policy MDGPS-PILQR on two point-mass conditions, and the
+    samples a third collect draws."""
+    env = PointMass(horizon=6)
+    cfg = mdgps.MDGPSConfig(hidden=(8,), sgd_steps=20, batch_size=8, on_policy=True)
+    prior = gps.PriorConfig(buffer=N, max_clusters=1, em_iters=1)
+    learner = gps.gps(env, pilqr.local_optimizer("pilqr"), [0, 1], N, 0.5, prior, cfg)
+    off = gps.gps(
+        env, pilqr.local_optimizer("pilqr"), [0, 1], N, 0.5, prior, cfg._replace(on_policy=False)
+    )
+    state0 = learner.init(jax.random.PRNGKey(0))
+    key = jax.random.PRNGKey(1)
+    first = jax.jit(learner.collect)(state0, key), jax.jit(off.collect)(state0, key)
+    step = jax.jit(iteration(learner))
+    state = state0
+    for k in jax.random.split(jax.random.PRNGKey(2), 2):
+        state, met = step(state, k)
+    samples = jax.jit(learner.collect)(state, key)
+    return env, cfg, learner, state, samples, first, met
+
+
+def test_first_iteration_samples_the_local_policies(on_policy_run):
+    *_, (on, off), _ = on_policy_run
+    for a, b in zip(on, off, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_later_iterations_sample_the_network(on_policy_run):
+    """Every stored action is the network's mean at the stored state plus L^π ε."""
+    env, cfg, _, state, samples, _, met = on_policy_run
+    nan_by_design = ("first_contact", "secondary")  # the point mass has no object
+    assert all(bool(jnp.all(jnp.isfinite(v))) for k, v in met.items() if k not in nan_by_design)
+    net = mdgps.make_network(env.action_size, cfg)
+    gp = state.global_policy
+    mean = mdgps.mean_action(
+        net, gp, jax.vmap(jax.vmap(jax.vmap(env.policy_observation)))(samples.x)
+    )
+    expected = mean + jnp.einsum("ij,MNtj->MNti", gp.chol, samples.eps)
+    np.testing.assert_allclose(np.asarray(samples.u), np.asarray(expected), atol=1e-6)
+    # ... and not the local policies' actions
+    local = jax.vmap(
+        lambda p, x, e: jax.vmap(
+            lambda xi, ei: jax.vmap(lambda t, xt, et: tvlg.policy_action(p, t, xt, et))(
+                jnp.arange(xi.shape[0]), xi, ei
+            )
+        )(x, e)
+    )(state.local.policy, samples.x, samples.eps)
+    assert float(jnp.max(jnp.abs(local - samples.u))) > 1e-3
+
+
+def test_sampler_is_the_policy_pi2_starts_from():
+    """PI² from a state whose policy is p_a, told the samples came from p_b, gives the
+    update of a state whose policy is p_b (the noise is reparameterised through p_b)."""
+    T, n, m = 5, 3, 2
+    rng = np.random.default_rng(0)
+    p_a = tvlg.init_policy(T, n, m, 0.5)
+    p_b = tvlg.make_policy(
+        jnp.asarray(rng.standard_normal((T, m, n))),
+        jnp.asarray(rng.standard_normal((T, m))),
+        jnp.broadcast_to(jnp.diag(jnp.array([0.3, 2.0])), (T, m, m)),
+    )
+    smp = tvlg.Samples(
+        x=jnp.asarray(rng.standard_normal((6, T, n))),
+        u=jnp.asarray(rng.standard_normal((6, T, m))),
+        eps=jnp.asarray(rng.standard_normal((6, T, m))),
+        c=jnp.asarray(rng.random((6, T))),
+    )
+    opt = pilqr.local_optimizer("pi2")
+    told, _ = opt.update(opt.init(p_a), smp, None, None, p_b)
+    direct, _ = opt.update(opt.init(p_b), smp, None, None)
+    untold, _ = opt.update(opt.init(p_a), smp, None, None)
+    np.testing.assert_allclose(np.asarray(told.policy.k), np.asarray(direct.policy.k), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(told.policy.cov), np.asarray(direct.policy.cov), rtol=1e-12
+    )
+    assert float(jnp.max(jnp.abs(untold.policy.k - told.policy.k))) > 1e-2
+
+
+def test_constant_step_rule_keeps_the_multiplier():
+    T = 5
+    mult = jnp.linspace(0.5, 2.0, T)
+    rho = jnp.full(T, 0.5)  # above rho_high: the adaptive rule halves μ
+    const = pilqr.PILQRConfig(step_rule="constant")
+    np.testing.assert_array_equal(pilqr.residual_step_rule(mult, rho, False, const), mult)
+    adaptive = pilqr.residual_step_rule(mult, rho, False, pilqr.PILQRConfig())
+    assert float(jnp.max(jnp.abs(adaptive - mult))) > 0.1
+    # the classic rule returns μ before it reads any policy or model
+    np.testing.assert_array_equal(
+        pilqr.classic_step_rule(mult, False, (None,) * 4, (None,) * 3, const), mult
+    )
+    with pytest.raises(ValueError, match="`step_rule`"):
+        pilqr.PILQRConfig(step_rule="fixed").validate()
+
+
+def test_door_joint_observation_and_task_config():
+    env = TaskConfig(name="door_opening", observation="joints").validate().make()
+    x = jnp.arange(28.0)
+    np.testing.assert_array_equal(np.asarray(env.policy_observation(x)), np.arange(14.0))
+    np.testing.assert_array_equal(np.asarray(DoorOpening().policy_observation(x)), np.arange(28.0))
+    with pytest.raises(ValueError, match="`observation`"):
+        TaskConfig(name="reacher", observation="joints").validate()
+    with pytest.raises(ValueError, match="`observation`"):
+        TaskConfig(name="door_opening", observation="pixels").validate()
+    with pytest.raises(ValueError, match="`observation`"):
+        DoorOpening(observation="pixels")
