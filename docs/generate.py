@@ -32,6 +32,7 @@ EXPERIMENTS = (
     "regrasping",
     "pilqr",
     "imitation",
+    "imitation_pusher",
     "embedding",
 )
 
@@ -657,6 +658,44 @@ def render_imitation(r: dict) -> list[str]:
     return out
 
 
+def render_imitation_pusher(r: dict) -> list[str]:
+    cfg, runs, demos = r["config"], r["runs"], r.get("demonstrations", {})
+
+    def vec(v):
+        return " / ".join(f"{x:.2f}" for x in v)
+
+    rows = [
+        {
+            "run / seed": name,
+            "grasp rate (intention 0 / 1)": vec(v["grasp_rate"]),
+            "push rate (intention 0 / 1)": vec(v["push_rate"]),
+            "switch: held / then in goal": f"{v['switch_grasped']:.2f} / {v['switch_rate']:.2f}",
+            "purity": f"{v['purity']:.2f}",
+            "predictor loss (end) / log K": f"{v['pred_loss_end']:.3f} / {v['log_k']:.3f}",
+            "held-out D acc (end)": f"{v['d_acc_end']:.2f}",
+        }
+        for name, v in runs.items()
+    ]
+    out = [
+        f"### Gripper-pusher runs ({len(cfg['seeds'])} seed(s), {cfg['iterations']} iterations "
+        f"of {cfg['learner']['num_envs']} episodes × {cfg['horizon']} steps, "
+        f"`{cfg['train_mode']}` resets; {cfg['eval']['episodes']} test starts of each kind "
+        f"per intention, mean actions, goal radius {cfg['eval']['goal_radius']} m, switch at "
+        f"step {cfg['eval']['switch_step']})",
+        "",
+        table(rows),
+        "",
+    ]
+    if demos:
+        out += [
+            f"Demonstrations: {demos['pairs']} pairs; the scripted grasp expert holds the "
+            f"block in {demos['expert_grasp_success']:.0%} of its episodes, the push expert "
+            f"ends within the goal radius in {demos['expert_push_success']:.0%}.",
+            "",
+        ]
+    return out
+
+
 def render_performance(benchmarks: dict[str, dict]) -> list[str]:
     out = [
         "Produced by `python benchmarks/<benchmark>.py … --json benchmarks/results/<kind>.json`"
@@ -685,6 +724,7 @@ RENDERERS: dict[str, Callable[[dict], list[str]]] = {
     "regrasping": render_regrasping,
     "pilqr": render_pilqr,
     "imitation": render_imitation,
+    "imitation_pusher": render_imitation_pusher,
     "embedding": render_embedding,
 }
 

@@ -40,7 +40,7 @@ def run(cfg: study.PusherImitationConfig, outdir: str) -> dict:
                 cfg.horizon,
                 cfg.train_mode,
                 cfg.eval,
-                cfg.episodes_per_skill,
+                cfg.demos_key(),
             ),
             lambda s=s, r=r: study.run_unit(cfg, s, r, exp, demos),
             name=f"{r} seed {s}",

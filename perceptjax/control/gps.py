@@ -7,7 +7,8 @@ iteration over all M conditions, vmapped and jittable:
 1. ``collect``: N rollouts of every condition's TVLG policy with stored noise
    (:func:`~perceptjax.control.rollout.rollout`) → :class:`~perceptjax.control.tvlg.Samples`
    with leaves [M, N, ...]; with on-policy MDGPS (``MDGPSConfig.on_policy``) the rollouts
-   are of the network ``μ_θ(o(x)) + L^π ε`` instead;
+   are of the network ``μ_θ(o(x)) + L^π ε`` from the second iteration on (the first samples
+   the initial local policies);
 2. ``update``: the samples enter a ring buffer of the last B trajectories per condition; a
    GMM prior is fitted on the buffer (per condition, or pooled over conditions), the model
    (TVLG dynamics with the prior, quadratic cost) on the new samples; the local optimiser
@@ -31,6 +32,7 @@ import jax.numpy as jnp
 
 from perceptjax.control import dynamics as dy
 from perceptjax.control import mdgps as mdgps_lib
+from perceptjax.control import tvlg
 from perceptjax.control.pilqr import CONDITION_AXIS, LocalOptimizer, fit_model
 from perceptjax.control.rollout import rollout, rollout_policy_fn, rollout_stochastic
 from perceptjax.control.tvlg import Samples, TVLGPolicy, init_policy
@@ -123,7 +125,8 @@ def gps(
       metrics per condition ([M] or [M, T]) plus ``final_distance`` (mean over samples),
       ``final_distance_std``, ``success`` (fraction within ``env.goal_radius``),
       ``first_contact`` (median first-contact step), ``secondary`` and, with MDGPS,
-      ``s_step_loss``.
+      ``s_step_loss``. These describe the iteration's samples: the local policies', or with
+      on-policy MDGPS after the first iteration the stochastic network's.
     """
     if not isinstance(env, ControlEnv):
         raise TypeError(f"`env` must follow perceptjax.envs.base.ControlEnv; got {type(env)}")
@@ -246,9 +249,8 @@ def gps(
         if mdgps is not None and init_policies is not None:
             # First iteration: fit the network to the given initial local policies before
             # linearising it (public GPS code); the default zero-mean start needs no fit.
-            gp = jax.lax.cond(
-                state.count == 0,
-                lambda: mdgps_lib.s_step(
+            def fit_start():
+                fitted = mdgps_lib.s_step(
                     net,
                     gp,
                     obs_fn,
@@ -256,21 +258,27 @@ def gps(
                     state.local.policy,
                     jax.random.fold_in(k_sgd, 1),
                     mdgps,
-                )[0],
-                lambda: gp,
-            )
+                )[0]
+                return jax.tree.map(lambda a, b: a.astype(b.dtype), fitted, gp)
+
+            gp = jax.lax.cond(state.count == 0, fit_start, lambda: gp)
         if mdgps is not None:
             refs = jax.vmap(lambda xs: mdgps_lib.linearize(net, gp, obs_fn, xs))(samples.x)
-            # on-policy: the samples were drawn from the network, i.e. (to first order)
-            # from its linearisation, whose noise the replay and PI² reparameterise
-            samplers = None
-            if on_policy:  # (the first iteration's samples came from the local policies)
+            samplers, local_samples = None, samples
+            if on_policy:
+                # The samples came from the network (the first iteration's: from the local
+                # policies). The local step treats them as samples of the linearised network
+                # with the noise that reproduces each stored action at its stored state,
+                # ε̃ = L⁻¹(u − K̄x − k̄), so the model replay and PI² see the actions taken.
+                first = state.count == 0
                 samplers = jax.tree.map(
-                    lambda a, b: jnp.where(state.count == 0, a, b), state.local.policy, refs
+                    lambda a, b: jnp.where(first, a, b), state.local.policy, refs
                 )
+                eps = jax.vmap(tvlg.implied_noise)(samplers, samples.x, samples.u)
+                local_samples = samples._replace(eps=jnp.where(first, samples.eps, eps))
             # one named condition axis: the MDGPS step rule averages over it
             new, met = jax.vmap(local.update, axis_name=CONDITION_AXIS)(
-                state.local, samples, models, refs, samplers
+                state.local, local_samples, models, refs, samplers
             )
         else:
             new, met = jax.vmap(lambda s, smp, mdl: local.update(s, smp, mdl, None))(

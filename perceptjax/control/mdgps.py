@@ -38,10 +38,12 @@ class MDGPSConfig(NamedTuple):
       hidden: widths of the network's hidden layers.
       learning_rate, batch_size, sgd_steps, weight_decay: the S-step's AdamW settings.
       normalize_observations: whiten the network's inputs (see the module docstring).
-      on_policy: draw every iteration's samples from the network
+      on_policy: from the second iteration on, draw the samples from the network
         ``u = μ_θ(o(x)) + L^π ε`` instead of the local TVLG policies (on-policy MDGPS,
-        Montgomery & Levine 2016; the dissertation's door). The C-step then starts from and
-        is bounded against the network linearised at these samples.
+        Montgomery & Levine 2016; the dissertation's door); the first iteration samples the
+        initial local policies (public GPS code). The C-step starts from and is bounded
+        against the network linearised at the samples (as off-policy), and treats the
+        samples as that linearisation's (:func:`perceptjax.control.tvlg.implied_noise`).
     """
 
     hidden: tuple[Count, ...] = (32, 32)

@@ -401,12 +401,13 @@ def _lqr_metrics(lqr: LQRFLMResult):
     }
 
 
-def _check_samples(policy: TVLGPolicy, samples: Samples) -> None:
+def _check_samples(policy: TVLGPolicy, samples: Samples, name: str = "policy") -> None:
     N, T, n = samples.x.shape
     m = samples.u.shape[-1]
     if policy.K.shape != (T, m, n):
+        what = "the policy's K" if name == "policy" else f"`{name}`.K"
         raise ValueError(
-            f"`samples` have T={T}, n={n}, m={m} but the policy's K has shape {policy.K.shape}."
+            f"`samples` have T={T}, n={n}, m={m} but {what} has shape {policy.K.shape}."
         )
 
 
@@ -417,9 +418,11 @@ class LocalOptimizer(NamedTuple):
     not).
 
     ``ref`` is the KL reference of the LQR-FLM step (None: the local policy p^(k-1); MDGPS:
-    the linearised network). ``sampler`` is the TVLG policy the samples were drawn from,
-    whose stored noise the model replay and PI² reparameterise (None: p^(k-1); on-policy
-    MDGPS: the linearised network)."""
+    the linearised network). ``sampler`` is the TVLG policy the samples' stored noise
+    belongs to (None: p^(k-1); on-policy MDGPS: the linearised network): PILQR's model
+    replay runs it, PI² alone reweights its noise (PILQR's PI² step reparameterises the
+    noise through the LQR-FLM result, as off-policy), and LQR-FLM uses it only for the
+    logged ρ."""
 
     init: Callable
     update: Callable
@@ -478,6 +481,8 @@ def pilqr_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
         sampler: TVLGPolicy | None = None,
     ):
         _check_samples(state.policy, samples)
+        if sampler is not None:
+            _check_samples(sampler, samples, "sampler")
         old = state.policy if sampler is None else sampler
         T, dt = samples.c.shape[-1], samples.x.dtype
         res = residual_costs(model, old, samples, config)
@@ -534,6 +539,8 @@ def lqr_flm_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
         sampler: TVLGPolicy | None = None,
     ):
         _check_samples(state.policy, samples)
+        if sampler is not None:
+            _check_samples(sampler, samples, "sampler")
         old = state.policy  # the last step's result
         T, dt = samples.c.shape[-1], samples.x.dtype
         res = residual_costs(model, old if sampler is None else sampler, samples, config)
@@ -578,6 +585,8 @@ def pi2_optimizer(config: PILQRConfig = PILQRConfig()) -> LocalOptimizer:
         T, dt = samples.c.shape[-1], samples.x.dtype
         S = cost_to_go(samples.c)
         eta = pi2_temperature(S, config.pi2_epsilon, config.pi2_eta_min)
+        if sampler is not None:
+            _check_samples(sampler, samples, "sampler")
         start = state.policy if sampler is None else sampler
         new, weights = pi2_step(start, samples.eps, S, eta, config)
         nan = jnp.full(T, jnp.nan, dt)

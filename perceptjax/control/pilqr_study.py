@@ -291,11 +291,14 @@ def checks(cfg: PILQRExperiment, env, conditions, summary, results, baselines) -
         rho = np.stack([r["rho"] for r in runs])
         out["pilqr_mean_rho_by_iteration"] = rho.mean(axis=(0, 2, 3))
         if env.contact_slice is not None:
-            out["pilqr_step_rule_at_contact"] = step_rule_at_contact(
+            e5 = step_rule_at_contact(
                 rho,
                 np.stack([r["step_mult"] for r in runs]),
                 np.stack([r["first_contact"] for r in runs]),
             )
+            if cfg.local.step_rule == "constant":  # μ never moves: only ρ is informative
+                e5 = {k: v for k, v in e5.items() if not k.startswith("mult_")}
+            out["pilqr_step_rule_at_contact"] = e5
     if cfg.mdgps is not None and baselines:
         best_level = min(float(np.min(b["best"]["final_distance"])) for b in baselines.values())
         for alg in summary:

@@ -162,6 +162,15 @@ def policy_action(policy: TVLGPolicy, t, x: jax.Array, eps: jax.Array) -> jax.Ar
     return policy.K[t] @ x + policy.k[t] + policy.chol[t] @ eps
 
 
+def implied_noise(policy: TVLGPolicy, x: jax.Array, u: jax.Array) -> jax.Array:
+    """The standard-normal noise ε [N, T, m] with which ``policy`` would have taken the
+    actions ``u`` [N, T, m] at the states ``x`` [N, T, n]: ``ε = L_t⁻¹(u − K_t x − k_t)``
+    (e.g. samples of another policy, re-expressed as samples of this one)."""
+    mean = jnp.einsum("tmn,itn->itm", policy.K, x) + policy.k[None]
+    solve = lambda L, r: jax.scipy.linalg.solve_triangular(L, r.T, lower=True).T
+    return jax.vmap(solve, in_axes=(0, 1), out_axes=1)(policy.chol, u - mean)
+
+
 def policy_mean(policy: TVLGPolicy, t, x: jax.Array) -> jax.Array:
     """Mean action ``K_t x + k_t`` [m]."""
     return policy.K[t] @ x + policy.k[t]

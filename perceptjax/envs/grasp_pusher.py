@@ -37,6 +37,7 @@ joint PD control, spec §7's allowed experts), a function of the observation onl
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
@@ -181,6 +182,13 @@ def expert_action(obs: jax.Array, skill) -> jax.Array:
     Both track the inverse-kinematics joint targets with joint PD (:data:`KP`, :data:`KD`),
     scaled by the gears and clipped to [-1, 1]; the wrist pitch is held at zero.
     """
+    if obs.ndim != 1 or obs.shape[0] < OBS["goal"][1]:
+        raise ValueError(
+            f"`obs` must be one observation of shape ({OBS['goal'][1]},) (vmap for a batch); "
+            f"got shape {obs.shape}."
+        )
+    if isinstance(skill, int | np.integer) and skill not in (0, 1):
+        raise ValueError(f"`skill` must be 0 (grasp) or 1 (push); got {skill}.")
     sl = lambda name: obs[slice(*OBS[name])]
     q, qd, grasp, block, goal = sl("q"), sl("qd"), sl("grasp"), sl("block"), sl("goal")
     # grasp

@@ -476,7 +476,8 @@ def gail_learner(
         )
 
     def collect(state, key):
-        k_reset, k_act = jax.random.split(key)
+        # keys disjoint from ``update``'s split of the same iteration key
+        k_reset, k_act = jax.random.split(jax.random.fold_in(key, 1))
         env_state = jax.vmap(env.reset)(jax.random.split(k_reset, B))
 
         def step(es, k):

@@ -52,6 +52,9 @@ __all__ = [
 ]
 
 RUNS = {"e7_info": True, "e7_gail": False}  # name -> with the intention cost
+# Version of the env and scripted experts, part of the demonstrations' cache key: bump it
+# when ``grasp_pusher``'s model or ``expert_action`` change.
+DEMOS_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -106,6 +109,13 @@ class PusherImitationConfig:
             raise ValueError(f"`runs`: unknown {unknown}, expected a subset of {list(RUNS)}.")
         if not self.seeds:
             raise ValueError("`seeds` must name at least one seed.")
+        if not self.runs:
+            raise ValueError(f"`runs` must name at least one of {list(RUNS)}.")
+        if int(self.eval.plot_episodes) > int(self.eval.episodes):
+            raise ValueError(
+                f"`eval.plot_episodes` ({self.eval.plot_episodes}) must be at most "
+                f"`eval.episodes` ({self.eval.episodes})."
+            )
         if self.train_mode not in MODES:
             raise ValueError(f"`train_mode` must be one of {MODES}; got {self.train_mode!r}.")
         if not 0 < int(self.eval.switch_step) < int(self.horizon):
@@ -115,6 +125,16 @@ class PusherImitationConfig:
             )
         for r in self.runs:
             self.run_config(r).validate()
+
+    def demos_key(self) -> str:
+        """Settings key of the demonstrations (unit and cache name)."""
+        return unit_key(
+            "pusher_demos",
+            DEMOS_VERSION,
+            self.episodes_per_skill,
+            self.horizon,
+            self.eval.goal_radius,
+        )
 
     def run_config(self, run: str) -> GailConfig:
         return replace(
@@ -175,7 +195,7 @@ def demonstrations(episodes: int, horizon: int, key: jax.Array, radius: float = 
 
 def demos_unit(cfg: PusherImitationConfig, exp: Experiment) -> dict:
     """The demonstrations, made once (and kept in ``cfg.demo_cache`` when set)."""
-    key = unit_key("pusher_demos", cfg.episodes_per_skill, cfg.horizon, cfg.eval.goal_radius)
+    key = cfg.demos_key()
     make = lambda: demonstrations(
         int(cfg.episodes_per_skill),
         int(cfg.horizon),
@@ -217,11 +237,15 @@ def run_unit(cfg: PusherImitationConfig, seed: int, run: str, exp: Experiment, d
     def step(state, key):
         batch = learner.collect(state, key)
         state, metrics = learner.update(state, batch, key)
+        # per intention: share of the episodes that start with the block out of the hand
+        # (grasp starts) and end holding it
         grasped = GraspPusher.grasped(batch.next_obs[:, -1, :19])
+        free = GraspPusher.grasped(batch.obs[:, 0, :19]) == 0
         first = jnp.argmax(batch.code[:, 0], -1)
         per = jnp.stack(
             [
-                jnp.sum(grasped * (first == k)) / jnp.maximum(jnp.sum(first == k), 1)
+                jnp.sum(grasped * free * (first == k))
+                / jnp.maximum(jnp.sum(free * (first == k)), 1)
                 for k in range(2)
             ]
         )
@@ -239,7 +263,7 @@ def run_unit(cfg: PusherImitationConfig, seed: int, run: str, exp: Experiment, d
             raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
 
     state, hist = exp.train(
-        unit_key(f"train_{run}_s{seed}", lcfg, cfg.horizon, cfg.train_mode, cfg.episodes_per_skill),
+        unit_key(f"train_{run}_s{seed}", lcfg, cfg.horizon, cfg.train_mode, cfg.demos_key()),
         step,
         learner.init(jax.random.PRNGKey(seed)),
         jax.random.PRNGKey(10_000 + seed),

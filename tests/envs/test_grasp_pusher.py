@@ -85,3 +85,10 @@ def test_scripted_experts_grasp_and_push(env):
     assert grasped[skill == 0].mean() >= 0.8
     assert (block_goal[skill == 1] < 0.05).mean() >= 0.8
     assert grasped[skill == 1].mean() >= 0.8  # the push keeps the block in the hand
+
+
+def test_expert_rejects_a_batch_and_an_unknown_skill():
+    with pytest.raises(ValueError, match="`obs`"):
+        expert_action(jnp.zeros((4, 19)), 0)
+    with pytest.raises(ValueError, match="`skill`"):
+        expert_action(jnp.zeros(19), 2)

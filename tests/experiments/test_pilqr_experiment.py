@@ -17,6 +17,8 @@ CONFIGS = [
     "pilqr_reacher_paper",
     "pilqr_door",
     "pilqr_door_paper",
+    "pilqr_door_mdgps",
+    "pilqr_pusher_gps",
 ]
 POINT_MASS = [
     "task=point_mass",
@@ -30,8 +32,12 @@ POINT_MASS = [
 def test_shipped_configs_parse(name, shipped_config):
     cfg = parse_config(shipped_config(f"pilqr/{name}"), PILQRExperiment)
     assert cfg.task.name in ("gripper_pusher", "reacher", "door_opening")
-    assert (cfg.mdgps is not None) == ("reacher" in name)
-    assert cfg.prior.max_clusters == (8 if name in ("pilqr", "pilqr_door") else 20)
+    assert (cfg.mdgps is not None) == ("reacher" in name or "mdgps" in name)
+    cpu_prior = ("pilqr", "pilqr_door", "pilqr_door_mdgps", "pilqr_pusher_gps")
+    assert cfg.prior.max_clusters == (8 if name in cpu_prior else 20)
+    if name == "pilqr_door_mdgps":
+        assert cfg.mdgps.on_policy and cfg.local.step_rule == "constant"
+        assert cfg.task.observation == "joints" and cfg.mdgps.hidden == (100, 100)
 
 
 def test_group_overrides_reach_the_library_objects(shipped_config):
