@@ -30,7 +30,9 @@ import numpy as np
 from _report import best_of_interleaved, write_json  # isort: skip  (benchmarks/_report.py, beside this script)
 
 
-def env_overhead(batches, steps, repeats, c_threads):
+def env_overhead(batches, steps, repeats, c_threads, solver=None):
+    """``solver = (iterations, ls_iterations)`` overrides the model's constraint-solver
+    settings for MJX and the C engine alike (None: the model's own, 100 and 50)."""
     import mujoco
     from mujoco import mjx
     from mujoco import rollout as mj_rollout
@@ -38,6 +40,9 @@ def env_overhead(batches, steps, repeats, c_threads):
     from perceptjax.envs import make
 
     env = make("gripper_pusher")
+    if solver is not None:
+        env.mj_model.opt.iterations, env.mj_model.opt.ls_iterations = solver
+        env.sys = mjx.put_model(env.mj_model)
     nu = env.action_size
     rows = []
     for b in batches:
@@ -183,6 +188,9 @@ def main(argv=None):
     ap.add_argument("--rl-steps", type=int, default=2_000_000)
     ap.add_argument("--rl-episode-length", type=int, default=50)
     ap.add_argument("--float64", action="store_true")
+    ap.add_argument("--solver", type=int, nargs=2, metavar=("ITERATIONS", "LS_ITERATIONS"),
+                    help="constraint-solver iterations for MJX and the C engine alike "
+                         "(default: the model's own)")  # fmt: skip
     ap.add_argument("--json", metavar="PATH",
                     help="merge the rows into benchmarks/results/<kind>.json")  # fmt: skip
     args = ap.parse_args(argv)
@@ -193,9 +201,11 @@ def main(argv=None):
     print(f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()})")
     rows = []
     if not args.skip_step:
-        over = env_overhead(args.batches, args.steps, args.repeats, args.c_threads)
+        over = env_overhead(args.batches, args.steps, args.repeats, args.c_threads, args.solver)
         print(format_table(over, list(over[0]), floatfmt=".3g"))
         part = f"pusher env step vs raw mjx.step vs C engine ({args.steps} steps)"
+        if args.solver:
+            part += f", solver iterations {args.solver[0]} / line search {args.solver[1]}"
         rows += [{"part": part, **r} for r in over]
     if not args.skip_rl:
         rl = rl_throughput(args.rl, args.rl_batch, args.rl_steps, args.rl_episode_length)

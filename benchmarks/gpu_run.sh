@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [rl] [regrasping] [imitation] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -48,6 +48,14 @@ for part in "${parts[@]}"; do
       timeout 330 python3 benchmarks/envs.py --batches 1024 8192 --steps 20 --repeats 2 --skip-rl \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
+    envs-solver)
+      # the pusher at a larger batch, and with fewer constraint-solver iterations (MJX's
+      # advice for speed), MJX and the C engine alike
+      timeout 150 python3 benchmarks/envs.py --batches 8192 32768 --steps 20 --repeats 2 \
+        --skip-rl --solver 4 8 --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      timeout 100 python3 benchmarks/envs.py --batches 32768 --steps 20 --repeats 2 --skip-rl \
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      ;;
     rl)
       timeout 540 python3 benchmarks/envs.py --skip-step \
         --rl-batch 2048 --rl-steps 1000000 \
@@ -68,7 +76,7 @@ for part in "${parts[@]}"; do
       timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, rl, regrasping, imitation, scaling)"; exit 2 ;;
+    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"

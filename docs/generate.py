@@ -36,6 +36,8 @@ EXPERIMENTS = (
     "embedding",
 )
 
+CONFIG_FOLDERS = {"imitation_pusher": "imitation"}  # experiments whose configs share a folder
+
 
 # --------------------------------------------------------------------------- formatting
 def num(x, digits: int = 4) -> str:
@@ -124,7 +126,8 @@ def header(name: str, r: dict) -> list[str]:
     versions = r.get("versions") or r.get("packages")
     pkgs = f"; {num(versions)}" if isinstance(versions, dict) else ""
     return [
-        f"Produced by `python experiments/{name}.py` (config `configs/{name}/{name}.yaml`"
+        f"Produced by `python experiments/{name}.py` (config "
+        f"`configs/{CONFIG_FOLDERS.get(name, name)}/{name}.yaml`"
         f"{took}{pkgs}) from `docs/results/{name}.json`; regenerate with "
         "`python docs/generate.py`.",
         "",
