@@ -250,6 +250,33 @@ def test_door_hook_velocities_match_finite_differences(door_env):
     np.testing.assert_allclose(fd, mid, atol=0.05 * np.abs(mid).max() + 1e-3)
 
 
+def test_door_success_angle_is_within_the_arms_reach_from_every_corner():
+    """At the success angle (−0.8 rad) the hook's bottom can sit at the point inside the
+    handle with the prong vertical, within the joint limits, from each of the four corners
+    (numeric inverse kinematics on MuJoCo's model): E2 / E4 ask for a reachable pose."""
+    import mujoco
+    from scipy.optimize import least_squares
+
+    from perceptjax.envs.door import ARM_Q0, CORNERS, SUCCESS_ANGLE, DoorOpening, handle_points
+
+    env = DoorOpening()
+    m, d = env.mj_model, mujoco.MjData(env.mj_model)
+    bottom, tip = env._sites
+    lo, hi = m.jnt_range[:6, 0], m.jnt_range[:6, 1]
+    target = np.asarray(handle_points(jnp.asarray(SUCCESS_ANGLE))[0])
+    for base in CORNERS:
+
+        def residual(q, base=base):
+            d.qpos[:6], d.qpos[6], d.mocap_pos[0, :2] = q, SUCCESS_ANGLE, base
+            mujoco.mj_forward(m, d)
+            b, t = d.site_xpos[bottom], d.site_xpos[tip]
+            return np.concatenate([b - target, 0.3 * (t[:2] - b[:2])])
+
+        starts = [ARM_Q0, *np.random.default_rng(0).uniform(lo, hi, (7, 6))]
+        err = min(np.linalg.norm(least_squares(residual, q0, bounds=(lo, hi)).fun) for q0 in starts)
+        assert err < 1e-3, (base, err)
+
+
 @pytest.mark.parametrize("name", ["point_mass", "reacher", "gripper_pusher", "door_opening"])
 @jax.numpy_rank_promotion("allow")  # brax / mjx broadcast implicitly
 def test_every_control_env_conforms_to_the_protocol_and_the_brax_interface(name):
