@@ -47,26 +47,12 @@ def test_forward_and_inverse_kinematics_match_mujoco(env):
         np.testing.assert_allclose(np.asarray(q_ik), q, atol=1e-5)
 
 
+@pytest.fixture(scope="module")
 @jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
-def test_resets_follow_their_mode(env):
-    keys = jax.random.split(jax.random.PRNGKey(0), 64)
-    s = jax.jit(jax.vmap(env.reset))(keys)
-    push = np.asarray(s.info["push_start"])
-    assert 0.2 < push.mean() < 0.8  # mixed: both kinds
-    grasped = np.asarray(GraspPusher.grasped(s.obs))
-    np.testing.assert_array_equal(grasped, push.astype(grasped.dtype))  # in hand ⇔ push start
-    block, goal = np.asarray(s.obs[:, 12:14]), np.asarray(s.obs[:, 17:19])
-    r = np.linalg.norm(block, axis=-1)
-    assert np.all((r > 0.29) & (r < 0.56))
-    assert np.all(np.linalg.norm(goal - block, axis=-1) > 0.15)
-    hand = np.asarray(s.obs[:, slice(*OBS["grasp"])])
-    assert np.all(np.linalg.norm(block - hand, axis=-1)[~push] > 0.12)
-
-
-@jax.numpy_rank_promotion("allow")
-def test_scripted_experts_grasp_and_push(env):
-    """From 16 random starts each: the grasp expert ends holding the block, the push expert
-    (block in the hand) ends with the block within 5 cm of the goal, in ≥ 80 %."""
+def expert_episodes(env):
+    """32 mixed-mode resets and the scripted expert of each start's skill run from them
+    (one compiled function): ``(first observations, push-start flags, grasped at the end,
+    block–goal distance at the end)``."""
 
     def episode(key):
         s = env.reset(key)
@@ -76,15 +62,33 @@ def test_scripted_experts_grasp_and_push(env):
             return env.step(st, expert_action(st.obs, skill)), None
 
         last, _ = jax.lax.scan(step, s, None, length=env.horizon)
-        return skill, last.metrics["grasped"], last.metrics["block_goal"]
+        return s.obs, s.info["push_start"], last.metrics["grasped"], last.metrics["block_goal"]
 
-    skill, grasped, block_goal = jax.jit(jax.vmap(episode))(
-        jax.random.split(jax.random.PRNGKey(3), 32)
-    )
-    skill, grasped, block_goal = (np.asarray(v) for v in (skill, grasped, block_goal))
-    assert grasped[skill == 0].mean() >= 0.8
-    assert (block_goal[skill == 1] < 0.05).mean() >= 0.8
-    assert grasped[skill == 1].mean() >= 0.8  # the push keeps the block in the hand
+    with jax.numpy_rank_promotion("allow"):
+        out = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(3), 32))
+    return tuple(np.asarray(v) for v in out)
+
+
+def test_resets_follow_their_mode(expert_episodes):
+    obs, push, _, _ = expert_episodes
+    assert 0.2 < push.mean() < 0.8  # mixed: both kinds
+    grasped = np.asarray(GraspPusher.grasped(jnp.asarray(obs)))
+    np.testing.assert_array_equal(grasped, push.astype(grasped.dtype))  # in hand ⇔ push start
+    block, goal = obs[:, 12:14], obs[:, 17:19]
+    r = np.linalg.norm(block, axis=-1)
+    assert np.all((r > 0.29) & (r < 0.56))
+    assert np.all(np.linalg.norm(goal - block, axis=-1) > 0.15)
+    hand = obs[:, slice(*OBS["grasp"])]
+    assert np.all(np.linalg.norm(block - hand, axis=-1)[~push] > 0.12)
+
+
+def test_scripted_experts_grasp_and_push(expert_episodes):
+    """From the random starts: the grasp expert ends holding the block, the push expert
+    (block in the hand) ends with the block within 5 cm of the goal, in ≥ 80 %."""
+    _, push, grasped, block_goal = expert_episodes
+    assert grasped[~push].mean() >= 0.8
+    assert (block_goal[push] < 0.05).mean() >= 0.8
+    assert grasped[push].mean() >= 0.8  # the push keeps the block in the hand
 
 
 def test_expert_rejects_a_batch_and_an_unknown_skill():
