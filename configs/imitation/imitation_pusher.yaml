@@ -17,6 +17,7 @@ learner:
   num_envs: 64            # 64 episodes x 100 steps = 6400 steps per iteration (spec: 25 000)
   noise_std: 0.5
   noise_anneal: 0.8
+  noise_adaptive: false    # true: sigma_n x1.1 while held-out D accuracy > 0.8, x0.9 below 0.6
   disc_steps: 5
   predictor_steps: 5
   disc_batch: 1024
