@@ -18,6 +18,7 @@ learner:
   noise_std: 0.5
   noise_anneal: 0.8
   noise_adaptive: false    # true: sigma_n x1.1 while held-out D accuracy > 0.8, x0.9 below 0.6
+  std_floor: 0.0          # floor (raw units) on the expert std that D and the predictor divide by
   disc_steps: 5
   predictor_steps: 5
   disc_batch: 1024

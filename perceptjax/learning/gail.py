@@ -85,6 +85,11 @@ class GailConfig:
       noise_std: σ₀ of the instance noise, in standardised units.
       noise_anneal: σ_n reaches 0 at this fraction of ``iterations`` (0: constant σ₀).
       noise_adaptive: instead, σ_n ×1.1 when held-out D accuracy > 0.8, ×0.9 below 0.6.
+      std_floor: lower bound (raw units) on the expert standard deviations that D's and
+        p_ψ's inputs are divided by. A feature the experts hold almost constant (a joint
+        held at zero) otherwise becomes hundreds of standard units wide for the generator,
+        and D separates on it whatever the instance noise. The default keeps the plain
+        standardisation (only an exactly constant feature is left unscaled).
       disc_steps, predictor_steps: Adam steps per iteration (n_D, n_ψ).
       disc_batch: generator pairs (and as many expert pairs) per discriminator step; the
         predictor's minibatch too.
@@ -120,6 +125,7 @@ class GailConfig:
     noise_std: NonNegative = 0.5
     noise_anneal: Fraction = 0.8
     noise_adaptive: bool = False
+    std_floor: NonNegative = 0.0
     disc_steps: Count = 5
     predictor_steps: Count = 5
     disc_batch: Count = 1024
@@ -306,10 +312,10 @@ def _allow_promotion(fn):
     return wrapped
 
 
-def _standardizer(demos: Demonstrations):
+def _standardizer(demos: Demonstrations, floor: float = 0.0):
     x = jnp.concatenate([demos.obs, demos.action], axis=-1)
     mean, std = jnp.mean(x, axis=0), jnp.std(x, axis=0)
-    return mean, jnp.where(std > 1e-6, std, 1.0)
+    return mean, jnp.maximum(jnp.where(std > 1e-6, std, 1.0), floor)
 
 
 def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
@@ -326,7 +332,7 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
         distribution_type="tanh_normal",
     )
     make_policy = ppo_networks.make_inference_fn(networks)
-    mean, std = _standardizer(demos)
+    mean, std = _standardizer(demos, float(cfg.std_floor))
     disc_net = MLP(tuple(cfg.disc_hidden), 1, zero_output=False, activation=nn.tanh)
     pred_out = cfg.code_size if cfg.intention == "categorical" else 2
     pred_net = MLP(tuple(cfg.predictor_hidden), pred_out, zero_output=False, activation=nn.tanh)

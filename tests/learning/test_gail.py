@@ -205,3 +205,20 @@ def test_kill_and_resume_is_bitwise(tmp_path, setup):
     for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(resumed), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(h1["d_loss"], h2["d_loss"])
+
+
+def test_standardizer_floor_bounds_near_constant_features():
+    """A feature the experts hold (almost) constant is divided by at least ``std_floor``
+    (else by its own tiny std); the default keeps the plain standardisation."""
+    from perceptjax.learning.gail import _standardizer
+
+    rng = np.random.default_rng(0)
+    obs = np.stack([rng.normal(0.0, 2.0, 500), rng.normal(0.0, 1e-4, 500)], -1)
+    demos = Demonstrations(
+        jnp.asarray(obs), jnp.asarray(np.zeros((500, 1))), jnp.zeros(500, jnp.int32)
+    )
+    _, plain = _standardizer(demos)
+    _, floored = _standardizer(demos, 0.05)
+    np.testing.assert_allclose(np.asarray(plain[:2]), obs.std(0), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(floored[:2]), [obs[:, 0].std(), 0.05], rtol=1e-6)
+    assert float(plain[2]) == float(floored[2]) == 1.0  # exactly constant action: unscaled
