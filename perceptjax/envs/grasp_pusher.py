@@ -36,12 +36,11 @@ joint PD control, spec §7's allowed experts), a function of the observation onl
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
-from brax.envs.base import Env, State
-from mujoco import mjx
+from brax.envs.base import State
 
 from perceptjax.envs.base import register
+from perceptjax.envs.mjx_task import MJXEnv
 
 __all__ = ["MODES", "OBS", "SKILLS", "GraspPusher", "expert_action", "grasp_point"]
 
@@ -216,7 +215,7 @@ def expert_action(obs: jax.Array, skill) -> jax.Array:
     return jnp.concatenate([arm, grip[None]]).astype(obs.dtype)
 
 
-class GraspPusher(Env):
+class GraspPusher(MJXEnv):
     """brax ``Env`` on ``mujoco.mjx``; see the module docstring.
 
     Arguments:
@@ -232,21 +231,12 @@ class GraspPusher(Env):
         if int(horizon) < 1:
             raise ValueError(f"`horizon` must be >= 1; got {horizon}.")
         self.mode, self.horizon = mode, int(horizon)
-        self.mj_model = mujoco.MjModel.from_xml_string(_XML)
-        self.sys = mjx.put_model(self.mj_model)
+        super().__init__(_XML)
         self._grasp = self.mj_model.site("grasp").id
 
     @property
     def observation_size(self) -> int:
         return OBS["goal"][1]
-
-    @property
-    def action_size(self) -> int:
-        return int(self.mj_model.nu)
-
-    @property
-    def backend(self) -> str:
-        return "mjx"
 
     @property
     def dt(self) -> float:
@@ -343,12 +333,8 @@ class GraspPusher(Env):
         g_start, p_start = self._grasp_start(ks), self._push_start(ks)
         q, fingers, block, goal = jax.tree.map(lambda a, b: jnp.where(push, b, a), g_start, p_start)
         qpos = jnp.concatenate([q, fingers, block])
-        data = mjx.make_data(self.sys)
-        data = data.replace(
-            qpos=qpos.astype(data.qpos.dtype),
-            ctrl=jnp.zeros_like(data.ctrl).at[4].set(jnp.where(push, -1.0, 1.0)),
-        )
-        data = mjx.forward(self.sys, data)
+        data = self.pipeline_init(qpos, jnp.zeros_like(qpos))
+        data = data.replace(ctrl=jnp.zeros_like(data.ctrl).at[4].set(jnp.where(push, -1.0, 1.0)))
         obs = self.observation(data, goal)
         zero = jnp.zeros(())
         info = {"t": jnp.zeros((), jnp.int32), "goal": goal, "push_start": push}
@@ -356,13 +342,7 @@ class GraspPusher(Env):
         return State(data, obs, zero, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        data = state.pipeline_state
-        data = data.replace(ctrl=jnp.clip(action, -1.0, 1.0).astype(data.ctrl.dtype))
-
-        def body(d, _):
-            return mjx.step(self.sys, d), None
-
-        data, _ = jax.lax.scan(body, data, None, length=self.n_frames)
+        data = self.pipeline_step(state.pipeline_state, jnp.clip(action, -1.0, 1.0))
         goal = state.info["goal"]
         obs = self.observation(data, goal)
         reward = self._reward(obs, state.info["push_start"])

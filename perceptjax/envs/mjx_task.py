@@ -1,6 +1,8 @@
-"""Shared base of the control tasks simulated with ``mujoco.mjx`` directly (gripper pusher,
-door opening): model loading, the brax ``Env`` properties, the frame-skipped step and site
-velocities. Subclasses set ``state_size`` and ``n_frames`` and build their cost."""
+"""Shared bases of the environments simulated with ``mujoco.mjx`` directly:
+:class:`MJXEnv` (model loading, the brax ``Env`` properties, the frame-skipped step and
+site velocities; the chapter-7 grasp pusher) and :class:`MJXTask`, the control tasks on it
+(gripper pusher, door opening), whose subclasses set ``state_size`` and ``n_frames`` and
+build their cost."""
 
 import jax
 import jax.numpy as jnp
@@ -11,9 +13,9 @@ from mujoco import mjx
 from perceptjax.envs.base import ControlTask
 
 
-class MJXTask(ControlTask, Env):
-    """An MJCF task on MJX following :mod:`perceptjax.envs.base`; the network and brax
-    observation is the TVLG state."""
+class MJXEnv(Env):
+    """A brax ``Env`` on an MJCF model stepped by ``mujoco.mjx`` (``n_frames`` substeps per
+    control step); subclasses define ``observation_size``, ``reset`` and ``step``."""
 
     n_frames = 10
 
@@ -28,10 +30,6 @@ class MJXTask(ControlTask, Env):
     @property
     def backend(self) -> str:
         return "mjx"
-
-    @property
-    def observation_size(self) -> int:
-        return self.state_size
 
     def pipeline_init(self, q, qd, mocap_xy=None):
         """Forward kinematics of ``q``, ``q̇``; ``mocap_xy`` [2] places the first mocap
@@ -56,3 +54,12 @@ class MJXTask(ControlTask, Env):
         """World velocity [3] of a site fixed to ``body``: ``J_p(site) q̇``."""
         jacp, _ = mjx.jac(self.sys, data, data.site_xpos[site], body)
         return jacp.T @ data.qvel
+
+
+class MJXTask(ControlTask, MJXEnv):
+    """An MJCF task on MJX following :mod:`perceptjax.envs.base`; the network and brax
+    observation is the TVLG state."""
+
+    @property
+    def observation_size(self) -> int:
+        return self.state_size

@@ -37,7 +37,7 @@ from perceptjax.envs.grasp_pusher import MODES, GraspPusher, expert_action
 from perceptjax.envs.intention import IntentionWrapper
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
-from perceptjax.learning.imitation_study import segmentation_purity
+from perceptjax.learning.imitation_study import segmentation_purity, shared_unit
 
 __all__ = [
     "RUNS",
@@ -207,18 +207,7 @@ def demos_unit(cfg: PusherImitationConfig, exp: Experiment) -> dict:
         f"push {np.mean(r['success'][1]):.0%}"
     )
     name = "demonstrations (scripted grasp and push)"
-    if not cfg.demo_cache:
-        return exp.unit(key, make, name=name, describe=describe)
-    from perceptjax.io.checkpoint import ResultStore
-
-    store = ResultStore(os.path.join(os.path.expanduser(cfg.demo_cache), key), exp.label)
-    try:
-        if key in store.data:
-            cached = jax.tree.map(np.asarray, store.data[key])
-            return exp.unit(key, lambda: cached, name=name, describe=describe)
-        return store.get_or_run(key, lambda: exp.unit(key, make, name=name, describe=describe))
-    finally:
-        store.close()
+    return shared_unit(cfg, exp, key, make, name=name, describe=describe)
 
 
 # -- training and evaluation ---------------------------------------------------------------

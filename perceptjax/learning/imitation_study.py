@@ -47,6 +47,7 @@ __all__ = [
     "path_classifier_accuracy",
     "run_unit",
     "segmentation_purity",
+    "shared_unit",
     "summarize",
     "table",
     "target_aligned",
@@ -140,7 +141,7 @@ class ImitationStudyConfig:
 # -- units -------------------------------------------------------------------------------
 
 
-def _shared_unit(cfg: ImitationStudyConfig, exp: Experiment, key: str, fn, **kw):
+def shared_unit(cfg, exp: Experiment, key: str, fn, **kw):
     """``exp.unit(key, fn)``, also kept in ``cfg.demo_cache`` (an orbax store per key) so
     that a run in another folder restores it instead of recomputing it."""
     if not cfg.demo_cache:
@@ -163,7 +164,7 @@ def expert_unit(cfg: ImitationStudyConfig, exp: Experiment) -> dict | None:
     if cfg.expert.kind != "ppo":
         return None
     e = replace(cfg.expert, subsample=1.0, episodes_per_skill=1)  # key: training settings
-    return _shared_unit(
+    return shared_unit(
         cfg,
         exp,
         unit_key("expert", e, cfg.horizon),
@@ -193,7 +194,7 @@ def demos_unit(cfg: ImitationStudyConfig, exp: Experiment, expert, targets: int,
             "final_distance": stats["final_distance"],
         }
 
-    return _shared_unit(
+    return shared_unit(
         cfg,
         exp,
         unit_key(f"demos_{targets}", ecfg, cfg.horizon),
