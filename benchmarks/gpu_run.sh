@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -71,12 +71,20 @@ for part in "${parts[@]}"; do
       timeout 400 python3 benchmarks/imitation.py --num-envs 2048 --minibatches 32 \
         --repeats 3 --ppo-iterations 12 --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
+    embedding)
+      # one skill-embedding iteration (collect + 100 gradient steps) vs brax SAC, PM-2,
+      # 16 actors as the spec and a GPU-sized 256
+      timeout 200 python3 benchmarks/embedding.py --num-envs 16 --repeats 3 \
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      timeout 200 python3 benchmarks/embedding.py --num-envs 256 --repeats 3 \
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      ;;
     scaling)
       # every device count the machine has, of 1 2 4 8 (one GPU: the 1-device baseline)
       timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, scaling)"; exit 2 ;;
+    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"
