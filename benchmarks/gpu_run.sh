@@ -31,6 +31,10 @@ else
 fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 card="$(python3 -c "import sys; sys.path.insert(0, 'benchmarks'); from _report import machine_kind; print(machine_kind())")"
+# start from this card's committed record, so each part merges into it
+if [ ! -f "$out/$card.json" ] && [ -f "benchmarks/results/$card.json" ]; then
+  cp "benchmarks/results/$card.json" "$out/$card.json"
+fi
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
 python3 -c "import jax, mujoco, brax; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'brax', brax.__version__)"
 parts=("$@")
