@@ -8,6 +8,7 @@ from perceptjax.envs import (
     door,
     goal_point_mass,
     grasp_pusher,
+    manipulation,
     intention,
     multi_reacher,
     point_mass,

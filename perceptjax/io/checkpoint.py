@@ -31,8 +31,10 @@ class CheckpointManager:
         )
 
     def save(self, step: int, state) -> None:
-        """Saves ``state`` (a pytree of arrays) at ``step`` and waits for completion."""
-        state = jax.tree_util.tree_map(np.asarray, state)
+        """Saves ``state`` (a pytree of arrays) at ``step`` and waits for completion.
+        Zero-size leaves (orbax refuses them; MJX data has some) are stored as one-element
+        placeholders and rebuilt from the restore target's shapes."""
+        state = jax.tree_util.tree_map(_placeholder, state)
         self._mgr.save(int(step), args=ocp.args.StandardSave(state))
         self._mgr.wait_until_finished()
 
@@ -41,8 +43,15 @@ class CheckpointManager:
 
     def restore(self, step: int, abstract=None):
         """Restores ``step`` into the structure of ``abstract`` (or as saved if None)."""
-        target = None if abstract is None else jax.tree_util.tree_map(np.asarray, abstract)
-        return self._mgr.restore(int(step), args=ocp.args.StandardRestore(target))
+        if abstract is None:
+            return self._mgr.restore(int(step), args=ocp.args.StandardRestore(None))
+        target = jax.tree_util.tree_map(_placeholder, abstract)
+        out = self._mgr.restore(int(step), args=ocp.args.StandardRestore(target))
+        return jax.tree_util.tree_map(
+            lambda a, r: np.zeros(np.shape(a), np.asarray(a).dtype) if np.size(a) == 0 else r,
+            abstract,
+            out,
+        )
 
     def restore_latest(self, abstract=None):
         """``(step, state)`` of the latest checkpoint, or ``(None, abstract)`` if none."""
@@ -53,6 +62,12 @@ class CheckpointManager:
 
     def close(self) -> None:
         self._mgr.close()
+
+
+def _placeholder(x):
+    """``x`` as a NumPy array; a zero-size one becomes a one-element zero of its dtype."""
+    x = np.asarray(x)
+    return np.zeros((1,), x.dtype) if x.size == 0 else x
 
 
 def settings_hash(settings, exclude=()) -> str:

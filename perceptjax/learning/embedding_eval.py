@@ -42,9 +42,12 @@ def embedding_samples(cfg: EmbeddingConfig, params: dict, tasks, key) -> jax.Arr
     return jax.vmap(dist.gaussian_sample)(keys, mean, log_std)
 
 
-def rollout(env, model: EmbeddingModel, policy_params, tasks, z, key, horizon: int):
+def rollout(
+    env, model: EmbeddingModel, policy_params, tasks, z, key, horizon: int, batching: str = "vmap"
+):
     """Runs K episodes of ``horizon`` steps, task ``tasks[k]`` with embedding ``z[k]``,
-    executing the clipped mean action.
+    executing the clipped mean action; ``batching`` ``"vmap"`` runs them batched, ``"map"``
+    one after the other (``EmbeddingConfig.actor_batching``).
 
     Returns:
       dict with ``obs`` [K, T+1, S], ``action`` [K, T, A] (unclipped mean), ``reward``
@@ -52,9 +55,10 @@ def rollout(env, model: EmbeddingModel, policy_params, tasks, z, key, horizon: i
     """
     tasks = jnp.asarray(tasks, jnp.int32)
     keys = jax.random.split(key, tasks.shape[0])
-    fn = _ROLLOUTS.get((id(env), id(model), int(horizon)))
+    cache = (id(env), id(model), int(horizon), batching)
+    fn = _ROLLOUTS.get(cache)
     if fn is None:
-        fn = _ROLLOUTS[(id(env), id(model), int(horizon))] = _rollout_fn(env, model, horizon)
+        fn = _ROLLOUTS[cache] = _rollout_fn(env, model, horizon, batching)
     obs, act, rew = fn(policy_params, keys, tasks, jnp.asarray(z))
     return {"obs": obs, "action": act, "reward": rew}
 
@@ -62,7 +66,7 @@ def rollout(env, model: EmbeddingModel, policy_params, tasks, z, key, horizon: i
 _ROLLOUTS: dict = {}  # (env, model, horizon) -> jitted rollout (one compile per shape)
 
 
-def _rollout_fn(env, model: EmbeddingModel, horizon: int):
+def _rollout_fn(env, model: EmbeddingModel, horizon: int, batching: str = "vmap"):
     def one(policy_params, k, task, zk):
         s0 = env.reset_task(k, task) if hasattr(env, "reset_task") else env.reset(k)
 
@@ -74,6 +78,10 @@ def _rollout_fn(env, model: EmbeddingModel, horizon: int):
         _, (obs, act, rew, nxt) = jax.lax.scan(step, s0, None, length=horizon)
         return jnp.concatenate([obs, nxt[-1:]], 0), act, rew
 
+    if batching == "map":
+        return jax.jit(lambda p, k, t, z: jax.lax.map(lambda a: one(p, *a), (k, t, z)))
+    if batching != "vmap":
+        raise ValueError(f"`batching` must be 'vmap' or 'map'; got {batching!r}.")
     return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
 
 

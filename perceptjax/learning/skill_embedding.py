@@ -96,6 +96,11 @@ class EmbeddingConfig:
       embedding_ratio: include ``p_φ(z|t) / b(z|t)`` in every c_k (spec §5.2, as printed);
         False uses the action ratio alone (z is fixed within the episode).
       policy_init_log_std: initial log σ of the policy (the output bias).
+      actor_batching: how the E actors are stepped: ``"vmap"`` (one batched env step, the
+        default, and what a GPU wants) or ``"map"`` (``lax.map``, one actor after the
+        other). On CPU, XLA runs the vmapped MJX step of deep kinematic trees (the 7-DoF
+        arm of :mod:`perceptjax.envs.manipulation`, brax's ``pusher``) hundreds of times
+        slower than E unbatched steps; ``"map"`` avoids that there.
     """
 
     family: Literal["gaussian", "bernoulli", "none"] = "gaussian"
@@ -123,10 +128,15 @@ class EmbeddingConfig:
     embedding_init: NonNegative = 0.1
     embedding_ratio: bool = True
     policy_init_log_std: Real = -0.5
+    actor_batching: Literal["vmap", "map"] = "vmap"
 
     def validate(self) -> "EmbeddingConfig":
         if self.family not in FAMILIES:
             raise ValueError(f"`family` must be one of {FAMILIES}; got {self.family!r}.")
+        if self.actor_batching not in ("vmap", "map"):
+            raise ValueError(
+                f"`actor_batching` must be 'vmap' or 'map'; got {self.actor_batching!r}."
+            )
         if int(self.dim) < 1:
             raise ValueError(f"`dim` (the embedding dimension) must be >= 1; got {self.dim}.")
         if int(self.window) < 1:
@@ -585,7 +595,10 @@ def skill_embedding_learner(
         )
         keys = jax.random.split(ks[4], e)
         task, z, logbz = jax.vmap(lambda k: draw_episode(embedding, k))(keys)
-        env_states = jax.vmap(reset_one)(jax.random.split(ks[5], e), task)
+        if cfg.actor_batching == "map":
+            env_states = jax.lax.map(lambda kt: reset_one(*kt), (jax.random.split(ks[5], e), task))
+        else:
+            env_states = jax.vmap(reset_one)(jax.random.split(ks[5], e), task)
         actors = {
             "env": env_states,
             "task": task.astype(jnp.int32),
@@ -665,7 +678,11 @@ def skill_embedding_learner(
         def one(carry, k):
             actors = carry
             ks = jax.random.split(k, e)
-            actors, out = jax.vmap(lambda a, kk: actor_step(state, a, kk))(actors, ks)
+            one_actor = lambda a, kk: actor_step(state, a, kk)  # noqa: E731
+            if cfg.actor_batching == "map":
+                actors, out = jax.lax.map(lambda ak: one_actor(*ak), (actors, ks))
+            else:
+                actors, out = jax.vmap(one_actor)(actors, ks)
             return actors, out
 
         actors, outs = jax.lax.scan(one, state.actors, jax.random.split(key, cfg.collect_steps))
@@ -859,6 +876,8 @@ class HighLevelEnv(Env):
     def reset(self, rng: jax.Array):
         rng, k = jax.random.split(rng)
         s = self.env.reset(k)
+        if jax.dtypes.issubdtype(rng.dtype, jax.dtypes.prng_key):
+            rng = jax.random.key_data(rng)  # raw uint32 data: checkpointable state
         return s.replace(info={**s.info, "low_level_rng": rng})
 
     def low_level_action(self, state, action):

@@ -1,0 +1,459 @@
+"""The 7-DoF manipulation tasks of chapter 8 (spec §7, §9): spring-wall, L-wall, rail-push.
+
+One MJCF scene per transfer task, simulated with ``mujoco.mjx``; its pre-training tasks
+and the transfer task are the same model with different task settings, so a batch of
+actors can mix tasks under ``vmap``. The agent learns about the dynamics changes (string,
+wall, rail, table) only through the task id ``t`` (spec §7).
+
+**Arm.** The kinematics, joint ranges, damping, armature and actuators of brax's
+``pusher`` (a PR2-like 7-DoF arm): shoulder pan / lift, upper-arm roll, elbow flex,
+forearm roll, wrist flex, wrist roll; torque motors of gear 2 N·m with actions in
+[-1, 1]. The end effector is brax's rigid, unactuated two-prong tip (three capsules, a U
+opening forward), so the action stays 7 torques. Gravity is on for the block and
+compensated on the arm (``gravcomp``, as brax's pusher runs without gravity) [choice].
+
+**Scene.** The table plane is the floor (z = 0) of a white container of
+``CONTAINER`` × ``CONTAINER`` m with 0.1 m walls, centred at the workspace centre ``C``
+[choice: 0.5 m, so its corners stay within the arm's reach]. The block is a 5 cm cube of
+0.1 kg on a free joint. The task geometry (walls, table) sits on mocap bodies that each
+task places in the scene or parks 10 m below it; the goal is a site for drawing, the
+reward is computed here. Contacts: the block with the static geometry and with the tip;
+the tip with the static geometry; the rest of the arm collides with nothing [choice: this
+keeps MJX's contact set small].
+
+**Tasks** (``SCENES``; distances in metres, ``C`` the workspace centre):
+
+- ``spring_wall``: the block starts at ``C + (0, 0.06)``, the goal is ``C − (0, 0.06)``.
+  Pre-training: (0) the block tied by a spring ``F = −k (p − p₀)``, k = 20 N/m, to its
+  start, no wall; (1) a 0.2 × 0.02 × 0.06 m wall halfway, no spring. Transfer: both.
+  Sparse reward: 1 while the block is within 5 cm of the goal.
+- ``lwall``: the goal is at ``C``, the block spawns on a ring of radius 0.2 m around it.
+  Pre-training: (0) push the block to the goal, no wall (sparse, 5 cm); (1) lift the block
+  0.1 m above the floor (sparse: 1 while its bottom is that high). Transfer: an L of two
+  0.15 m segments, 0.05 m high, closes the goal's +x and +y sides; push the block around
+  it to the goal (sparse, 5 cm).
+- ``rail_push``: a 0.3 × 0.3 × 0.15 m table centred at ``C``; the rail is a vertical axis
+  beside its −y edge. Pre-training: (0) lift the block on the rail, no table (shaped by the
+  distance to the rail's top, at table height); (1) push the block, which starts on the
+  table top, to the table's centre. Transfer: lift on the rail beside the table, then push
+  it to the centre. Shaped reward ``1 − tanh(2 d) + 1[d < 0.05]`` with d the distance of the
+  block to the target point. While the rail holds the block (it starts on it, and until
+  the block's bottom first reaches table height) a stiff horizontal spring-damper pulls
+  it onto the rail's axis and an angular damper holds its orientation, applied as
+  external force and torque every physics step (spec §9).
+
+Control at 20 Hz (5 physics steps of 10 ms), horizon 150 steps; ``done`` is always 0.
+
+Observation [27]: joint angles (7), joint velocities (7), block position (3), block
+orientation quaternion (4, w first), block linear velocity (3, world frame), goal position
+(3) — read from ``qpos`` / ``qvel`` of the free joint, which equal MuJoCo's
+``framepos`` / ``framequat`` / ``framelinvel`` sensors of the block. ``State.info``: ``task``,
+``t`` (int32), ``held`` (the rail still holds the block), ``anchor`` [3] (the block's
+start, where the spring is tied); ``State.metrics``: ``distance``
+(block to the task's target point), ``success`` (the sparse success indicator).
+"""
+
+import numbers
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import State
+from mujoco import mjx
+
+from perceptjax.envs.base import register
+from perceptjax.envs.mjx_task import MJXEnv
+
+CENTER = (0.45, -0.15)  # workspace centre (x, y), m; the arm's shoulder is at (0, -0.6)
+CONTAINER = 0.5  # m, side of the container floor
+BLOCK_HALF = 0.025  # m, half the block's side
+BLOCK_MASS = 0.1  # kg
+SPRING_K = 20.0  # N/m (spec §7)
+SUCCESS_RADIUS = 0.05  # m
+LIFT_HEIGHT = 0.1  # m, the block's bottom above the floor (spec §7)
+TABLE = (0.3, 0.3, 0.15)  # m (spec §7)
+RAIL_OFFSET = 0.18  # m, the rail axis from C along −y (beside the table's edge)
+RAIL_K = 200.0  # N/m, the rail's horizontal spring
+RAIL_C = 2.0 * np.sqrt(RAIL_K * BLOCK_MASS)  # N·s/m, critical damping of the rail spring
+RAIL_ANGULAR_C = 2e-3  # N·m·s/rad, the rail's orientation damper
+PARKED = (0.0, 0.0, -10.0)  # where a task parks a mocap body it does not use
+NUM_JOINTS = 7
+OBS_SIZE = 27
+SCENES = ("spring_wall", "lwall", "rail_push")
+PHASES = ("pretrain", "transfer")
+REWARDS = ("sparse_goal", "sparse_lift", "shaped")
+_RING = 0.2  # m, the L-wall block ring radius (spec §7)
+_TABLE_RING = 0.1  # m, start radius on the table top, rail-push pre-training (1)
+
+
+def _arm() -> str:
+    """brax ``pusher``'s arm (kinematics, ranges, damping, armature, density), its base on
+    the floor plane z = 0 (brax's table is at z = −0.325), gravity compensated."""
+    return """
+    <body name="r_shoulder_pan_link" pos="0 -0.6 0.325" gravcomp="1">
+      <geom type="sphere" rgba="0.6 0.6 0.6 1" pos="-0.06 0.05 0.2" size="0.05"/>
+      <geom type="sphere" rgba="0.6 0.6 0.6 1" pos=" 0.06 0.05 0.2" size="0.05"/>
+      <geom type="capsule" fromto="0 0 -0.4 0 0 0.2" size="0.1"/>
+      <joint name="r_shoulder_pan_joint" axis="0 0 1" range="-2.2854 1.714602" damping="1.0"/>
+      <body name="r_shoulder_lift_link" pos="0.1 0 0" gravcomp="1">
+        <geom type="capsule" fromto="0 -0.1 0 0 0.1 0" size="0.1"/>
+        <joint name="r_shoulder_lift_joint" axis="0 1 0" range="-0.5236 1.3963" damping="1.0"/>
+        <body name="r_upper_arm_roll_link" gravcomp="1">
+          <geom type="capsule" fromto="-0.1 0 0 0.1 0 0" size="0.02"/>
+          <joint name="r_upper_arm_roll_joint" axis="1 0 0" range="-1.5 1.7" damping="0.1"/>
+          <body name="r_upper_arm_link" gravcomp="1">
+            <geom type="capsule" fromto="0 0 0 0.4 0 0" size="0.06"/>
+            <body name="r_elbow_flex_link" pos="0.4 0 0" gravcomp="1">
+              <geom type="capsule" fromto="0 -0.02 0 0.0 0.02 0" size="0.06"/>
+              <joint name="r_elbow_flex_joint" axis="0 1 0" range="-2.3213 0" damping="0.1"/>
+              <body name="r_forearm_roll_link" gravcomp="1">
+                <geom type="capsule" fromto="-0.1 0 0 0.1 0 0" size="0.02"/>
+                <joint name="r_forearm_roll_joint" axis="1 0 0" range="-1.5 1.5" damping=".1"/>
+                <body name="r_forearm_link" gravcomp="1">
+                  <geom type="capsule" fromto="0 0 0 0.291 0 0" size="0.05"/>
+                  <body name="r_wrist_flex_link" pos="0.321 0 0" gravcomp="1">
+                    <geom type="capsule" fromto="0 -0.02 0 0 0.02 0" size="0.01"/>
+                    <joint name="r_wrist_flex_joint" axis="0 1 0" range="-1.094 0" damping=".1"/>
+                    <body name="r_wrist_roll_link" gravcomp="1">
+                      <joint name="r_wrist_roll_joint" axis="1 0 0" range="-1.5 1.5" damping="0.1"/>
+                      <geom name="tip_base" class="tip" fromto="0 -0.1 0 0 0.1 0"/>
+                      <geom name="tip_left" class="tip" fromto="0 -0.1 0 0.1 -0.1 0"/>
+                      <geom name="tip_right" class="tip" fromto="0 0.1 0 0.1 0.1 0"/>
+                      <site name="tip" pos="0.05 0 0" size="0.01"/>
+                    </body>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>"""
+
+
+_ACTUATORS = "\n".join(
+    f'    <motor joint="{j}" gear="2" ctrlrange="-1 1" ctrllimited="true"/>'
+    for j in (
+        "r_shoulder_pan_joint",
+        "r_shoulder_lift_joint",
+        "r_upper_arm_roll_joint",
+        "r_elbow_flex_joint",
+        "r_forearm_roll_joint",
+        "r_wrist_flex_joint",
+        "r_wrist_roll_joint",
+    )
+)
+
+
+def _container(cx: float, cy: float) -> str:
+    h, t, s = 0.05, 0.005, CONTAINER / 2  # wall half-height, half-thickness, half-side
+    walls = [
+        (cx + s + t, cy, t, s + 2 * t),
+        (cx - s - t, cy, t, s + 2 * t),
+        (cx, cy + s + t, s + 2 * t, t),
+        (cx, cy - s - t, s + 2 * t, t),
+    ]
+    return "\n".join(
+        f'    <geom class="static" type="box" pos="{x} {y} {h}" size="{a} {b} {h}"/>'
+        for x, y, a, b in walls
+    )
+
+
+def _fixtures(scene: str) -> str:
+    """The scene's task geometry, each piece on a mocap body (placed per task)."""
+    if scene == "spring_wall":  # 0.2 × 0.02 × 0.06 m, across the start–goal line
+        geoms = '<geom class="static" type="box" size="0.1 0.01 0.03" pos="0 0 0.03"/>'
+        return f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+    if scene == "lwall":  # two 0.15 m segments, 0.05 m high, corner at (+0.05, +0.05)
+        geoms = (
+            '<geom class="static" type="box" size="0.075 0.01 0.025" pos="-0.025 0.05 0.025"/>'
+            '<geom class="static" type="box" size="0.01 0.075 0.025" pos="0.05 -0.025 0.025"/>'
+        )
+        return f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+    a, b, c = (x / 2 for x in TABLE)
+    geoms = (
+        f'<geom class="static" type="box" size="{a} {b} {c}" pos="0 0 {c}" rgba="1 1 1 1"/>'
+    )
+    return f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+
+
+def manipulation_xml(scene: str) -> str:
+    """The MJCF of ``scene`` (one of :data:`SCENES`)."""
+    if scene not in SCENES:
+        raise ValueError(f"`scene` must be one of {SCENES}; got {scene!r}.")
+    cx, cy = CENTER
+    return f"""
+<mujoco model="manipulation_{scene}">
+  <compiler angle="radian" inertiafromgeom="true"/>
+  <option timestep="0.01" gravity="0 0 -9.81" integrator="implicitfast" iterations="20"
+          ls_iterations="10"/>
+  <default>
+    <joint type="hinge" armature="0.04" damping="1" limited="true"/>
+    <geom density="300" friction="0.8 0.1 0.1" condim="3" contype="0" conaffinity="0"
+          rgba="0.4 0.33 0.26 1"/>
+    <default class="tip"><geom type="capsule" size="0.02" contype="0" conaffinity="3"/></default>
+    <default class="static"><geom contype="2" conaffinity="0" rgba="1 1 1 1"/></default>
+  </default>
+  <worldbody>
+    <light diffuse=".5 .5 .5" pos="0 0 3" dir="0 0 -1"/>
+    <geom name="floor" class="static" type="plane" size="1.5 1.5 0.1" rgba="0.95 0.95 0.95 1"/>
+{_container(cx, cy)}
+    {_fixtures(scene)}
+    <site name="goal" pos="{cx} {cy} 0.001" size="{SUCCESS_RADIUS} 0.001" type="cylinder"
+          rgba="1 0 0 0.4"/>
+{_arm()}
+    <body name="block" pos="{cx} {cy} {BLOCK_HALF}">
+      <freejoint name="block"/>
+      <geom name="block" type="box" size="{BLOCK_HALF} {BLOCK_HALF} {BLOCK_HALF}"
+            mass="{BLOCK_MASS}" contype="1" conaffinity="2" friction="0.8 0.005 0.0001"
+            rgba="0.2 0.4 0.9 1"/>
+    </body>
+  </worldbody>
+  <actuator>
+{_ACTUATORS}
+  </actuator>
+</mujoco>"""
+
+
+@dataclass(frozen=True)
+class TaskSetting:
+    """One task of a scene: where the block starts, the target point, the reward and which
+    dynamics changes are on (see the module docstring)."""
+
+    name: str
+    start: tuple[float, float, float]  # block start (centre of a ring when ring > 0)
+    ring: float  # start ring radius (0: a point, with the start noise)
+    goal: tuple[float, float, float]  # target point of the reward and the observation
+    reward: str  # one of REWARDS
+    spring: bool = False
+    rail: bool = False
+    fixture: bool = False  # the scene's fixture (wall, L-wall, table) in place
+
+
+def scene_tasks(scene: str) -> dict[str, tuple[TaskSetting, ...]]:
+    """``{"pretrain": (task 0, task 1), "transfer": (task,)}`` of ``scene``."""
+    if scene not in SCENES:
+        raise ValueError(f"`scene` must be one of {SCENES}; got {scene!r}.")
+    cx, cy = CENTER
+    z = BLOCK_HALF
+    if scene == "spring_wall":
+        start, goal = (cx, cy + 0.06, z), (cx, cy - 0.06, z)
+        spring = TaskSetting("spring", start, 0.0, goal, "sparse_goal", spring=True)
+        wall = TaskSetting("wall", start, 0.0, goal, "sparse_goal", fixture=True)
+        both = TaskSetting("spring_wall", start, 0.0, goal, "sparse_goal", True, False, True)
+        return {"pretrain": (spring, wall), "transfer": (both,)}
+    if scene == "lwall":
+        goal = (cx, cy, z)
+        push = TaskSetting("push", goal, _RING, goal, "sparse_goal")
+        lift = TaskSetting("lift", goal, _RING, (cx, cy, LIFT_HEIGHT + z), "sparse_lift")
+        lwall = TaskSetting("lwall", goal, _RING, goal, "sparse_goal", fixture=True)
+        return {"pretrain": (push, lift), "transfer": (lwall,)}
+    top = TABLE[2] + z
+    rail_xy = (cx, cy - RAIL_OFFSET)
+    lift = TaskSetting("rail_lift", (*rail_xy, z), 0.0, (*rail_xy, top), "shaped", rail=True)
+    push = TaskSetting("table_push", (cx, cy, top), _TABLE_RING, (cx, cy, top), "shaped",
+                       fixture=True)
+    both = TaskSetting("rail_push", (*rail_xy, z), 0.0, (cx, cy, top), "shaped", rail=True,
+                       fixture=True)
+    return {"pretrain": (lift, push), "transfer": (both,)}
+
+
+class Manipulation(MJXEnv):
+    """A chapter-8 manipulation scene on MJX, one phase's tasks (module docstring).
+
+    Args:
+      scene: one of :data:`SCENES`.
+      phase: ``"pretrain"`` (2 tasks) or ``"transfer"`` (1 task).
+      horizon: episode length in control steps (int ≥ 1; spec: 150); the learner applies it.
+      start_noise: half-width (m) of the uniform noise on the block's start position (xy)
+        and (rad) on the arm's start joint angles (≥ 0).
+
+    Shapes: observation [27], action [7] (clipped to [-1, 1]).
+    """
+
+    n_frames = 5  # 20 Hz control with 10 ms physics steps
+
+    def __init__(
+        self, scene: str = "lwall", phase: str = "pretrain", horizon: int = 150,
+        start_noise: float = 0.01,
+    ):
+        if scene not in SCENES:
+            raise ValueError(f"`scene` must be one of {SCENES}; got {scene!r}.")
+        if phase not in PHASES:
+            raise ValueError(f"`phase` must be one of {PHASES}; got {phase!r}.")
+        if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or horizon < 1:
+            raise ValueError(f"`horizon` must be an int >= 1; got {horizon!r}.")
+        if not isinstance(start_noise, numbers.Real) or not 0 <= float(start_noise) < 0.1:
+            raise ValueError(f"`start_noise` must be a number in [0, 0.1); got {start_noise!r}.")
+        super().__init__(manipulation_xml(scene))
+        self.scene, self.phase, self.horizon = scene, phase, int(horizon)
+        self.start_noise = float(start_noise)
+        self.tasks = scene_tasks(scene)[phase]
+        self.num_tasks = len(self.tasks)
+        self.task_names = tuple(t.name for t in self.tasks)
+        m = self.mj_model
+        self._block_body = m.body("block").id
+        self._block_q = int(m.jnt_qposadr[m.joint("block").id])
+        self._block_v = int(m.jnt_dofadr[m.joint("block").id])
+        self._tip_site = m.site("tip").id
+        cx, cy = CENTER
+        arr = lambda f, dt=jnp.float32: jnp.asarray([f(t) for t in self.tasks], dt)  # noqa: E731
+        self._start = arr(lambda t: t.start)  # [T, 3]
+        self._ring = arr(lambda t: t.ring)  # [T]
+        self._goal = arr(lambda t: t.goal)  # [T, 3]
+        self._reward_kind = arr(lambda t: REWARDS.index(t.reward), jnp.int32)  # [T]
+        self._spring = arr(lambda t: t.spring, bool)
+        self._rail = arr(lambda t: t.rail, bool)
+        self._fixture = arr(lambda t: (cx, cy, 0.0) if t.fixture else PARKED)  # [T, 3]
+        self._rail_xy = jnp.asarray((cx, cy - RAIL_OFFSET), jnp.float32)
+        self._table_top = TABLE[2]
+
+    # brax Env properties -------------------------------------------------------------------
+
+    @property
+    def observation_size(self) -> int:
+        return OBS_SIZE
+
+    # task quantities -----------------------------------------------------------------------
+
+    def _check_task(self, task):
+        if not isinstance(task, jax.core.Tracer):
+            if not 0 <= int(task) < self.num_tasks:
+                raise ValueError(f"`task` must be in [0, {self.num_tasks}); got {task!r}.")
+        return jnp.asarray(task, jnp.int32)
+
+    def block_pose(self, data) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Block position [3], quaternion [4] (w first) and linear velocity [3] (world)."""
+        q, v = data.qpos, data.qvel
+        i, j = self._block_q, self._block_v
+        return q[i : i + 3], q[i + 3 : i + 7], v[j : j + 3]
+
+    def reward_parts(self, p: jax.Array, task) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """``(reward, distance, success)`` of block position ``p`` [3] in ``task``: the
+        distance to the task's target point, the sparse success indicator (within 5 cm, or
+        for the lift the block's bottom ``LIFT_HEIGHT`` above the floor) and the reward
+        (sparse tasks: the indicator; shaped: ``1 − tanh(2 d) + 1[d < 0.05]``)."""
+        goal = self._goal[task].astype(p.dtype)
+        d = jnp.linalg.norm(p - goal)
+        near = d < SUCCESS_RADIUS
+        lifted = p[2] - BLOCK_HALF >= LIFT_HEIGHT
+        kind = self._reward_kind[task]
+        success = jnp.where(kind == 1, lifted, near)
+        shaped = 1.0 - jnp.tanh(2.0 * d) + near.astype(p.dtype)
+        reward = jnp.where(kind == 2, shaped, success.astype(p.dtype))
+        return reward, d, success
+
+    def _external(self, data, task, held, anchor):
+        """``xfrc_applied`` [nbody, 6] of the spring and the rail for the block."""
+        p, _, v = self.block_pose(data)
+        f = jnp.zeros(3, p.dtype)
+        spring = self._spring[task]
+        f = f + jnp.where(spring, -SPRING_K * (p - anchor), 0.0)
+        on_rail = self._rail[task] & held
+        rail_f = jnp.zeros(3, p.dtype).at[:2].set(
+            -RAIL_K * (p[:2] - self._rail_xy.astype(p.dtype)) - RAIL_C * v[:2]
+        )
+        f = f + jnp.where(on_rail, rail_f, 0.0)
+        j = self._block_v
+        w_local = data.qvel[j + 3 : j + 6]  # free joint: body-frame angular velocity
+        torque = -RAIL_ANGULAR_C * (data.xmat[self._block_body] @ w_local)
+        torque = jnp.where(on_rail, torque, 0.0)
+        return data.xfrc_applied.at[self._block_body].set(jnp.concatenate([f, torque]))
+
+    # episode -------------------------------------------------------------------------------
+
+    def _obs(self, data, task):
+        p, quat, v = self.block_pose(data)
+        goal = self._goal[task].astype(p.dtype)
+        return jnp.concatenate(
+            [data.qpos[:NUM_JOINTS], data.qvel[:NUM_JOINTS], p, quat, v, goal]
+        )
+
+    def _wrap(self, data, task, t, held, anchor, reward, d, success):
+        obs = self._obs(data, task)
+        return State(
+            pipeline_state=data,
+            obs=obs,
+            reward=reward.astype(obs.dtype),
+            done=jnp.zeros((), obs.dtype),
+            metrics={"distance": d.astype(obs.dtype), "success": success.astype(obs.dtype)},
+            info={"task": task, "t": t, "held": held, "anchor": anchor},
+        )
+
+    def reset(self, rng: jax.Array) -> State:
+        """A task drawn uniformly, then :meth:`reset_task`."""
+        rng_task, rng = jax.random.split(rng)
+        task = jax.random.randint(rng_task, (), 0, self.num_tasks, dtype=jnp.int32)
+        return self.reset_task(rng, task)
+
+    def reset_task(self, rng: jax.Array, task) -> State:
+        """Start of an episode of ``task`` (int32 scalar, may be traced): the arm at rest
+        near zero joint angles, the block at the task's start (on its ring at a uniform
+        angle, or at its point), both with ``start_noise``; ``t = 0``, reward 0."""
+        task = self._check_task(task)
+        k_arm, k_block, k_angle = jax.random.split(rng, 3)
+        data0 = mjx.make_data(self.sys)
+        ftype = data0.qpos.dtype
+        s = self.start_noise
+        q_arm = jax.random.uniform(k_arm, (NUM_JOINTS,), ftype, -s, s)
+        q_arm = jnp.clip(
+            q_arm, self.mj_model.jnt_range[:NUM_JOINTS, 0], self.mj_model.jnt_range[:NUM_JOINTS, 1]
+        )
+        angle = jax.random.uniform(k_angle, (), ftype, 0.0, 2 * jnp.pi)
+        ring = self._ring[task].astype(ftype)
+        xy = self._start[task, :2].astype(ftype) + ring * jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+        xy = xy + jax.random.uniform(k_block, (2,), ftype, -s, s)
+        block = jnp.concatenate([xy, self._start[task, 2:].astype(ftype), jnp.asarray([1, 0, 0, 0], ftype)])
+        q = jnp.concatenate([q_arm, block])
+        data = data0.replace(
+            qpos=q,
+            qvel=jnp.zeros_like(data0.qvel),
+            mocap_pos=data0.mocap_pos.at[0].set(self._fixture[task].astype(ftype)),
+        )
+        data = mjx.forward(self.sys, data)
+        held = self._rail[task]
+        reward, d, success = self.reward_parts(block[:3], task)
+        t0 = jnp.zeros((), jnp.int32)
+        return self._wrap(data, task, t0, held, block[:3], 0.0 * reward, d, success)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One control step of ``action`` [7] (clipped to [-1, 1]): 5 physics steps, the
+        spring and rail forces recomputed before each. The rail lets go for good once the
+        block's bottom reaches table height. The reward is that of the new state."""
+        data, task = state.pipeline_state, state.info["task"]
+        anchor = state.info["anchor"]
+        u = jnp.clip(action, -1.0, 1.0).astype(data.ctrl.dtype)
+        data = data.replace(ctrl=u)
+
+        def body(carry, _):
+            d, held = carry
+            d = d.replace(xfrc_applied=self._external(d, task, held, anchor))
+            d = mjx.step(self.sys, d)
+            p = self.block_pose(d)[0]
+            return (d, held & (p[2] - BLOCK_HALF < self._table_top)), None
+
+        (data, held), _ = jax.lax.scan(body, (data, state.info["held"]), None, length=self.n_frames)
+        p = self.block_pose(data)[0]
+        reward, d, success = self.reward_parts(p, task)
+        new = self._wrap(data, task, state.info["t"] + 1, held, anchor, reward, d, success)
+        return new.replace(
+            info={**state.info, **new.info}, metrics={**state.metrics, **new.metrics}
+        )
+
+    def tip_position(self, state: State) -> jax.Array:
+        """World position [3] of the tip site (between the prongs)."""
+        return state.pipeline_state.site_xpos[self._tip_site]
+
+
+def _factory(scene: str, phase: str):
+    def make(**kwargs) -> Manipulation:
+        return Manipulation(scene=scene, phase=phase, **kwargs)
+
+    make.__doc__ = f"The {phase} tasks of the {scene!r} scene (:class:`Manipulation`)."
+    return make
+
+
+for _scene in SCENES:
+    register(f"{_scene}_pretrain", _factory(_scene, "pretrain"))
+    register(_scene, _factory(_scene, "transfer"))
