@@ -33,9 +33,15 @@ def run(cfg: study.TransferStudyConfig, outdir: str) -> dict:
     exp = Experiment(outdir, "embedding_transfer", total=total, progress=cfg.progress)
     pre = {
         (s, m): exp.unit(
-            unit_key(f"pre_{cfg.scene}_{m}_s{s}", cfg.horizon, cfg.pretrain_episodes,
-                     cfg.pretrain_config(m), cfg.eval_episodes, cfg.coverage_episodes,
-                     cfg.resample_every),
+            unit_key(
+                f"pre_{cfg.scene}_{m}_s{s}",
+                cfg.horizon,
+                cfg.pretrain_episodes,
+                cfg.pretrain_config(m),
+                cfg.eval_episodes,
+                cfg.coverage_episodes,
+                cfg.resample_every,
+            ),
             lambda s=s, m=m: study.pretrain_unit(cfg, s, m, exp),
             name=f"pre-train {m} seed {s}",
         )
@@ -43,9 +49,15 @@ def run(cfg: study.TransferStudyConfig, outdir: str) -> dict:
     }
     trans = {
         (s, m): exp.unit(
-            unit_key(f"transfer_{cfg.scene}_{m}_s{s}", cfg.horizon, cfg.transfer_episodes,
-                     cfg.transfer, cfg.embedding_scale, cfg.eval_episodes,
-                     *(() if m == "from_scratch" else (cfg.pretrain_episodes, cfg.pretrain_config(m)))),
+            unit_key(
+                f"transfer_{cfg.scene}_{m}_s{s}",
+                cfg.horizon,
+                cfg.transfer_episodes,
+                cfg.transfer,
+                cfg.embedding_scale,
+                cfg.eval_episodes,
+                *(() if m == "from_scratch" else (cfg.pretrain_episodes, cfg.pretrain_config(m))),
+            ),
             lambda s=s, m=m: study.transfer_unit(cfg, s, m, pre.get((s, m)), exp),
             name=f"transfer {m} seed {s}",
         )

@@ -164,17 +164,19 @@ def _fixtures(scene: str) -> str:
     """The scene's task geometry, each piece on a mocap body (placed per task)."""
     if scene == "spring_wall":  # 0.2 × 0.02 × 0.06 m, across the start–goal line
         geoms = '<geom class="static" type="box" size="0.1 0.01 0.03" pos="0 0 0.03"/>'
-        return f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+        return (
+            f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+        )
     if scene == "lwall":  # two 0.15 m segments, 0.05 m high, corner at (+0.05, +0.05)
         geoms = (
             '<geom class="static" type="box" size="0.075 0.01 0.025" pos="-0.025 0.05 0.025"/>'
             '<geom class="static" type="box" size="0.01 0.075 0.025" pos="0.05 -0.025 0.025"/>'
         )
-        return f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+        return (
+            f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+        )
     a, b, c = (x / 2 for x in TABLE)
-    geoms = (
-        f'<geom class="static" type="box" size="{a} {b} {c}" pos="0 0 {c}" rgba="1 1 1 1"/>'
-    )
+    geoms = f'<geom class="static" type="box" size="{a} {b} {c}" pos="0 0 {c}" rgba="1 1 1 1"/>'
     return f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
 
 
@@ -252,10 +254,12 @@ def scene_tasks(scene: str) -> dict[str, tuple[TaskSetting, ...]]:
     top = TABLE[2] + z
     rail_xy = (cx, cy - RAIL_OFFSET)
     lift = TaskSetting("rail_lift", (*rail_xy, z), 0.0, (*rail_xy, top), "shaped", rail=True)
-    push = TaskSetting("table_push", (cx, cy, top), _TABLE_RING, (cx, cy, top), "shaped",
-                       fixture=True)
-    both = TaskSetting("rail_push", (*rail_xy, z), 0.0, (cx, cy, top), "shaped", rail=True,
-                       fixture=True)
+    push = TaskSetting(
+        "table_push", (cx, cy, top), _TABLE_RING, (cx, cy, top), "shaped", fixture=True
+    )
+    both = TaskSetting(
+        "rail_push", (*rail_xy, z), 0.0, (cx, cy, top), "shaped", rail=True, fixture=True
+    )
     return {"pretrain": (lift, push), "transfer": (both,)}
 
 
@@ -275,7 +279,10 @@ class Manipulation(MJXEnv):
     n_frames = 5  # 20 Hz control with 10 ms physics steps
 
     def __init__(
-        self, scene: str = "lwall", phase: str = "pretrain", horizon: int = 150,
+        self,
+        scene: str = "lwall",
+        phase: str = "pretrain",
+        horizon: int = 150,
         start_noise: float = 0.01,
     ):
         if scene not in SCENES:
@@ -351,8 +358,10 @@ class Manipulation(MJXEnv):
         spring = self._spring[task]
         f = f + jnp.where(spring, -SPRING_K * (p - anchor), 0.0)
         on_rail = self._rail[task] & held
-        rail_f = jnp.zeros(3, p.dtype).at[:2].set(
-            -RAIL_K * (p[:2] - self._rail_xy.astype(p.dtype)) - RAIL_C * v[:2]
+        rail_f = (
+            jnp.zeros(3, p.dtype)
+            .at[:2]
+            .set(-RAIL_K * (p[:2] - self._rail_xy.astype(p.dtype)) - RAIL_C * v[:2])
         )
         f = f + jnp.where(on_rail, rail_f, 0.0)
         j = self._block_v
@@ -366,9 +375,7 @@ class Manipulation(MJXEnv):
     def _obs(self, data, task):
         p, quat, v = self.block_pose(data)
         goal = self._goal[task].astype(p.dtype)
-        return jnp.concatenate(
-            [data.qpos[:NUM_JOINTS], data.qvel[:NUM_JOINTS], p, quat, v, goal]
-        )
+        return jnp.concatenate([data.qpos[:NUM_JOINTS], data.qvel[:NUM_JOINTS], p, quat, v, goal])
 
     def _wrap(self, data, task, t, held, anchor, reward, d, success):
         obs = self._obs(data, task)
@@ -402,9 +409,13 @@ class Manipulation(MJXEnv):
         )
         angle = jax.random.uniform(k_angle, (), ftype, 0.0, 2 * jnp.pi)
         ring = self._ring[task].astype(ftype)
-        xy = self._start[task, :2].astype(ftype) + ring * jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+        xy = self._start[task, :2].astype(ftype) + ring * jnp.stack(
+            [jnp.cos(angle), jnp.sin(angle)]
+        )
         xy = xy + jax.random.uniform(k_block, (2,), ftype, -s, s)
-        block = jnp.concatenate([xy, self._start[task, 2:].astype(ftype), jnp.asarray([1, 0, 0, 0], ftype)])
+        block = jnp.concatenate(
+            [xy, self._start[task, 2:].astype(ftype), jnp.asarray([1, 0, 0, 0], ftype)]
+        )
         q = jnp.concatenate([q_arm, block])
         data = data0.replace(
             qpos=q,

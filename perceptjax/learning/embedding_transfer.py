@@ -19,11 +19,13 @@ seed, as resumable units:
    return of the training episodes that end in each iteration; the final score is the mean
    return (and success rate) of ``eval_episodes`` deterministic episodes.
 
-The dissertation reports these results as curves without numbers (spec §8). The checks
-are: each pre-training task reaches the spec's 80 % success (its pre-training stop rule);
-``ours`` ends transfer ahead of every baseline with a positive return (R4–R6); ``ours`` solves the transfer task
-(R8: ≥ 80 % of the evaluation episodes succeed at the end); the E7 coverage spread with
-the inference term exceeds the spread without it (R7).
+The dissertation reports these results as curves without numbers (spec §8). The checks:
+
+- each pre-training task reaches the spec's 80 % success (its pre-training stop rule);
+- ``ours`` ends transfer ahead of every baseline, with a positive return (R4–R6);
+- ``ours`` solves the transfer task (R8: ≥ 80 % of the evaluation episodes succeed at the
+  end);
+- the E7 coverage spread with the inference term exceeds the spread without it (R7).
 """
 
 import math
@@ -341,8 +343,7 @@ def summarize(cfg: TransferStudyConfig, pre: dict, trans: dict) -> dict:
                 for t, name in enumerate(env.task_names)
             }
             row["pretrain_return"] = {
-                name: [float(r["return"][t]) for r in rows]
-                for t, name in enumerate(env.task_names)
+                name: [float(r["return"][t]) for r in rows] for t, name in enumerate(env.task_names)
             }
             if "coverage_spread" in rows[0]:
                 row["coverage_spread"] = [float(r["coverage_spread"]) for r in rows]
@@ -386,8 +387,10 @@ def checks(cfg: TransferStudyConfig, summary: dict) -> dict:
     if "ours" in summary and "no_inference" in summary and "coverage_spread" in summary["ours"]:
         a, b = summary["ours"]["coverage_spread"], summary["no_inference"]["coverage_spread"]
         ratio = [x / y if y > 0 else float("inf") for x, y in zip(a, b, strict=True)]
-        c["E7_coverage"] = {"spread_ratio_ours_over_no_inference": ratio,
-                            "pass": bool(all(r > 1.0 for r in ratio))}
+        c["E7_coverage"] = {
+            "spread_ratio_ours_over_no_inference": ratio,
+            "pass": bool(all(r > 1.0 for r in ratio)),
+        }
     return c
 
 
@@ -411,7 +414,13 @@ def table(summary: dict) -> str:
                 "transfer success": ms(s["transfer_success"]),
             }
         )
-    cols = ["method", "pre-training success", "E7 spread [m]", "transfer return", "transfer success"]
+    cols = [
+        "method",
+        "pre-training success",
+        "E7 spread [m]",
+        "transfer return",
+        "transfer success",
+    ]
     return format_table(rows, cols)
 
 

@@ -30,7 +30,9 @@ def plot_all(outdir: str, cfg, pre: dict, trans: dict) -> list[str]:
     fig, ax = plt.subplots(figsize=(5.5, 3.5))
     per = int(cfg.transfer.num_envs) * int(cfg.transfer.collect_steps) / int(cfg.horizon)
     for m in cfg.methods:
-        curves = np.array([np.asarray(trans[(s, m)]["history"]["episode_return"]) for s in cfg.seeds])
+        curves = np.array(
+            [np.asarray(trans[(s, m)]["history"]["episode_return"]) for s in cfg.seeds]
+        )
         x = (np.arange(curves.shape[1]) + 1) * per
         mean = curves.mean(0)
         ax.plot(x, mean, color=_COLORS[m], label=m)
@@ -54,8 +56,12 @@ def plot_all(outdir: str, cfg, pre: dict, trans: dict) -> list[str]:
                     ax.plot(b[:, 0], b[:, 1], color=_COLORS[m], lw=0.8, alpha=0.7)
                     lifted = b[:, 2] >= 0.125
                     ax.plot(b[lifted, 0], b[lifted, 1], ".", color="tab:orange", ms=3)
-            ax.plot([cx - h, cx + h, cx + h, cx - h, cx - h], [cy - h, cy - h, cy + h, cy + h, cy - h],
-                    color="0.6", lw=1)
+            ax.plot(
+                [cx - h, cx + h, cx + h, cx - h, cx - h],
+                [cy - h, cy - h, cy + h, cy + h, cy - h],
+                color="0.6",
+                lw=1,
+            )
             ax.set_aspect("equal")
             ax.set_title(f"{m}: block paths, z from the marginal", fontsize=9)
         files.append(f"coverage_{cfg.scene}.png")
