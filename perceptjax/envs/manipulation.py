@@ -366,7 +366,7 @@ class Manipulation(MJXEnv):
         f = f + jnp.where(on_rail, rail_f, 0.0)
         j = self._block_v
         w_local = data.qvel[j + 3 : j + 6]  # free joint: body-frame angular velocity
-        torque = -RAIL_ANGULAR_C * (data.xmat[self._block_body] @ w_local)
+        torque = -RAIL_ANGULAR_C * jnp.matmul(data.xmat[self._block_body], w_local)
         torque = jnp.where(on_rail, torque, 0.0)
         return data.xfrc_applied.at[self._block_body].set(jnp.concatenate([f, torque]))
 
@@ -399,6 +399,10 @@ class Manipulation(MJXEnv):
         near zero joint angles, the block at the task's start (on its ring at a uniform
         angle, or at its point), both with ``start_noise``; ``t = 0``, reward 0."""
         task = self._check_task(task)
+        with jax.numpy_rank_promotion("allow"):  # MJX's free-joint and mocap code broadcasts
+            return self._reset(rng, task)
+
+    def _reset(self, rng, task):
         k_arm, k_block, k_angle = jax.random.split(rng, 3)
         data0 = mjx.make_data(self.sys)
         ftype = data0.qpos.dtype
@@ -444,7 +448,10 @@ class Manipulation(MJXEnv):
             p = self.block_pose(d)[0]
             return (d, held & (p[2] - BLOCK_HALF < self._table_top)), None
 
-        (data, held), _ = jax.lax.scan(body, (data, state.info["held"]), None, length=self.n_frames)
+        with jax.numpy_rank_promotion("allow"):
+            (data, held), _ = jax.lax.scan(
+                body, (data, state.info["held"]), None, length=self.n_frames
+            )
         p = self.block_pose(data)[0]
         reward, d, success = self.reward_parts(p, task)
         new = self._wrap(data, task, state.info["t"] + 1, held, anchor, reward, d, success)
