@@ -101,3 +101,15 @@ def test_expect_counts_restored_recomputed_and_other_units(tmp_path, capsys):
     assert "(1 stored units of other settings not used)" in line
     assert Experiment(str(tmp_path / "fresh"), "t", progress=False).expect(["a"]) == 0
     assert capsys.readouterr().out == ""
+
+
+def test_checkpoint_keeps_zero_size_leaves(tmp_path):
+    """Zero-size arrays (MJX data holds some) go through a save and a restore into a
+    target with their shapes and dtypes; the rest restores exactly."""
+    state = {"act": np.zeros((0,), np.float32), "qpos": np.arange(3.0), "e": np.zeros((2, 0), int)}
+    save_checkpoint(str(tmp_path / "ck"), 1, state)
+    step, back = restore_latest(str(tmp_path / "ck"), state)
+    assert step == 1
+    assert back["act"].shape == (0,) and back["act"].dtype == np.float32
+    assert back["e"].shape == (2, 0) and back["e"].dtype == state["e"].dtype
+    np.testing.assert_array_equal(back["qpos"], state["qpos"])

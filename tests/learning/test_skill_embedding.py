@@ -195,3 +195,18 @@ def test_transfer_env_executes_the_frozen_skill(env, gaussian):
     assert all(np.isfinite(float(v)) for v in metrics.values())
     with pytest.raises(ValueError, match="center"):
         se.HighLevelEnv(env, model, state.policy, center[:2], sd[:2])
+
+
+def test_sequential_actors_equal_batched(env):
+    """``actor_batching="map"`` (actors one after the other) collects the same chunk as the
+    vmapped actors, from the same initial state."""
+    chunks = []
+    for batching in ("vmap", "map"):
+        cfg = se.EmbeddingConfig(family="gaussian", actor_batching=batching, **TINY)
+        learner = se.skill_embedding_learner(env, cfg)
+        state = learner.init(jax.random.key(0))
+        chunks.append(jax.jit(learner.collect)(state, jax.random.key(1))[0])
+    for a, b in zip(jax.tree.leaves(chunks[0]), jax.tree.leaves(chunks[1]), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="actor_batching"):
+        se.EmbeddingConfig(actor_batching="pmap").validate()
