@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -83,12 +83,31 @@ for part in "${parts[@]}"; do
       timeout 200 python3 benchmarks/embedding.py --num-envs 256 --repeats 3 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
+    manipulation)
+      # the ch. 8 manipulation scene: our env step (vmapped and sequential) vs raw mjx.step vs
+      # the C engine on all host cores
+      timeout 300 python3 benchmarks/manipulation.py --batches 16 1024 4096 --steps 10 \
+        --repeats 2 --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      ;;
+    transfer)
+      # the ch. 8 L-wall transfer study with batched actors, at the scale one call allows;
+      # results (no checkpoints) and the progress log under $out/transfer_lwall
+      mkdir -p "$out/transfer_lwall"
+      timeout "${TRANSFER_TIMEOUT:-420}" python3 experiments/embedding_transfer.py \
+        hydra.run.dir=/tmp/transfer_lwall learner.actor_batching=vmap \
+        transfer.actor_batching=vmap pretrain_episodes="${PRETRAIN_EPISODES:-800}" \
+        transfer_episodes="${TRANSFER_EPISODES:-400}" compilation_cache=false \
+        > "$out/transfer_lwall/log.txt" 2>&1
+      echo "transfer exit $?"; grep -v -i "warp\|INFO" "$out/transfer_lwall/log.txt" | tail -12
+      cp /tmp/transfer_lwall/*.json /tmp/transfer_lwall/*.txt /tmp/transfer_lwall/*.png \
+        "$out/transfer_lwall/" 2>/dev/null
+      ;;
     scaling)
       # every device count the machine has, of 1 2 4 8 (one GPU: the 1-device baseline)
       timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, scaling)"; exit 2 ;;
+    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"
