@@ -55,7 +55,7 @@ def _measure(env, b, args):
         return jax.lax.scan(lambda d, a: (raw_step(d, a), None), d, acts)[0].qpos
 
     data = states.pipeline_state
-    fns = {"ours, map": lambda: mp(states)}
+    fns = {"ours, map": lambda: mp(states)} if b <= args.map_max else {}
     if not args.skip_vmap:
         fns["ours, vmap"] = lambda: vm(states)
         fns["raw mjx.step, vmap"] = lambda: raw(data)
@@ -100,6 +100,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=10, help="control steps per timed call")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--map-max", type=int, default=64, help="largest batch run sequentially")
     ap.add_argument("--skip-vmap", action="store_true", help="(CPU: vmapped MJX is slow)")
     ap.add_argument("--json", metavar="PATH", help="merge into benchmarks/results/<kind>.json")
     args = ap.parse_args(argv)
