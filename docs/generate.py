@@ -34,6 +34,7 @@ EXPERIMENTS = (
     "imitation",
     "imitation_pusher",
     "embedding",
+    "embedding_transfer",
 )
 
 CONFIG_FOLDERS = {"imitation_pusher": "imitation"}  # experiments whose configs share a folder
@@ -601,6 +602,41 @@ def render_embedding(r: dict) -> list[str]:
     return out
 
 
+def render_embedding_transfer(r: dict) -> list[str]:
+    cfg, methods = r["config"], r["methods"]
+
+    def ms(v):
+        v = [x for x in v if isinstance(x, int | float)]
+        if not v:
+            return "–"
+        mean = sum(v) / len(v)
+        sd = (sum((x - mean) ** 2 for x in v) / len(v)) ** 0.5
+        return f"{mean:.3f} ± {sd:.3f}" if len(v) > 1 else f"{mean:.3f}"
+
+    rows = []
+    for name, v in methods.items():
+        pre = v.get("pretrain_success", {})
+        rows.append(
+            {
+                "method": name,
+                "pre-training success": ", ".join(f"{k} {ms(x)}" for k, x in pre.items()) or "–",
+                "E7 spread [m]": ms(v.get("coverage_spread", [])),
+                "E7 lifts": ms(v.get("coverage_lifts", [])),
+                "transfer return": ms(v["transfer_return"]),
+                "transfer success": ms(v["transfer_success"]),
+                "mean c_k (transfer)": ms(v["mean_c"]),
+            }
+        )
+    return [
+        f"### {cfg['scene']} ({len(cfg['seeds'])} seed(s), {cfg['pretrain_episodes']} "
+        f"pre-training and {cfg['transfer_episodes']} transfer episodes of "
+        f"{cfg['horizon']} steps)",
+        "",
+        table(rows),
+        "",
+    ]
+
+
 def render_imitation(r: dict) -> list[str]:
     cfg, runs = r["config"], r["runs"]
 
@@ -729,6 +765,7 @@ RENDERERS: dict[str, Callable[[dict], list[str]]] = {
     "imitation": render_imitation,
     "imitation_pusher": render_imitation_pusher,
     "embedding": render_embedding,
+    "embedding_transfer": render_embedding_transfer,
 }
 
 
