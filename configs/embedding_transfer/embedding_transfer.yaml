@@ -35,6 +35,7 @@ transfer:                 # the high-level (and from-scratch) learner
   collect_steps: 50
   updates: 100
   capacity: 100000
+  batch: 64
   policy_init_log_std: -1.1
   actor_batching: map
 embedding_scale: 3.0
