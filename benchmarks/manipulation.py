@@ -74,7 +74,7 @@ def _measure(env, b, args):
         fns["C engine"] = lambda: r.rollout(m, datas, state0, ctrl)
         times = best_of_interleaved(list(fns.values()), repeats=args.repeats)
     res = {k: b * args.steps / t for k, t in zip(fns, times, strict=True)}
-    best = max(v for k, v in res.items() if k.startswith("ours"))
+    best = max((v for k, v in res.items() if k.startswith("ours")), default=float("nan"))
     for k, v in res.items():
         rows.append({"batch": b, "run": k, "env steps/s": v})
     rows.append({"batch": b, "run": "best ours / C engine", "env steps/s": best / res["C engine"]})

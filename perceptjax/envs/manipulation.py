@@ -73,7 +73,8 @@ SPRING_K = 20.0  # N/m (spec §7)
 SUCCESS_RADIUS = 0.05  # m
 LIFT_HEIGHT = 0.1  # m, the block's bottom above the floor (spec §7)
 TABLE = (0.3, 0.3, 0.15)  # m (spec §7)
-RAIL_OFFSET = 0.18  # m, the rail axis from C along −y (beside the table's edge)
+RAIL_OFFSET = 0.19  # m, the rail axis from C along −y: a block on it clears the table's
+# edge (0.15) by 15 mm, more than the start noise
 RAIL_K = 200.0  # N/m, the rail's horizontal spring
 RAIL_C = 2.0 * np.sqrt(RAIL_K * BLOCK_MASS)  # N·s/m, critical damping of the rail spring
 RAIL_ANGULAR_C = 2e-3  # N·m·s/rad, the rail's orientation damper
@@ -271,7 +272,7 @@ class Manipulation(MJXEnv):
       phase: ``"pretrain"`` (2 tasks) or ``"transfer"`` (1 task).
       horizon: episode length in control steps (int ≥ 1; spec: 150); the learner applies it.
       start_noise: half-width (m) of the uniform noise on the block's start position (xy)
-        and (rad) on the arm's start joint angles (≥ 0).
+        and (rad) on the arm's start joint angles (in [0, 0.1)).
 
     Shapes: observation [27], action [7] (clipped to [-1, 1]).
     """

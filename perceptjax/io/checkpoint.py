@@ -32,8 +32,8 @@ class CheckpointManager:
 
     def save(self, step: int, state) -> None:
         """Saves ``state`` (a pytree of arrays) at ``step`` and waits for completion.
-        Zero-size leaves (orbax refuses them; MJX data has some) are stored as one-element
-        placeholders and rebuilt from the restore target's shapes."""
+        Zero-size leaves (orbax refuses them; MJX data has some) are stored as markers of
+        their shape and dtype and come back as zero-size arrays."""
         state = jax.tree_util.tree_map(_placeholder, state)
         self._mgr.save(int(step), args=ocp.args.StandardSave(state))
         self._mgr.wait_until_finished()
@@ -43,15 +43,9 @@ class CheckpointManager:
 
     def restore(self, step: int, abstract=None):
         """Restores ``step`` into the structure of ``abstract`` (or as saved if None)."""
-        if abstract is None:
-            return self._mgr.restore(int(step), args=ocp.args.StandardRestore(None))
-        target = jax.tree_util.tree_map(_placeholder, abstract)
+        target = None if abstract is None else jax.tree_util.tree_map(_placeholder, abstract)
         out = self._mgr.restore(int(step), args=ocp.args.StandardRestore(target))
-        return jax.tree_util.tree_map(
-            lambda a, r: np.zeros(np.shape(a), np.asarray(a).dtype) if np.size(a) == 0 else r,
-            abstract,
-            out,
-        )
+        return jax.tree_util.tree_map(_unpack, out, is_leaf=_is_marker)
 
     def restore_latest(self, abstract=None):
         """``(step, state)`` of the latest checkpoint, or ``(None, abstract)`` if none."""
@@ -64,10 +58,28 @@ class CheckpointManager:
         self._mgr.close()
 
 
+_EMPTY = ("__empty_shape__", "__empty_dtype__")
+
+
 def _placeholder(x):
-    """``x`` as a NumPy array; a zero-size one becomes a one-element zero of its dtype."""
+    """``x`` as a NumPy array; a zero-size one becomes a marker holding its shape and a
+    one-element array of its dtype (orbax refuses zero-size arrays)."""
     x = np.asarray(x)
-    return np.zeros((1,), x.dtype) if x.size == 0 else x
+    if x.size:
+        return x
+    return {_EMPTY[0]: np.asarray(x.shape, np.int64), _EMPTY[1]: np.zeros((1,), x.dtype)}
+
+
+def _is_marker(x) -> bool:
+    return isinstance(x, dict) and set(x) == set(_EMPTY)
+
+
+def _unpack(x):
+    """The zero-size array of a marker; anything else unchanged."""
+    if _is_marker(x):
+        shape = tuple(int(n) for n in np.asarray(x[_EMPTY[0]]))
+        return np.zeros(shape, np.asarray(x[_EMPTY[1]]).dtype)
+    return x
 
 
 def settings_hash(settings, exclude=()) -> str:

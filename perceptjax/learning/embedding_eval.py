@@ -63,7 +63,7 @@ def rollout(
     return {"obs": obs, "action": act, "reward": rew}
 
 
-_ROLLOUTS: dict = {}  # (env, model, horizon) -> jitted rollout (one compile per shape)
+_ROLLOUTS: dict = {}  # (env, model, horizon, batching) -> jitted rollout
 
 
 def _rollout_fn(env, model: EmbeddingModel, horizon: int, batching: str = "vmap"):

@@ -37,9 +37,8 @@ import numpy as np
 
 from perceptjax.core.checks import Count, Fraction, NonNegInt, Positive
 from perceptjax.core.learner import iteration
-from perceptjax.envs.manipulation import SCENES, Manipulation
+from perceptjax.envs.manipulation import SCENES, Manipulation, scene_tasks
 from perceptjax.io.experiment import Experiment, unit_key
-from perceptjax.learning import embedding_dists as dist
 from perceptjax.learning import embedding_eval as ev
 from perceptjax.learning.skill_embedding import (
     EmbeddingConfig,
@@ -96,7 +95,11 @@ class TransferStudyConfig:
       eval_episodes: deterministic evaluation episodes per task (spec: 10).
       coverage_episodes: E7 episodes with z from the marginal.
       resample_every: E7: steps between redraws of z (spec: 50).
+      success_share: the share of evaluation episodes that counts as solving a task
+        (spec: 80 %).
       checkpoint_every: iterations between saves of a learner state.
+      compilation_cache: use JAX's persistent compilation cache.
+      progress: print progress lines.
     """
 
     scene: str = "lwall"
@@ -197,6 +200,8 @@ def _episodes(env, horizon: int, batching: str, act):
 
     if batching == "map":
         return jax.jit(lambda p, k, t, c: jax.lax.map(lambda a: one(p, *a), (k, t, c)))
+    if batching != "vmap":
+        raise ValueError(f"`actor_batching` must be 'vmap' or 'map'; got {batching!r}.")
     return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
 
 
@@ -242,12 +247,13 @@ def pretrain_unit(cfg: TransferStudyConfig, seed: int, method: str, exp: Experim
         "history": history,
     }
     if lcfg.latent:
-        mean, std = marginal_moments(lcfg, state.embedding)
         every = int(cfg.resample_every)
 
         def act_marginal(params, s, z, t, k):
-            kz, _ = jax.random.split(k)
-            fresh = dist.gaussian_sample(kz, mean, jnp.log(jnp.maximum(std, 1e-6)))
+            # z ~ p̄(z) = (1/T) Σ_t p_φ(z | t): a task drawn uniformly, then its embedding
+            kt, kz = jax.random.split(k)
+            task = jax.random.randint(kt, (1,), 0, env.num_tasks)
+            fresh = ev.embedding_samples(lcfg, state.embedding, task, kz)[0]
             z = jnp.where(t % every == 0, fresh, z)
             a, _ = model.policy(params, s.obs, z, 0)
             return jnp.clip(a, -1.0, 1.0), z
@@ -282,12 +288,13 @@ def transfer_unit(
         env = eval_env = base
     else:
         pcfg = cfg.pretrain_config(method)
-        model = embedding_model(pcfg, base.observation_size, base.action_size, 2)
+        num_tasks = len(scene_tasks(cfg.scene)["pretrain"])
+        model = embedding_model(pcfg, base.observation_size, base.action_size, num_tasks)
         if pcfg.latent:
             mean, std = marginal_moments(pcfg, pre["embedding"])
             center, scale = mean, cfg.embedding_scale * std
         else:  # the continuous task vector in [0, 1]^T
-            center = scale = jnp.full((2,), 0.5)
+            center = scale = jnp.full((num_tasks,), 0.5)
         env = HighLevelEnv(base, model, pre["policy"], center, scale)
         eval_env = HighLevelEnv(base, model, pre["policy"], center, scale, deterministic=True)
     key = jax.random.fold_in(jax.random.key(seed), 10)
@@ -438,4 +445,8 @@ def choices(cfg: TransferStudyConfig) -> dict:
         "success": "an episode succeeds if its last step is a success (sparse: within 5 cm; "
         "lift: the block's bottom 0.1 m up; shaped: within 5 cm of the target)",
         "actors": f"actor_batching={cfg.learner.actor_batching!r}",
+        "coverage": "E7 episodes run pre-training task 0 (L-wall: the push; spring-wall: the "
+        "spring; rail-push: the rail, whose forces hold the block back), z drawn from the "
+        "task mixture p̄(z) and redrawn every resample_every steps; the spec defines R7 on "
+        "L-wall",
     }

@@ -113,3 +113,5 @@ def test_checkpoint_keeps_zero_size_leaves(tmp_path):
     assert back["act"].shape == (0,) and back["act"].dtype == np.float32
     assert back["e"].shape == (2, 0) and back["e"].dtype == state["e"].dtype
     np.testing.assert_array_equal(back["qpos"], state["qpos"])
+    _, untargeted = restore_latest(str(tmp_path / "ck"), None)  # as a result store restores
+    assert untargeted["e"].shape == (2, 0) and untargeted["act"].dtype == np.float32
