@@ -555,16 +555,18 @@ def _machine_line(m: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in m.items() if v is not None)
 
 
+def _seed_stat(v) -> str:
+    """Mean ± std over seeds of the numbers in ``v`` (the mean alone for one seed)."""
+    v = [x for x in v if isinstance(x, int | float)]
+    if not v:
+        return "–"
+    mean = sum(v) / len(v)
+    sd = (sum((x - mean) ** 2 for x in v) / len(v)) ** 0.5
+    return f"{mean:.3f} ± {sd:.3f}" if len(v) > 1 else f"{mean:.3f}"
+
+
 def render_embedding(r: dict) -> list[str]:
     cfg, runs = r["config"], r["runs"]
-
-    def ms(v):
-        v = [x for x in v if isinstance(x, int | float)]
-        if not v:
-            return "–"
-        mean = sum(v) / len(v)
-        sd = (sum((x - mean) ** 2 for x in v) / len(v)) ** 0.5
-        return f"{mean:.3f} ± {sd:.3f}" if len(v) > 1 else f"{mean:.3f}"
 
     rows = []
     for name, v in runs.items():
@@ -572,13 +574,13 @@ def render_embedding(r: dict) -> list[str]:
         rows.append(
             {
                 "run": name,
-                "eval return": ms(v["final_return"]),
-                f"inference error (steps ≥ {cfg['eval']['error_from']})": ms(v["error"]),
-                "E abs(z − μ_t)": ms(v["prior_error"]),
-                "spread [m]": ms(v["spread"]),
-                "reach": ms(reach),
-                "goals ≥ 10 %": ms(v["goals_reached"]),
-                "mean c_k": ms([h["mean_c"] for h in v["health"]]),
+                "eval return": _seed_stat(v["final_return"]),
+                f"inference error (steps ≥ {cfg['eval']['error_from']})": _seed_stat(v["error"]),
+                "E abs(z − μ_t)": _seed_stat(v["prior_error"]),
+                "spread [m]": _seed_stat(v["spread"]),
+                "reach": _seed_stat(reach),
+                "goals ≥ 10 %": _seed_stat(v["goals_reached"]),
+                "mean c_k": _seed_stat([h["mean_c"] for h in v["health"]]),
             }
         )
     out = [
@@ -605,26 +607,19 @@ def render_embedding(r: dict) -> list[str]:
 def render_embedding_transfer(r: dict) -> list[str]:
     cfg, methods = r["config"], r["methods"]
 
-    def ms(v):
-        v = [x for x in v if isinstance(x, int | float)]
-        if not v:
-            return "–"
-        mean = sum(v) / len(v)
-        sd = (sum((x - mean) ** 2 for x in v) / len(v)) ** 0.5
-        return f"{mean:.3f} ± {sd:.3f}" if len(v) > 1 else f"{mean:.3f}"
-
     rows = []
     for name, v in methods.items():
         pre = v.get("pretrain_success", {})
         rows.append(
             {
                 "method": name,
-                "pre-training success": ", ".join(f"{k} {ms(x)}" for k, x in pre.items()) or "–",
-                "E7 spread [m]": ms(v.get("coverage_spread", [])),
-                "E7 lifts": ms(v.get("coverage_lifts", [])),
-                "transfer return": ms(v["transfer_return"]),
-                "transfer success": ms(v["transfer_success"]),
-                "mean c_k (transfer)": ms(v["mean_c"]),
+                "pre-training success": ", ".join(f"{k} {_seed_stat(x)}" for k, x in pre.items())
+                or "–",
+                "E7 spread [m]": _seed_stat(v.get("coverage_spread", [])),
+                "E7 lifts": _seed_stat(v.get("coverage_lifts", [])),
+                "transfer return": _seed_stat(v["transfer_return"]),
+                "transfer success": _seed_stat(v["transfer_success"]),
+                "mean c_k (transfer)": _seed_stat(v["mean_c"]),
             }
         )
     return [

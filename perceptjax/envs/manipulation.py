@@ -162,23 +162,19 @@ def _container(cx: float, cy: float) -> str:
 
 
 def _fixtures(scene: str) -> str:
-    """The scene's task geometry, each piece on a mocap body (placed per task)."""
+    """The scene's task geometry, all on one mocap body (placed per task)."""
     if scene == "spring_wall":  # 0.2 × 0.02 × 0.06 m, across the start–goal line
         geoms = '<geom class="static" type="box" size="0.1 0.01 0.03" pos="0 0 0.03"/>'
-        return (
-            f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
-        )
-    if scene == "lwall":  # two 0.15 m segments, 0.05 m high, corner at (+0.05, +0.05)
+    elif scene == "lwall":  # two 0.15 m segments, 0.05 m high, corner at (+0.05, +0.05)
         geoms = (
             '<geom class="static" type="box" size="0.075 0.01 0.025" pos="-0.025 0.05 0.025"/>'
             '<geom class="static" type="box" size="0.01 0.075 0.025" pos="0.05 -0.025 0.025"/>'
         )
-        return (
-            f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
-        )
-    a, b, c = (x / 2 for x in TABLE)
-    geoms = f'<geom class="static" type="box" size="{a} {b} {c}" pos="0 0 {c}" rgba="1 1 1 1"/>'
-    return f'<body name="fixture" mocap="true" pos="{" ".join(map(str, PARKED))}">{geoms}</body>'
+    else:
+        a, b, c = (x / 2 for x in TABLE)
+        geoms = f'<geom class="static" type="box" size="{a} {b} {c}" pos="0 0 {c}"/>'
+    pos = " ".join(map(str, PARKED))
+    return f'<body name="fixture" mocap="true" pos="{pos}">{geoms}</body>'
 
 
 def manipulation_xml(scene: str) -> str:

@@ -40,6 +40,7 @@ from perceptjax.core.learner import iteration
 from perceptjax.envs.manipulation import SCENES, Manipulation, scene_tasks
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning import embedding_eval as ev
+from perceptjax.learning.embedding_study import _check_finite
 from perceptjax.learning.skill_embedding import (
     EmbeddingConfig,
     HighLevelEnv,
@@ -150,12 +151,6 @@ class TransferStudyConfig:
     def pretrained(self) -> tuple[str, ...]:
         """The pre-training runs the methods need."""
         return tuple(m for m in self.methods if m in PRETRAIN)
-
-
-def _check_finite(it: int, metrics) -> None:
-    bad = [k for k, v in metrics.items() if not np.all(np.isfinite(np.asarray(v)))]
-    if bad:
-        raise FloatingPointError(f"iteration {it}: non-finite {bad}")
 
 
 def _describe(it, r) -> str:
@@ -331,11 +326,6 @@ def transfer_unit(
 # -- summary and checks ------------------------------------------------------------------
 
 
-def _curve(history: dict) -> np.ndarray:
-    """Mean return of the training episodes ending in each iteration."""
-    return np.asarray(history["episode_return"], float)
-
-
 def summarize(cfg: TransferStudyConfig, pre: dict, trans: dict) -> dict:
     """Per method: per-seed pre-training scores (where it pre-trains), E7 coverage, and
     transfer scores and curves. ``pre[(seed, method)]``, ``trans[(seed, method)]``."""
@@ -359,7 +349,7 @@ def summarize(cfg: TransferStudyConfig, pre: dict, trans: dict) -> dict:
         rows = [trans[(s, m)] for s in cfg.seeds]
         row["transfer_success"] = [float(r["success"]) for r in rows]
         row["transfer_return"] = [float(r["return"]) for r in rows]
-        row["transfer_curve"] = [_curve(r["history"]).tolist() for r in rows]
+        row["transfer_curve"] = [np.asarray(r["history"]["episode_return"]).tolist() for r in rows]
         row["mean_c"] = [float(np.mean(r["history"]["mean_c"])) for r in rows]
         out[m] = row
     return out
