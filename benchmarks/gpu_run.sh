@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [walker] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -102,12 +102,27 @@ for part in "${parts[@]}"; do
       cp /tmp/transfer_lwall/*.json /tmp/transfer_lwall/*.txt /tmp/transfer_lwall/*.png \
         "$out/transfer_lwall/" 2>/dev/null
       ;;
+    walker)
+      # ch. 7 Walker-2D imitation at configs/imitation/imitation_walker_gpu.yaml: three brax
+      # PPO experts, their demonstrations, the intention-cost and GAIL runs. The run folder
+      # (checkpoints included) comes back as $out/walker_run.tgz; carried back in as
+      # walker_run.tgz (run's carry), it is unpacked first and the run resumes.
+      mkdir -p "$out/walker"
+      [ -f walker_run.tgz ] && tar xzf walker_run.tgz -C /tmp
+      timeout "${WALKER_TIMEOUT:-520}" python3 experiments/imitation_locomotion.py \
+        --config-name imitation_walker_gpu hydra.run.dir=/tmp/walker_run demo_cache="" \
+        compilation_cache=false >> "$out/walker/log.txt" 2>&1
+      echo "walker exit $?"; grep -v -i "warp\|INFO" "$out/walker/log.txt" | tail -15
+      cp /tmp/walker_run/*.json /tmp/walker_run/*.txt /tmp/walker_run/*.png "$out/walker/" \
+        2>/dev/null
+      tar czf "$out/walker_run.tgz" -C /tmp walker_run
+      ;;
     scaling)
       # every device count the machine has, of 1 2 4 8 (one GPU: the 1-device baseline)
       timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, scaling)"; exit 2 ;;
+    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, walker, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"
