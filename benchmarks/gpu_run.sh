@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [walker] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [walker] [locomotion] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -117,12 +117,24 @@ for part in "${parts[@]}"; do
         2>/dev/null
       tar czf "$out/walker_run.tgz" -C /tmp walker_run
       ;;
+    locomotion)
+      # the ch. 7 Walker-2D: one imitation iteration at the GPU config's 128 x 250 steps vs
+      # brax PPO; then the env step: ours vs brax's env vs raw mjx.step vs the C engine, with
+      # the model's solver (4 iterations, 50 line-search) and with 1 / 4
+      timeout 200 python3 benchmarks/imitation.py --env walker2d --num-envs 128 --horizon 250 \
+        --minibatches 32 --repeats 2 --ppo-iterations 6 --ppo-evals 2 \
+        --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      timeout 220 python3 benchmarks/locomotion.py --batches 128 2048 8192 --steps 20 \
+        --repeats 2 --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      timeout 100 python3 benchmarks/locomotion.py --batches 8192 --steps 20 \
+        --repeats 2 --solver 1 4 --json "$out/$card.json" 2>&1 | grep -v -i "warp"
+      ;;
     scaling)
       # every device count the machine has, of 1 2 4 8 (one GPU: the 1-device baseline)
       timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, walker, scaling)"; exit 2 ;;
+    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, walker, locomotion, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"

@@ -1,16 +1,19 @@
 """Throughput of one imitation iteration against brax's own PPO, same env and batch.
 
-Both run on the 2-target reacher (``perceptjax.envs.multi_reacher``, pure-JAX backend)
-with ``--num-envs`` episodes of ``--horizon`` steps per iteration, (100, 100) tanh
-networks, ``--epochs`` PPO epochs over ``--minibatches`` minibatches. Ours: collect (with
-the intention drawn per episode) → discriminator and predictor steps → rewards recomputed
-→ PPO epochs, each of collect and update jitted once; brax PPO: its trainer unchanged
-(``training/sps``), with ``unroll_length = horizon`` and ``batch_size × num_minibatches =
-num_envs`` unrolls per update, so both collect and learn from the same number of steps.
-Reported, best of ``--repeats`` after compilation: env steps per second of training, and
-ours / brax (the GAN machinery's cost is the ratio's distance from 1).
+Both run on the 2-target reacher (``perceptjax.envs.multi_reacher``, pure-JAX backend;
+K = 2 intentions) or, with ``--env walker2d``, on brax's MJX Walker-2D
+(``perceptjax.envs.locomotion``, fixed horizon; K = 3), with ``--num-envs`` episodes of
+``--horizon`` steps per iteration, (100, 100) tanh networks, ``--epochs`` PPO epochs over
+``--minibatches`` minibatches. Ours: collect (with the intention drawn per episode) →
+discriminator and predictor steps → rewards recomputed → PPO epochs, each of collect and
+update jitted once; brax PPO: its trainer unchanged (``training/sps``), with
+``unroll_length = horizon`` and ``batch_size × num_minibatches = num_envs`` unrolls per
+update, so both collect and learn from the same number of steps. Reported, best of
+``--repeats`` after compilation: env steps per second of training, and ours / brax (the
+GAN machinery's cost is the ratio's distance from 1).
 
-    python benchmarks/imitation.py [--num-envs 128] [--json benchmarks/results/cpu-2core.json]
+    python benchmarks/imitation.py [--num-envs 128] [--env walker2d --horizon 250]
+        [--json benchmarks/results/cpu-2core.json]
 """
 
 import argparse
@@ -26,21 +29,32 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _report import best_of_interleaved, write_json  # noqa: E402
 
 
+def make_env(args):
+    """The task's env (brax ``Env``) and its number of intentions K."""
+    if args.env == "walker2d":
+        from perceptjax.envs.locomotion import Locomotion
+
+        return Locomotion("walker2d", "forward", terminate=False), 3
+    from perceptjax.envs.multi_reacher import MultiReacher
+
+    return MultiReacher(num_targets=2, horizon=args.horizon), 2
+
+
 def ours(args):
     from perceptjax.envs.intention import IntentionWrapper
-    from perceptjax.envs.multi_reacher import MultiReacher
     from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
 
-    base = MultiReacher(num_targets=2, horizon=args.horizon)
-    env = IntentionWrapper(base, "categorical", 2)
+    base, k = make_env(args)
+    env = IntentionWrapper(base, "categorical", k)
     r = np.random.default_rng(0)
     n = 10_000
     demos = Demonstrations(
         r.normal(size=(n, base.observation_size)),
-        np.tanh(r.normal(size=(n, 2))),
+        np.tanh(r.normal(size=(n, base.action_size))),
         np.zeros(n, np.int32),
     )
     cfg = GailConfig(
+        num_intentions=k,
         num_envs=args.num_envs,
         epochs=args.epochs,
         minibatches=args.minibatches,
@@ -61,7 +75,7 @@ def ours(args):
     (t,) = best_of_interleaved([run], repeats=args.repeats)
     steps = args.num_envs * args.horizon
     return {
-        "learner": "perceptjax GAIL + intention (K=2)",
+        "learner": f"perceptjax GAIL + intention (K={k})",
         "env steps/s": steps / t,
         "s per iteration": t,
     }
@@ -72,11 +86,10 @@ def brax_ppo(args):
     from brax.training.agents.ppo import train as ppo
     from flax import linen
 
-    from perceptjax.envs.multi_reacher import MultiReacher
     from perceptjax.learning.baselines import ensure_brax_compat
 
     ensure_brax_compat()
-    env = MultiReacher(num_targets=2, horizon=args.horizon)
+    env, _ = make_env(args)
     sps = []
 
     def progress(step, metrics):
@@ -114,6 +127,7 @@ def brax_ppo(args):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--env", default="reacher", choices=["reacher", "walker2d"])
     ap.add_argument("--num-envs", type=int, default=128)
     ap.add_argument("--horizon", type=int, default=50)
     ap.add_argument("--epochs", type=int, default=10)
@@ -137,7 +151,9 @@ def main(argv=None):
     print(format_table(rows, cols, floatfmt=".4g"))
     if args.json:
         part = (
-            f"imitation iteration vs brax PPO, 2-target reacher, {args.num_envs} envs x "
+            f"imitation iteration vs brax PPO, "
+            f"{'Walker-2D' if args.env == 'walker2d' else '2-target reacher'}, "
+            f"{args.num_envs} envs x "
             f"{args.horizon} steps, {args.epochs} epochs x {args.minibatches} minibatches"
         )
         write_json(args.json, __file__, argv, [{"part": part, **r} for r in rows])
