@@ -33,11 +33,14 @@ EXPERIMENTS = (
     "pilqr",
     "imitation",
     "imitation_pusher",
+    "imitation_locomotion",
     "embedding",
     "embedding_transfer",
 )
 
-CONFIG_FOLDERS = {"imitation_pusher": "imitation"}  # experiments whose configs share a folder
+# experiments whose configs share a folder, and whose default config is named otherwise
+CONFIG_FOLDERS = {"imitation_pusher": "imitation", "imitation_locomotion": "imitation"}
+CONFIG_NAMES = {"imitation_locomotion": "imitation_walker"}
 
 
 # --------------------------------------------------------------------------- formatting
@@ -128,7 +131,7 @@ def header(name: str, r: dict) -> list[str]:
     pkgs = f"; {num(versions)}" if isinstance(versions, dict) else ""
     return [
         f"Produced by `python experiments/{name}.py` (config "
-        f"`configs/{CONFIG_FOLDERS.get(name, name)}/{name}.yaml`"
+        f"`configs/{CONFIG_FOLDERS.get(name, name)}/{CONFIG_NAMES.get(name, name)}.yaml`"
         f"{took}{pkgs}) from `docs/results/{name}.json`; regenerate with "
         "`python docs/generate.py`.",
         "",
@@ -730,6 +733,53 @@ def render_imitation_pusher(r: dict) -> list[str]:
     return out
 
 
+def render_imitation_locomotion(r: dict) -> list[str]:
+    cfg, runs, experts = r["config"], r["runs"], r["experts"]
+    skills = list(experts["ppo"])
+
+    def mat(m):
+        return " · ".join("/".join(f"{v:.2f}" for v in row) for row in m)
+
+    rows = [
+        {
+            "run / seed": "experts (row k: expert k)",
+            f"normalised return, rows = intentions ({' / '.join(skills)})": mat(experts["matrix"]),
+            "assignment": "—",
+            "best skill per row": "—",
+            "purity": "—",
+            "predictor loss (end) / log K": "—",
+            "held-out D acc (end)": "—",
+        }
+    ]
+    rows += [
+        {
+            "run / seed": name,
+            f"normalised return, rows = intentions ({' / '.join(skills)})": mat(v["matrix"]),
+            "assignment": " / ".join(v["assignment"]),
+            "best skill per row": " / ".join(v["best_skill"]),
+            "purity": f"{v['purity']:.2f}",
+            "predictor loss (end) / log K": f"{v['pred_loss_end']:.3f} / {v['log_k']:.3f}",
+            "held-out D acc (end)": f"{v['d_acc_end']:.2f}",
+        }
+        for name, v in runs.items()
+    ]
+    best = ", ".join(f"{s} {max(experts['ppo'][s]['eval_return']):.1f}" for s in skills)
+    e = cfg["expert"]
+    return [
+        f"### {cfg['robot']} runs ({len(cfg['seeds'])} seed(s), {cfg['iterations']} iterations "
+        f"of {cfg['learner']['num_envs']} episodes × {cfg['horizon']} steps; "
+        f"{cfg['eval']['episodes']} test episodes per intention, mean actions)",
+        "",
+        table(rows),
+        "",
+        f"Experts: brax PPO, {e['timesteps']} steps per skill on {e['num_envs']} envs "
+        f"(episodes of {e['episode_length']} steps, early termination {e['terminate']}); best "
+        f"evaluation return {best}; {experts['pairs']} demonstration pairs "
+        f"({e['episodes_per_skill']} episodes of {cfg['horizon']} steps per skill).",
+        "",
+    ]
+
+
 def render_performance(benchmarks: dict[str, dict]) -> list[str]:
     out = [
         "Produced by `python benchmarks/<benchmark>.py … --json benchmarks/results/<kind>.json`"
@@ -759,6 +809,7 @@ RENDERERS: dict[str, Callable[[dict], list[str]]] = {
     "pilqr": render_pilqr,
     "imitation": render_imitation,
     "imitation_pusher": render_imitation_pusher,
+    "imitation_locomotion": render_imitation_locomotion,
     "embedding": render_embedding,
     "embedding_transfer": render_embedding_transfer,
 }

@@ -1,5 +1,5 @@
 # Multi-modal imitation on Walker-2D (dissertation ch. 7, E4 / E6 / E8): CPU scale, about
-# 10 minutes on two cores (the experts get 150k PPO steps each; nothing is expected to pass).
+# 18 minutes on two cores (14 of them the experts, 150k PPO steps each; nothing passes).
 # One GPU (10 min): --config-name imitation_walker_gpu. Spec scale: imitation_walker_paper.
 robot: walker2d           # skills forward, backward, jump (intentions K = 3)
 seeds: [0]
