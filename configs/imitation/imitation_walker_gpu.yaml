@@ -1,5 +1,6 @@
-# Walker-2D on one GPU (H100, about 10 minutes): experts of 8M PPO steps each, 300 learner
-# iterations of 128 x 250 steps (32 000 steps; spec 25 000) per run, one seed.
+# Walker-2D on one GPU: experts of 8M PPO steps each, 300 learner iterations of 128 x 250
+# steps (32 000 steps; spec 25 000) per run, one seed. About an hour on an H200 (one expert
+# measured: 444 s); resumable, so it can run in 10-minute pieces (benchmarks/gpu_run.sh walker).
 defaults:
   - imitation_walker
   - _self_
