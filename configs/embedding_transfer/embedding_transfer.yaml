@@ -6,6 +6,7 @@ scene: lwall
 seeds: [0]
 methods: [ours, no_inference, task_selection, from_scratch]
 horizon: 150              # 20 Hz steps (spec: 150)
+arm_start: rest           # rest (brax's zero pose) | near_block (tip beside the block) [departure]
 pretrain_episodes: 160    # spec: until each task succeeds in 80 % of episodes, <= 50 000
 transfer_episodes: 160    # spec: spring-wall 900 x 16, L-wall and rail-push 3000 x 16
 learner:                  # pre-training (family / alphas set per method)

@@ -23,6 +23,8 @@ brax's default, **[choice]**), or none (the imitation learner and every evaluati
 fixed horizon, spec §9; the healthy term is then brax's indicator ``healthy · 1[healthy]``).
 """
 
+import warnings
+
 import jax
 import jax.numpy as jnp
 from brax import envs as brax_envs
@@ -64,7 +66,11 @@ class Locomotion(Wrapper):
             raise ValueError(f"`skill` must be one of {skills} for {robot}; got {skill!r}.")
         if not isinstance(terminate, bool):
             raise ValueError(f"`terminate` must be a bool; got {terminate!r}.")
-        env = brax_envs.get_environment(robot, backend="mjx", terminate_when_unhealthy=terminate)
+        with warnings.catch_warnings():  # brax's notice that its own envs are unmaintained
+            warnings.filterwarnings("ignore", message="Brax System", category=UserWarning)
+            env = brax_envs.get_environment(
+                robot, backend="mjx", terminate_when_unhealthy=terminate
+            )
         super().__init__(env)
         self.robot, self.skill, self.skills = robot, skill, skills
         self.skill_index = skills.index(skill)

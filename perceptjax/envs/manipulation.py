@@ -86,6 +86,14 @@ PHASES = ("pretrain", "transfer")
 REWARDS = ("sparse_goal", "sparse_lift", "shaped")
 _RING = 0.2  # m, the L-wall block ring radius (spec §7)
 _TABLE_RING = 0.1  # m, start radius on the table top, rail-push pre-training (1)
+ARM_STARTS = ("rest", "near_block")
+# arm_start="near_block": where the tip starts, relative to each task's block start (the
+# ring's centre on L-wall): on the far side from the goal, 1.5 cm above the block's centre
+NEAR_BLOCK_TIP = {
+    "spring_wall": (0.0, 0.08, 0.015),
+    "lwall": (0.0, 0.0, 0.015),
+    "rail_push": (0.0, -0.08, 0.015),
+}
 
 
 def _arm() -> str:
@@ -269,6 +277,13 @@ class Manipulation(MJXEnv):
       horizon: episode length in control steps (int ≥ 1; spec: 150); the learner applies it.
       start_noise: half-width (m) of the uniform noise on the block's start position (xy)
         and (rad) on the arm's start joint angles (in [0, 0.1)).
+      arm_start: ``"rest"`` (brax's zero pose: the arm stretched out at shoulder height,
+        the tip 0.33 m above the floor and about 0.6 m from the container's centre) or
+        ``"near_block"`` **[departure]**: per task, the joint angles that put the tip at
+        :data:`NEAR_BLOCK_TIP` from the block's start (on L-wall the ring's centre, 0.2 m
+        from the block), solved once by bounded least squares on MuJoCo's kinematics
+        (:func:`near_block_pose`). The spec does not state the start pose; with ``rest``
+        the exploration never reaches the block (docs, ch. 8).
 
     Shapes: observation [27], action [7] (clipped to [-1, 1]).
     """
@@ -281,6 +296,7 @@ class Manipulation(MJXEnv):
         phase: str = "pretrain",
         horizon: int = 150,
         start_noise: float = 0.01,
+        arm_start: str = "rest",
     ):
         if scene not in SCENES:
             raise ValueError(f"`scene` must be one of {SCENES}; got {scene!r}.")
@@ -290,7 +306,10 @@ class Manipulation(MJXEnv):
             raise ValueError(f"`horizon` must be an int >= 1; got {horizon!r}.")
         if not isinstance(start_noise, numbers.Real) or not 0 <= float(start_noise) < 0.1:
             raise ValueError(f"`start_noise` must be a number in [0, 0.1); got {start_noise!r}.")
+        if arm_start not in ARM_STARTS:
+            raise ValueError(f"`arm_start` must be one of {ARM_STARTS}; got {arm_start!r}.")
         super().__init__(manipulation_xml(scene))
+        self.arm_start = arm_start
         self.scene, self.phase, self.horizon = scene, phase, int(horizon)
         self.start_noise = float(start_noise)
         self.tasks = scene_tasks(scene)[phase]
@@ -310,6 +329,16 @@ class Manipulation(MJXEnv):
         self._spring = arr(lambda t: t.spring, bool)
         self._rail = arr(lambda t: t.rail, bool)
         self._fixture = arr(lambda t: (cx, cy, 0.0) if t.fixture else PARKED)  # [T, 3]
+        if arm_start == "near_block":
+            off = np.asarray(NEAR_BLOCK_TIP[scene])
+            solved = {}  # tasks that share a start share the pose
+            for t in self.tasks:
+                if t.start not in solved:
+                    solved[t.start] = near_block_pose(m, np.asarray(t.start) + off)[0]
+            poses = [solved[t.start] for t in self.tasks]
+        else:
+            poses = [np.zeros(NUM_JOINTS)] * self.num_tasks
+        self._arm_q = jnp.asarray(np.stack(poses), jnp.float32)  # [T, 7]
         self._rail_xy = jnp.asarray((cx, cy - RAIL_OFFSET), jnp.float32)
         self._table_top = TABLE[2]
 
@@ -393,7 +422,7 @@ class Manipulation(MJXEnv):
 
     def reset_task(self, rng: jax.Array, task) -> State:
         """Start of an episode of ``task`` (int32 scalar, may be traced): the arm at rest
-        near zero joint angles, the block at the task's start (on its ring at a uniform
+        at its start pose (``arm_start``), the block at the task's start (on its ring at a uniform
         angle, or at its point), both with ``start_noise``; ``t = 0``, reward 0."""
         task = self._check_task(task)
         with jax.numpy_rank_promotion("allow"):  # MJX's free-joint and mocap code broadcasts
@@ -404,7 +433,8 @@ class Manipulation(MJXEnv):
         data0 = mjx.make_data(self.sys)
         ftype = data0.qpos.dtype
         s = self.start_noise
-        q_arm = jax.random.uniform(k_arm, (NUM_JOINTS,), ftype, -s, s)
+        q_arm = self._arm_q[task].astype(ftype)
+        q_arm = q_arm + jax.random.uniform(k_arm, (NUM_JOINTS,), ftype, -s, s)
         q_arm = jnp.clip(
             q_arm, self.mj_model.jnt_range[:NUM_JOINTS, 0], self.mj_model.jnt_range[:NUM_JOINTS, 1]
         )
@@ -459,6 +489,100 @@ class Manipulation(MJXEnv):
     def tip_position(self, state: State) -> jax.Array:
         """World position [3] of the tip site (between the prongs)."""
         return state.pipeline_state.site_xpos[self._tip_site]
+
+
+def near_block_pose(mj_model, target) -> tuple[np.ndarray, float]:
+    """Joint angles [7] within the joint ranges that put the tip site at ``target`` [3]
+    (world, m): bounded least squares on MuJoCo's forward kinematics, with a small pull
+    (weight 0.01) towards zero angles and a penalty on any tip capsule lower than 5 mm
+    above the floor; from up to 16 seeded starts in the joint ranges (the zero pose
+    first), the best, stopping at one within 1 mm and 4 mm clear of the floor. Returns ``(q,
+    residual distance in m)``; raises ``ValueError`` when the tip stays more than 5 mm
+    from the target."""
+    import mujoco
+    from scipy.optimize import least_squares
+
+    data = mujoco.MjData(mj_model)
+    site = mj_model.site("tip").id
+    target = np.asarray(target, np.float64)
+
+    def tip(q):
+        data.qpos[:NUM_JOINTS] = q
+        mujoco.mj_kinematics(mj_model, data)
+        return data.site_xpos[site].copy()
+
+    wrist = mj_model.body("r_wrist_roll_link").id
+    caps = [
+        g
+        for g in range(mj_model.ngeom)
+        if mj_model.geom_bodyid[g] == wrist
+        and (mj_model.geom_contype[g] or mj_model.geom_conaffinity[g])
+    ]
+
+    def clearance(q):  # lowest point of each tip capsule above the floor, less 5 mm -> [G]
+        tip(q)
+        low = [
+            data.geom_xpos[g][2]
+            - abs(data.geom_xmat[g].reshape(3, 3)[2, 2]) * mj_model.geom_size[g][1]
+            - mj_model.geom_size[g][0]
+            for g in caps
+        ]
+        return np.minimum(0.0, np.asarray(low) - 0.005)
+
+    def residual(q):
+        return np.concatenate([tip(q) - target, 0.01 * q, 10.0 * clearance(q)])
+
+    lo, hi = mj_model.jnt_range[:NUM_JOINTS, 0], mj_model.jnt_range[:NUM_JOINTS, 1]
+    rng = np.random.default_rng(0)
+    starts = [np.clip(np.zeros(NUM_JOINTS), lo, hi)] + [rng.uniform(lo, hi) for _ in range(15)]
+    best = None
+    for q0 in starts:  # until a start lands within 1 mm, clear of the floor
+        sol = least_squares(residual, q0, bounds=(lo, hi))
+        if best is None or sol.cost < best.cost:
+            best = sol
+        if np.linalg.norm(tip(best.x) - target) < 1e-3 and np.all(clearance(best.x) > -1e-3):
+            break
+    q = best.x
+    err = float(np.linalg.norm(tip(q) - target))
+    if err > 5e-3:
+        raise ValueError(f"`target` {target.tolist()} is out of the tip's reach ({err:.3f} m).")
+    return q, err
+
+
+def exploration_stats(env: "Manipulation", key: jax.Array, episodes: int = 32, std=None):
+    """What undirected exploration reaches: ``episodes`` episodes of a uniformly drawn task
+    with i.i.d. Gaussian torques (σ = ``std`` per joint, default e^-0.5, the embedding
+    policy's initial scale, redrawn every step, clipped to [-1, 1]); the episodes run one
+    after the other (``lax.map``, fast on CPU).
+
+    Returns NumPy arrays [episodes]: ``closest`` (the tip site's smallest distance to the
+    block centre, m), ``lowest_tip`` (the tip site's lowest height, m), ``block_moved``
+    (the block's largest displacement from its start, m) and ``reward`` (the episode's
+    summed task reward).
+    """
+    std = float(np.exp(-0.5) if std is None else std)
+    T = int(env.horizon)
+
+    def episode(k):
+        k_task, k_reset, k_act = jax.random.split(k, 3)
+        task = jax.random.randint(k_task, (), 0, env.num_tasks)
+        s0 = env.reset_task(k_reset, task)
+        p0 = env.block_pose(s0.pipeline_state)[0]
+
+        def step(s, kk):
+            a = jnp.clip(std * jax.random.normal(kk, (NUM_JOINTS,)), -1.0, 1.0)
+            s = env.step(s, a)
+            p = env.block_pose(s.pipeline_state)[0]
+            tip = env.tip_position(s)
+            return s, (jnp.linalg.norm(tip - p), tip[2], jnp.linalg.norm(p - p0), s.reward)
+
+        _, (d, z, moved, r) = jax.lax.scan(step, s0, jax.random.split(k_act, T))
+        return d.min(), z.min(), moved.max(), r.sum()
+
+    run = jax.jit(lambda ks: jax.lax.map(episode, ks))
+    out = run(jax.random.split(key, int(episodes)))
+    names = ("closest", "lowest_tip", "block_moved", "reward")
+    return {n: np.asarray(v) for n, v in zip(names, out, strict=True)}
 
 
 def _factory(scene: str, phase: str):

@@ -37,7 +37,7 @@ import numpy as np
 
 from perceptjax.core.checks import Count, Fraction, NonNegInt, Positive
 from perceptjax.core.learner import iteration
-from perceptjax.envs.manipulation import SCENES, Manipulation, scene_tasks
+from perceptjax.envs.manipulation import ARM_STARTS, SCENES, Manipulation, scene_tasks
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning import embedding_eval as ev
 from perceptjax.learning.embedding_study import _check_finite
@@ -84,6 +84,9 @@ class TransferStudyConfig:
       seeds: one run of every method per seed.
       methods: a subset of :data:`METHODS`.
       horizon: episode length in 20 Hz steps (spec: 150).
+      arm_start: the arm's start pose, ``"rest"`` (brax's zero pose) or ``"near_block"``
+        (the tip beside each task's block start, **[departure]**; see
+        :class:`~perceptjax.envs.manipulation.Manipulation`).
       pretrain_episodes: pre-training episodes (all actors; spec: until each task succeeds in
         80 % of its episodes, at most 50 000).
       transfer_episodes: transfer episodes (spec: spring-wall 900 × 16, L-wall and rail-push
@@ -107,6 +110,7 @@ class TransferStudyConfig:
     seeds: tuple[NonNegInt, ...] = (0,)
     methods: tuple[str, ...] = METHODS
     horizon: Count = 150
+    arm_start: str = "rest"
     pretrain_episodes: Count = 160
     transfer_episodes: Count = 160
     learner: EmbeddingConfig = field(default_factory=_cpu_learner)
@@ -124,9 +128,19 @@ class TransferStudyConfig:
     compilation_cache: bool = True
     progress: bool = True
 
+    def env(self, phase: str) -> Manipulation:
+        """The scene's ``phase`` tasks with this study's horizon and arm start."""
+        return Manipulation(self.scene, phase, horizon=self.horizon, arm_start=self.arm_start)
+
+    def env_key(self) -> tuple:
+        """Settings of the env that enter the units' keys (none for the default start)."""
+        return () if self.arm_start == "rest" else (self.arm_start,)
+
     def validate(self) -> "TransferStudyConfig":
         if self.scene not in SCENES:
             raise ValueError(f"`scene` must be one of {SCENES}; got {self.scene!r}.")
+        if self.arm_start not in ARM_STARTS:
+            raise ValueError(f"`arm_start` must be one of {ARM_STARTS}; got {self.arm_start!r}.")
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown or not self.methods:
             raise ValueError(f"`methods`: unknown {unknown}, expected a subset of {METHODS}.")
@@ -210,11 +224,15 @@ def _task_scores(success, reward) -> tuple[float, float]:
 def pretrain_unit(cfg: TransferStudyConfig, seed: int, method: str, exp: Experiment) -> dict:
     """Pre-trains ``method`` on the scene's pre-training tasks (checkpointed) and evaluates
     it: per-task success and return; for the embeddings, the E7 coverage episodes."""
-    env = Manipulation(cfg.scene, "pretrain", horizon=cfg.horizon)
+    env = cfg.env("pretrain")
     lcfg = cfg.pretrain_config(method)
     key = jax.random.key(seed)
     name = unit_key(
-        f"pretrain_{cfg.scene}_{method}_s{seed}", cfg.horizon, cfg.pretrain_episodes, lcfg
+        f"pretrain_{cfg.scene}_{method}_s{seed}",
+        cfg.horizon,
+        cfg.pretrain_episodes,
+        lcfg,
+        *cfg.env_key(),
     )
     state, history = _train(cfg, exp, name, env, lcfg, cfg.pretrain_episodes, key)
     model = embedding_model(lcfg, env.observation_size, env.action_size, env.num_tasks)
@@ -277,7 +295,7 @@ def transfer_unit(
 ) -> dict:
     """Trains the high level of ``method`` (or from scratch) on the transfer task and
     evaluates it; ``pre`` is the method's pre-training result (None for from scratch)."""
-    base = Manipulation(cfg.scene, "transfer", horizon=cfg.horizon)
+    base = cfg.env("transfer")
     tcfg = cfg.transfer
     if method == "from_scratch":
         env = eval_env = base
@@ -300,6 +318,7 @@ def transfer_unit(
         tcfg,
         cfg.embedding_scale,
         *(() if method == "from_scratch" else (cfg.pretrain_episodes, cfg.pretrain_config(method))),
+        *cfg.env_key(),
     )
     state, history = _train(cfg, exp, name, env, tcfg, cfg.transfer_episodes, key)
     hl = embedding_model(tcfg, env.observation_size, env.action_size, 1)
@@ -329,7 +348,7 @@ def transfer_unit(
 def summarize(cfg: TransferStudyConfig, pre: dict, trans: dict) -> dict:
     """Per method: per-seed pre-training scores (where it pre-trains), E7 coverage, and
     transfer scores and curves. ``pre[(seed, method)]``, ``trans[(seed, method)]``."""
-    env = Manipulation(cfg.scene, "pretrain", horizon=cfg.horizon)
+    env = cfg.env("pretrain")
     out: dict = {}
     for m in cfg.methods:
         row: dict = {}
@@ -435,6 +454,8 @@ def choices(cfg: TransferStudyConfig) -> dict:
         "success": "an episode succeeds if its last step is a success (sparse: within 5 cm; "
         "lift: the block's bottom 0.1 m up; shaped: within 5 cm of the target)",
         "actors": f"actor_batching={cfg.learner.actor_batching!r}",
+        "arm_start": cfg.arm_start
+        + (" (the tip beside the block's start) [departure]" if cfg.arm_start != "rest" else ""),
         "coverage": "E7 episodes run pre-training task 0 (L-wall: the push; spring-wall: the "
         "spring; rail-push: the rail, whose forces hold the block back), z drawn from the "
         "task mixture p̄(z) and redrawn every resample_every steps; the spec defines R7 on "

@@ -50,6 +50,34 @@ def test_bad_input_names_the_argument():
         mp.Manipulation("lwall", horizon=0)
     with pytest.raises(ValueError, match="task"):
         mp.Manipulation("lwall", "transfer").reset_task(jax.random.PRNGKey(0), 1)
+    with pytest.raises(ValueError, match="arm_start"):
+        mp.Manipulation("lwall", arm_start="above")
+
+
+def test_near_block_pose_reaches_the_target_clear_of_the_floor():
+    """The IK start pose puts MuJoCo's tip site on the target (within 5 mm, in the joint
+    ranges) with every tip capsule above the floor; an unreachable target is refused."""
+    import mujoco
+
+    for scene in mp.SCENES:
+        m = mujoco.MjModel.from_xml_string(mp.manipulation_xml(scene))
+        for start in {t.start for t in mp.scene_tasks(scene)["pretrain"]}:
+            target = np.asarray(start) + np.asarray(mp.NEAR_BLOCK_TIP[scene])
+            q, err = mp.near_block_pose(m, target)
+            d = mujoco.MjData(m)
+            d.qpos[:7] = q
+            mujoco.mj_kinematics(m, d)
+            np.testing.assert_allclose(d.site_xpos[m.site("tip").id], target, atol=5e-3)
+            assert err < 5e-3
+            assert np.all(q >= m.jnt_range[:7, 0] - 1e-9) and np.all(q <= m.jnt_range[:7, 1] + 1e-9)
+            wrist = m.body("r_wrist_roll_link").id
+            for g in range(m.ngeom):
+                if m.geom_bodyid[g] == wrist and (m.geom_contype[g] or m.geom_conaffinity[g]):
+                    axis_z = abs(d.geom_xmat[g].reshape(3, 3)[2, 2])
+                    low = d.geom_xpos[g][2] - axis_z * m.geom_size[g][1] - m.geom_size[g][0]
+                    assert low > 0.0, (scene, start, m.geom(g).name, low)
+    with pytest.raises(ValueError, match="target"):
+        mp.near_block_pose(m, (3.0, 0.0, 0.05))
 
 
 def test_reset_observation_fixture_and_ring():

@@ -47,9 +47,21 @@ def test_bad_scene_method_and_transfer_family(shipped_config):
         ("scene=maze", "scene"),
         ("methods=[ours,magic]", "methods"),
         ("transfer.family=gaussian", "transfer.family"),
+        ("arm_start=above", "arm_start"),
     ):
         with pytest.raises(ValueError, match=match):
             parse_config(shipped_config(base, [override]), TransferStudyConfig).validate()
+
+
+def test_near_block_start_enters_the_env_and_the_unit_keys(shipped_config):
+    cfg = parse_config(
+        shipped_config("embedding_transfer/embedding_transfer", ["arm_start=near_block"]),
+        TransferStudyConfig,
+    ).validate()
+    env = cfg.env("pretrain")
+    assert env.arm_start == "near_block" and float(abs(env._arm_q).max()) > 0.5
+    assert cfg.env_key() == ("near_block",)
+    assert TransferStudyConfig().env_key() == ()  # the default keeps the earlier units' keys
 
 
 @pytest.mark.slow

@@ -197,7 +197,7 @@ def test_walker_rollout_scores_every_skill_and_never_terminates():
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     s = reset(jax.random.PRNGKey(0))
     assert s.obs.shape == (17,) and env.action_size == 6
-    for _ in range(60):  # full torque: the walker falls
+    for _ in range(30):
         s = step(s, jnp.ones(6))
         r = env.skill_reward_vector(s)
         assert float(s.reward) == float(r[env.skill_index]) and float(s.done) == 0.0
@@ -205,7 +205,17 @@ def test_walker_rollout_scores_every_skill_and_never_terminates():
         vx = float(s.metrics["x_velocity"])
         fwd = vx + float(s.metrics["reward_healthy"]) + float(s.metrics["reward_ctrl"])
         np.testing.assert_allclose(float(r[0]), fwd, rtol=1e-5, atol=1e-6)
-    assert float(s.metrics["torso_height"]) < 0.8 and float(s.metrics["reward_healthy"]) == 0.0
+    # a torso 0.7 m lower than the start (0.55 m, below the healthy 0.8 m): the healthy
+    # term drops out and only the env with brax's termination ends the episode
+    q = env.env.sys.init_q.at[1].set(-0.7)
+    with jax.numpy_rank_promotion("allow"):  # brax's pipeline broadcasts
+        ps = env.env.pipeline_init(q, jnp.zeros(env.env.sys.qd_size()))
+    fallen = s.replace(pipeline_state=ps)
+    low = step(fallen, jnp.zeros(6))
+    assert float(low.metrics["torso_height"]) < 0.8 and float(low.metrics["reward_healthy"]) == 0.0
+    assert float(low.done) == 0.0
+    term = Locomotion("walker2d", "backward", terminate=True)
+    assert float(jax.jit(term.step)(fallen, jnp.zeros(6)).done) == 1.0
 
 
 @pytest.mark.slow
