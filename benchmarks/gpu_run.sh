@@ -106,9 +106,12 @@ for part in "${parts[@]}"; do
       # ch. 7 Walker-2D imitation at configs/imitation/imitation_walker_gpu.yaml: three brax
       # PPO experts, their demonstrations, the intention-cost and GAIL runs. The run folder
       # (checkpoints included) comes back as $out/walker_run.tgz; carried back in as
-      # walker_run.tgz (run's carry), it is unpacked first and the run resumes.
+      # walker_run.tgz (run's carry), or committed as benchmarks/results/gpu_walker/run.tgz
+      # (the forward expert, trained on an H200), it is unpacked first and the run resumes.
       mkdir -p "$out/walker"
-      [ -f walker_run.tgz ] && tar xzf walker_run.tgz -C /tmp
+      for f in walker_run.tgz benchmarks/results/gpu_walker/run.tgz; do
+        [ -f "$f" ] && { tar xzf "$f" -C /tmp; echo "resuming from $f"; break; }
+      done
       timeout "${WALKER_TIMEOUT:-520}" python3 experiments/imitation_locomotion.py \
         --config-name imitation_walker_gpu hydra.run.dir=/tmp/walker_run demo_cache="" \
         compilation_cache=false >> "$out/walker/log.txt" 2>&1
@@ -121,12 +124,12 @@ for part in "${parts[@]}"; do
       # the ch. 7 Walker-2D: one imitation iteration at the GPU config's 128 x 250 steps vs
       # brax PPO; then the env step: ours vs brax's env vs raw mjx.step vs the C engine, with
       # the model's solver (4 iterations, 50 line-search) and with 1 / 4
-      timeout 200 python3 benchmarks/imitation.py --env walker2d --num-envs 128 --horizon 250 \
+      timeout "${LOCO_T1:-200}" python3 benchmarks/imitation.py --env walker2d --num-envs 128 --horizon 250 \
         --minibatches 32 --repeats 2 --ppo-iterations 6 --ppo-evals 2 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
-      timeout 220 python3 benchmarks/locomotion.py --batches 128 2048 8192 --steps 20 \
+      timeout "${LOCO_T2:-220}" python3 benchmarks/locomotion.py --batches 128 2048 8192 --steps 20 \
         --repeats 2 --json "$out/$card.json" 2>&1 | grep -v -i "warp"
-      timeout 100 python3 benchmarks/locomotion.py --batches 8192 --steps 20 \
+      timeout "${LOCO_T3:-100}" python3 benchmarks/locomotion.py --batches 8192 --steps 20 \
         --repeats 2 --solver 1 4 --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
     scaling)
