@@ -152,6 +152,7 @@ def test_passive_bic_fits_prismatic_to_the_erasers_line():
     assert bic["free"] < bic["prismatic"]  # why the free body is kept out of the selector
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_latest_and_all_poses_agree_on_a_single_new_pose():
     """Spec 6.14: the authors' latest-pose correction and the all-new-poses one are the
     same update when an action leaves one new pose, and differ when it leaves more."""

@@ -104,6 +104,7 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
     assert again["seconds"] >= again["seconds_this_run"]
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_mdgps_network_learns_point_mass_from_random_starts(tmp_path, run_main):
     """MDGPS-PILQR: the network, trained only on the four corner conditions, reaches the goal
     from random starts in the square (a learning threshold on a small real problem)."""

@@ -197,6 +197,7 @@ def test_end_to_end_at_toy_scale_and_resume(tmp_path, run_main, kill_main):
     assert resumed["units_restored"] == 1 and resumed["summary"] == res["summary"]
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_long_units_report_progress_inside_without_changing_results(capsys):
     """A tracking unit prints MPC-step progress from inside the compiled closed loop; the
     records are bit-identical to a run without progress."""

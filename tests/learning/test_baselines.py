@@ -27,6 +27,7 @@ def test_sac_update_ratio_defaults_to_one_per_transition():
     assert bl.BaselineConfig(num_envs=16, grad_updates_per_step=2).sac_updates_per_step == 2
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 @jax.numpy_rank_promotion("allow")  # brax.training broadcasts implicitly
 def test_sac_learns_point_mass():
     env = envs.make("point_mass")

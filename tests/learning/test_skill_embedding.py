@@ -136,6 +136,7 @@ def test_resume_equals_uninterrupted(tmp_path, gaussian):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_flat_and_bernoulli_variants(env):
     """``family='none'`` (with the one-hot task, the task-selection pre-training) has no
     embedding or inference network; the Bernoulli embedding draws z in (0, 1)."""

@@ -39,6 +39,7 @@ def init(problem):
     return sc.sample_feasible(problem, key, 0.3 * scale, 1)[0]
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_hover_is_unobservable_and_a_tilting_trajectory_is_not(
     problem, compiled, block_gramian, init
 ):

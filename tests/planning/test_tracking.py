@@ -247,6 +247,7 @@ def test_altitude_floor_box(rng):
         tr.mpc_planner(SCENE, z_min=-1.0)
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_baselines_plan_with_the_margin(planners):
     """``margin`` reaches the sampling and level planners' cost: the same candidates
     (same key) cost strictly more when the visible region shrinks by 5 cm. (The
