@@ -119,13 +119,15 @@ def main(argv=None):
         f"[bench] device: {jax.devices()[0].device_kind} ({jax.default_backend()}); {args.robot},"
         f" solver iterations / line search {m.opt.iterations} / {m.opt.ls_iterations}"
     )
-    rows = [r for b in args.batches for r in _measure(env, b, args)]
-    if args.json:
-        part = (
-            f"locomotion env ({args.robot}) step vs brax's env vs raw mjx.step vs C engine "
-            f"({args.steps} steps, solver {solver})"
-        )
-        write_json(args.json, __file__, argv, [{"part": part, **r} for r in rows])
+    part = (
+        f"locomotion env ({args.robot}) step vs brax's env vs raw mjx.step vs C engine "
+        f"({args.steps} steps, solver {solver})"
+    )
+    rows = []
+    for b in args.batches:  # written after each batch, so a cut-off run keeps what it measured
+        rows += _measure(env, b, args)
+        if args.json:
+            write_json(args.json, __file__, argv, [{"part": part, **r} for r in rows])
 
 
 if __name__ == "__main__":
