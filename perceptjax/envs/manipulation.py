@@ -87,13 +87,23 @@ REWARDS = ("sparse_goal", "sparse_lift", "shaped")
 _RING = 0.2  # m, the L-wall block ring radius (spec §7)
 _TABLE_RING = 0.1  # m, start radius on the table top, rail-push pre-training (1)
 ARM_STARTS = ("rest", "near_block")
-# arm_start="near_block": where the tip starts, relative to each task's block start (the
-# ring's centre on L-wall): on the far side from the goal, 1.5 cm above the block's centre
+# arm_start="near_block": where the tip site starts, per task, relative to the task's block
+# start (the ring's centre for ring starts): beside the block, 1.5 cm above its centre
+# height (rail: 6 cm, clear of the table's edge; the table-top ring: 10 cm, above its blocks)
 NEAR_BLOCK_TIP = {
+    "spring": (0.0, 0.08, 0.015),
+    "wall": (0.0, 0.08, 0.015),
     "spring_wall": (0.0, 0.08, 0.015),
+    "push": (0.0, 0.0, 0.015),
+    "lift": (0.0, 0.0, 0.015),
     "lwall": (0.0, 0.0, 0.015),
-    "rail_push": (0.0, -0.08, 0.015),
+    "rail_lift": (0.06, 0.0, 0.06),
+    "rail_push": (0.06, 0.0, 0.06),
+    "table_push": (0.0, 0.0, 0.1),
 }
+NEAR_BLOCK_VERSION = 2  # of the pose solver and offsets, part of the studies' unit keys
+NEAR_BLOCK_CLEARANCE = 0.005  # m, the tip's distance to the block and the static geometry
+NEAR_BLOCK_TOLERANCE = 0.05  # m, how far from its target the tip may end to stay clear
 
 
 def _arm() -> str:
@@ -279,11 +289,13 @@ class Manipulation(MJXEnv):
         and (rad) on the arm's start joint angles (in [0, 0.1)).
       arm_start: ``"rest"`` (brax's zero pose: the arm stretched out at shoulder height,
         the tip 0.33 m above the floor and about 0.6 m from the container's centre) or
-        ``"near_block"`` **[departure]**: per task, the joint angles that put the tip at
+        ``"near_block"`` **[departure]**: per task, the joint angles that put the tip near
         :data:`NEAR_BLOCK_TIP` from the block's start (on L-wall the ring's centre, 0.2 m
-        from the block), solved once by bounded least squares on MuJoCo's kinematics
-        (:func:`near_block_pose`). The spec does not state the start pose; with ``rest``
-        the exploration never reaches the block (docs, ch. 8).
+        from the block), clear of the block, the walls and the task's fixture, solved once
+        by bounded least squares on MuJoCo's kinematics (:func:`near_block_pose`;
+        ``near_block_error`` [T] keeps each tip's distance from its target). The spec
+        does not state the start pose; with ``rest`` the exploration never reaches the
+        block (docs, ch. 8).
 
     Shapes: observation [27], action [7] (clipped to [-1, 1]).
     """
@@ -330,12 +342,17 @@ class Manipulation(MJXEnv):
         self._rail = arr(lambda t: t.rail, bool)
         self._fixture = arr(lambda t: (cx, cy, 0.0) if t.fixture else PARKED)  # [T, 3]
         if arm_start == "near_block":
-            off = np.asarray(NEAR_BLOCK_TIP[scene])
-            solved = {}  # tasks that share a start share the pose
+            poses, self.near_block_error = [], []
             for t in self.tasks:
-                if t.start not in solved:
-                    solved[t.start] = near_block_pose(m, np.asarray(t.start) + off)[0]
-            poses = [solved[t.start] for t in self.tasks]
+                block = np.asarray(t.start)
+                if t.ring > 0:  # the block anywhere on its ring: 16 places
+                    a = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+                    block = block + t.ring * np.stack([np.cos(a), np.sin(a), 0 * a], -1)
+                fixture = (cx, cy, 0.0) if t.fixture else PARKED
+                target = np.asarray(t.start) + np.asarray(NEAR_BLOCK_TIP[t.name])
+                q, err = near_block_pose(m, target, block=block, fixture=fixture)
+                poses.append(q)
+                self.near_block_error.append(err)
         else:
             poses = [np.zeros(NUM_JOINTS)] * self.num_tasks
         self._arm_q = jnp.asarray(np.stack(poses), jnp.float32)  # [T, 7]
@@ -491,62 +508,83 @@ class Manipulation(MJXEnv):
         return state.pipeline_state.site_xpos[self._tip_site]
 
 
-def near_block_pose(mj_model, target) -> tuple[np.ndarray, float]:
-    """Joint angles [7] within the joint ranges that put the tip site at ``target`` [3]
-    (world, m): bounded least squares on MuJoCo's forward kinematics, with a small pull
-    (weight 0.01) towards zero angles and a penalty on any tip capsule lower than 5 mm
-    above the floor; from up to 16 seeded starts in the joint ranges (the zero pose
-    first), the best, stopping at one within 1 mm and 4 mm clear of the floor. Returns ``(q,
-    residual distance in m)``; raises ``ValueError`` when the tip stays more than 5 mm
-    from the target."""
+def near_block_pose(mj_model, target, block=None, fixture=PARKED) -> tuple[np.ndarray, float]:
+    """Joint angles [7] within the joint ranges that put the tip site near ``target`` [3]
+    (world, m) with every tip capsule at least :data:`NEAR_BLOCK_CLEARANCE` from the floor,
+    the container walls, the fixture (its mocap body at ``fixture``) and the block (a cube
+    at ``block`` [3], at each of the positions ``block`` [N, 3], or none).
+
+    Bounded least squares on MuJoCo's kinematics and its geometry distances
+    (``mj_geomDistance``): the tip's offset from the target, a small pull (weight 0.01)
+    towards zero angles and a penalty (weight 10) on any clearance deficit; from up to 16
+    seeded starts in the joint ranges (the zero pose first), the best, stopping at one
+    within 1 mm of the target and clear. Returns ``(q, distance of the tip from the
+    target in m)``; raises ``ValueError`` when no start ends clear within
+    :data:`NEAR_BLOCK_TOLERANCE` of the target.
+    """
     import mujoco
     from scipy.optimize import least_squares
 
-    data = mujoco.MjData(mj_model)
-    site = mj_model.site("tip").id
+    m = mj_model
+    data = mujoco.MjData(m)
+    site = m.site("tip").id
     target = np.asarray(target, np.float64)
+    block_body = m.body("block").id
+    qb = int(m.jnt_qposadr[m.joint("block").id])
+    places = np.reshape(np.asarray(PARKED if block is None else block, np.float64), (-1, 3))
+    data.qpos[qb + 3 : qb + 7] = (1.0, 0.0, 0.0, 0.0)
+    data.mocap_pos[0] = fixture
+    wrist = m.body("r_wrist_roll_link").id
+    collides = lambda g: bool(m.geom_contype[g] or m.geom_conaffinity[g])  # noqa: E731
+    caps = [g for g in range(m.ngeom) if m.geom_bodyid[g] == wrist and collides(g)]
+    others = [
+        g
+        for g in range(m.ngeom)
+        if collides(g)
+        and (
+            m.geom_bodyid[g] == 0
+            or m.body_mocapid[m.geom_bodyid[g]] >= 0
+            or (m.geom_bodyid[g] == block_body and block is not None)
+        )
+    ]
+    reach = 4 * NEAR_BLOCK_CLEARANCE
+    fromto = np.zeros(6)
 
-    def tip(q):
+    def tip(q, place=places[0]):
         data.qpos[:NUM_JOINTS] = q
-        mujoco.mj_kinematics(mj_model, data)
+        data.qpos[qb : qb + 3] = place
+        mujoco.mj_kinematics(m, data)
         return data.site_xpos[site].copy()
 
-    wrist = mj_model.body("r_wrist_roll_link").id
-    caps = [
-        g
-        for g in range(mj_model.ngeom)
-        if mj_model.geom_bodyid[g] == wrist
-        and (mj_model.geom_contype[g] or mj_model.geom_conaffinity[g])
-    ]
-
-    def clearance(q):  # lowest point of each tip capsule above the floor, less 5 mm -> [G]
-        tip(q)
-        low = [
-            data.geom_xpos[g][2]
-            - abs(data.geom_xmat[g].reshape(3, 3)[2, 2]) * mj_model.geom_size[g][1]
-            - mj_model.geom_size[g][0]
-            for g in caps
-        ]
-        return np.minimum(0.0, np.asarray(low) - 0.005)
+    def deficit(q):  # clearance shortfall of every (tip capsule, obstacle) pair -> [P]
+        d = []
+        for place in places:
+            tip(q, place)
+            d += [
+                mujoco.mj_geomDistance(m, data, a, b, reach, fromto) for a in caps for b in others
+            ]
+        return np.minimum(0.0, np.asarray(d) - NEAR_BLOCK_CLEARANCE)
 
     def residual(q):
-        return np.concatenate([tip(q) - target, 0.01 * q, 10.0 * clearance(q)])
+        return np.concatenate([tip(q) - target, 0.01 * q, 10.0 * deficit(q)])
 
-    lo, hi = mj_model.jnt_range[:NUM_JOINTS, 0], mj_model.jnt_range[:NUM_JOINTS, 1]
+    lo, hi = m.jnt_range[:NUM_JOINTS, 0], m.jnt_range[:NUM_JOINTS, 1]
     rng = np.random.default_rng(0)
     starts = [np.clip(np.zeros(NUM_JOINTS), lo, hi)] + [rng.uniform(lo, hi) for _ in range(15)]
-    best = None
-    for q0 in starts:  # until a start lands within 1 mm, clear of the floor
-        sol = least_squares(residual, q0, bounds=(lo, hi))
-        if best is None or sol.cost < best.cost:
-            best = sol
-        if np.linalg.norm(tip(best.x) - target) < 1e-3 and np.all(clearance(best.x) > -1e-3):
+    best, best_err = None, np.inf
+    for q0 in starts:
+        q = least_squares(residual, q0, bounds=(lo, hi)).x
+        err = float(np.linalg.norm(tip(q) - target))
+        if np.all(deficit(q) > -1e-4) and err < best_err:
+            best, best_err = q, err
+        if best_err < 1e-3:
             break
-    q = best.x
-    err = float(np.linalg.norm(tip(q) - target))
-    if err > 5e-3:
-        raise ValueError(f"`target` {target.tolist()} is out of the tip's reach ({err:.3f} m).")
-    return q, err
+    if best is None or best_err > NEAR_BLOCK_TOLERANCE:
+        raise ValueError(
+            f"`target` {target.tolist()}: no start pose keeps the tip clear within "
+            f"{NEAR_BLOCK_TOLERANCE} m of it (best {best_err:.3f} m)."
+        )
+    return best, best_err
 
 
 def exploration_stats(env: "Manipulation", key: jax.Array, episodes: int = 32, std=None):

@@ -37,7 +37,15 @@ import numpy as np
 
 from perceptjax.core.checks import Count, Fraction, NonNegInt, Positive
 from perceptjax.core.learner import iteration
-from perceptjax.envs.manipulation import ARM_STARTS, SCENES, Manipulation, scene_tasks
+from perceptjax.envs.manipulation import (
+    ARM_STARTS,
+    NEAR_BLOCK_TIP,
+    NEAR_BLOCK_VERSION,
+    PHASES,
+    SCENES,
+    Manipulation,
+    scene_tasks,
+)
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning import embedding_eval as ev
 from perceptjax.learning.embedding_study import _check_finite
@@ -134,7 +142,10 @@ class TransferStudyConfig:
 
     def env_key(self) -> tuple:
         """Settings of the env that enter the units' keys (none for the default start)."""
-        return () if self.arm_start == "rest" else (self.arm_start,)
+        if self.arm_start == "rest":
+            return ()
+        offsets = tuple(NEAR_BLOCK_TIP[t.name] for p in PHASES for t in scene_tasks(self.scene)[p])
+        return (self.arm_start, NEAR_BLOCK_VERSION, offsets)
 
     def validate(self) -> "TransferStudyConfig":
         if self.scene not in SCENES:

@@ -54,30 +54,47 @@ def test_bad_input_names_the_argument():
         mp.Manipulation("lwall", arm_start="above")
 
 
-def test_near_block_pose_reaches_the_target_clear_of_the_floor():
-    """The IK start pose puts MuJoCo's tip site on the target (within 5 mm, in the joint
-    ranges) with every tip capsule above the floor; an unreachable target is refused."""
+def _near_block_checks(scene, phase):
+    """Every task's near-block start: the tip within tolerance of its target, the joints in
+    range, and no tip contact with the block, the walls or the fixture at reset (MuJoCo)."""
     import mujoco
 
-    for scene in mp.SCENES:
-        m = mujoco.MjModel.from_xml_string(mp.manipulation_xml(scene))
-        for start in {t.start for t in mp.scene_tasks(scene)["pretrain"]}:
-            target = np.asarray(start) + np.asarray(mp.NEAR_BLOCK_TIP[scene])
-            q, err = mp.near_block_pose(m, target)
-            d = mujoco.MjData(m)
+    env = mp.Manipulation(scene, phase, arm_start="near_block")
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    wrist = m.body("r_wrist_roll_link").id
+    for k, t in enumerate(env.tasks):
+        q = np.asarray(env._arm_q[k], np.float64)
+        assert np.all(q >= m.jnt_range[:7, 0] - 1e-6) and np.all(q <= m.jnt_range[:7, 1] + 1e-6)
+        assert env.near_block_error[k] <= mp.NEAR_BLOCK_TOLERANCE
+        for angle in (0.0, np.pi / 2, np.pi, 3 * np.pi / 2) if t.ring > 0 else (0.0,):
+            d.qpos[:] = 0.0
             d.qpos[:7] = q
-            mujoco.mj_kinematics(m, d)
-            np.testing.assert_allclose(d.site_xpos[m.site("tip").id], target, atol=5e-3)
-            assert err < 5e-3
-            assert np.all(q >= m.jnt_range[:7, 0] - 1e-9) and np.all(q <= m.jnt_range[:7, 1] + 1e-9)
-            wrist = m.body("r_wrist_roll_link").id
-            for g in range(m.ngeom):
-                if m.geom_bodyid[g] == wrist and (m.geom_contype[g] or m.geom_conaffinity[g]):
-                    axis_z = abs(d.geom_xmat[g].reshape(3, 3)[2, 2])
-                    low = d.geom_xpos[g][2] - axis_z * m.geom_size[g][1] - m.geom_size[g][0]
-                    assert low > 0.0, (scene, start, m.geom(g).name, low)
-    with pytest.raises(ValueError, match="target"):
-        mp.near_block_pose(m, (3.0, 0.0, 0.05))
+            d.qpos[7:10] = np.asarray(t.start) + t.ring * np.array(
+                [np.cos(angle), np.sin(angle), 0]
+            )
+            d.qpos[10] = 1.0
+            d.mocap_pos[0] = np.asarray(env._fixture[k])
+            mujoco.mj_forward(m, d)
+            site = d.site_xpos[m.site("tip").id]
+            target = np.asarray(t.start) + np.asarray(mp.NEAR_BLOCK_TIP[t.name])
+            np.testing.assert_allclose(site, target, atol=mp.NEAR_BLOCK_TOLERANCE)
+            touching = [
+                (m.geom(c.geom1).name, m.geom(c.geom2).name)
+                for c in d.contact[: d.ncon]
+                if wrist in (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2])
+            ]
+            assert not touching, (scene, t.name, angle, touching)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", mp.SCENES)
+def test_near_block_start_is_clear(scene):
+    for phase in mp.PHASES:
+        _near_block_checks(scene, phase)
+    if scene == "lwall":
+        with pytest.raises(ValueError, match="target"):
+            mp.near_block_pose(mp.Manipulation("lwall").mj_model, (3.0, 0.0, 0.05))
 
 
 def test_reset_observation_fixture_and_ring():

@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from perceptjax.envs import manipulation as mp
 from perceptjax.io.config import parse_config
 from perceptjax.learning.embedding_transfer import METHODS, TransferStudyConfig
 
@@ -60,7 +61,7 @@ def test_near_block_start_enters_the_env_and_the_unit_keys(shipped_config):
     ).validate()
     env = cfg.env("pretrain")
     assert env.arm_start == "near_block" and float(abs(env._arm_q).max()) > 0.5
-    assert cfg.env_key() == ("near_block",)
+    assert cfg.env_key()[:2] == ("near_block", mp.NEAR_BLOCK_VERSION)
     assert TransferStudyConfig().env_key() == ()  # the default keeps the earlier units' keys
 
 
