@@ -56,7 +56,9 @@ def test_bad_scene_method_and_transfer_family(shipped_config):
 
 def test_near_block_start_enters_the_env_and_the_unit_keys(shipped_config):
     cfg = parse_config(
-        shipped_config("embedding_transfer/embedding_transfer", ["arm_start=near_block"]),
+        shipped_config(
+            "embedding_transfer/embedding_transfer", ["arm_start=near_block", "scene=rail_push"]
+        ),
         TransferStudyConfig,
     ).validate()
     env = cfg.env("pretrain")
