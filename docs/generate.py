@@ -763,7 +763,11 @@ def render_imitation_locomotion(r: dict) -> list[str]:
         }
         for name, v in runs.items()
     ]
-    best = ", ".join(f"{s} {max(experts['ppo'][s]['eval_return']):.1f}" for s in skills)
+
+    def kept(p):  # the evaluation return of the parameters kept as the expert
+        return p["eval_return"][p["steps"].index(p["best_step"])]
+
+    best = ", ".join(f"{s} {kept(experts['ppo'][s]):.1f}" for s in skills)
     e = cfg["expert"]
     return [
         f"### {cfg['robot']} runs ({len(cfg['seeds'])} seed(s), {cfg['iterations']} iterations "
@@ -773,8 +777,8 @@ def render_imitation_locomotion(r: dict) -> list[str]:
         table(rows),
         "",
         f"Experts: brax PPO, {e['timesteps']} steps per skill on {e['num_envs']} envs "
-        f"(episodes of {e['episode_length']} steps, early termination {e['terminate']}); best "
-        f"evaluation return {best}; {experts['pairs']} demonstration pairs "
+        f"(episodes of {e['episode_length']} steps, early termination {e['terminate']}); the "
+        f"kept evaluation's return {best}; {experts['pairs']} demonstration pairs "
         f"({e['episodes_per_skill']} episodes of {cfg['horizon']} steps per skill).",
         "",
     ]

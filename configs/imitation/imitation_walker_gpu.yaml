@@ -1,6 +1,7 @@
 # Walker-2D on one GPU: experts of 8M PPO steps each, 300 learner iterations of 128 x 250
 # steps (32 000 steps; spec 25 000) per run, one seed. About an hour on an H200 (one expert
-# measured: 444 s); resumable, so it can run in 10-minute pieces (benchmarks/gpu_run.sh walker).
+# measured: 444 s); resumable between units and every 10 learner iterations, so it runs in
+# 10-minute pieces (benchmarks/gpu_run.sh walker) as long as one expert fits in one piece.
 defaults:
   - imitation_walker
   - _self_

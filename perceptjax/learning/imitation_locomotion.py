@@ -361,13 +361,21 @@ def demos_unit(cfg: LocomotionImitationConfig, exp: Experiment, experts: dict) -
 
     def make():
         acts = [expert_policy(cfg.expert, cfg.robot, experts[s]["params"]) for s in cfg.skills]
-        return demonstrations(
+        out = demonstrations(
             cfg.robot,
             acts,
             int(cfg.expert.episodes_per_skill),
             int(cfg.horizon),
             jax.random.PRNGKey(777),
         )
+        own = np.diagonal(np.asarray(out["returns"]).mean(1))
+        if np.any(own <= 0):  # the return matrix divides by them: stop before the learners
+            raise ValueError(
+                f"the experts' mean returns on their own skills are {own.round(2).tolist()} "
+                f"({', '.join(cfg.skills)}); each must be > 0 to normalise the return "
+                "matrix: train the experts longer (`expert.timesteps`)."
+            )
+        return out
 
     def describe(r):
         ret = np.asarray(r["returns"]).mean(1)
