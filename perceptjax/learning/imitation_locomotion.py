@@ -35,7 +35,13 @@ from perceptjax.envs.locomotion import Locomotion, skill_names
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning.baselines import ensure_brax_compat
 from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
-from perceptjax.learning.imitation_study import segmentation_purity, shared_unit
+from perceptjax.learning.imitation_plots import plot_diagnostics
+from perceptjax.learning.imitation_study import (
+    e8_signals,
+    finite_check,
+    segmentation_purity,
+    shared_unit,
+)
 
 __all__ = [
     "RUNS",
@@ -426,18 +432,13 @@ def run_unit(
             f"v_x per intention {vx}"
         )
 
-    def check(it, metrics):
-        bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
-        if bad:
-            raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
-
     state, hist = exp.train(
         unit_key(f"train_{cfg.robot}_{run}_s{seed}", lcfg, cfg.horizon, cfg.demos_key()),
         step,
         learner.init(jax.random.PRNGKey(seed)),
         jax.random.PRNGKey(10_000 + seed),
         int(cfg.iterations),
-        check=check,
+        check=finite_check(run, seed),
         describe=describe,
         checkpoint_every=int(cfg.checkpoint_every),
     )
@@ -524,8 +525,6 @@ def summarize(cfg: LocomotionImitationConfig, results: dict, demos: dict) -> dic
         m = normalized_matrix(res["returns"], demos["returns"])
         assign = assignment(m)
         hist = res["history"]
-        n = len(np.asarray(hist["pred_loss"]))
-        tail = slice(int(0.9 * n), n)
         out[f"{run}/s{seed}"] = {
             "matrix": m.tolist(),
             "returns": np.asarray(res["returns"]).mean(1).tolist(),
@@ -533,12 +532,7 @@ def summarize(cfg: LocomotionImitationConfig, results: dict, demos: dict) -> dic
             "assigned_entries": [float(m[k, j]) for k, j in enumerate(assign)],
             "best_skill": [cfg.skills[j] for j in m.argmax(1)],
             "purity": float(np.asarray(res["purity"])),
-            "pred_loss_end": float(np.mean(np.asarray(hist["pred_loss"])[tail])),
-            "log_k": math.log(len(cfg.skills)),
-            "d_acc_below_095": float(np.mean(np.asarray(hist["d_acc"]) < 0.95)),
-            "d_acc_end": float(np.mean(np.asarray(hist["d_acc"])[tail])),
-            "iterations": n,
-            "train_seconds": float(np.sum(np.asarray(hist["seconds"]))),
+            **e8_signals(hist, math.log(len(cfg.skills))),
         }
     return out
 
@@ -699,19 +693,5 @@ def plot_all(outdir: str, cfg: LocomotionImitationConfig, results: dict, summary
     fig.savefig(os.path.join(outdir, names[1]), dpi=110)
     plt.close(fig)
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
-    for (seed, run), res in items:
-        h = res["history"]
-        a1.plot(np.asarray(h["pred_loss"]), label=f"{run} s{seed}")
-        a2.plot(np.asarray(h["d_acc"]), label=f"{run} s{seed}")
-    a1.axhline(math.log(S), color="k", ls=":", lw=1, label="log K")
-    a1.set_title("predictor loss")
-    a2.axhline(0.95, color="k", ls=":", lw=1)
-    a2.set_title("held-out D accuracy")
-    for ax in (a1, a2):
-        ax.set_xlabel("iteration")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(os.path.join(outdir, names[2]), dpi=110)
-    plt.close(fig)
+    plot_diagnostics(os.path.join(outdir, names[2]), items, math.log(S))
     return names

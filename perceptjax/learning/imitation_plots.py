@@ -133,3 +133,28 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
     files.append(save_figure(fig, os.path.join(outdir, "diagnostics.png")))
     plt.close(fig)
     return [os.path.basename(f) for f in files]
+
+
+def plot_diagnostics(path: str, items, log_k: float) -> None:
+    """Predictor loss (against ``log_k``) and held-out D accuracy (against 0.95) over
+    training, one line per ``((seed, run), result)`` of ``items``, saved to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
+    for (seed, run), res in items:
+        h = res["history"]
+        a1.plot(np.asarray(h["pred_loss"]), label=f"{run} s{seed}")
+        a2.plot(np.asarray(h["d_acc"]), label=f"{run} s{seed}")
+    a1.axhline(log_k, color="k", ls=":", lw=1, label="log K")
+    a1.set_title("predictor loss")
+    a2.axhline(0.95, color="k", ls=":", lw=1)
+    a2.set_title("held-out D accuracy")
+    for ax in (a1, a2):
+        ax.set_xlabel("iteration")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -37,7 +37,13 @@ from perceptjax.envs.grasp_pusher import MODES, GraspPusher, expert_action
 from perceptjax.envs.intention import IntentionWrapper
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
-from perceptjax.learning.imitation_study import segmentation_purity, shared_unit
+from perceptjax.learning.imitation_plots import plot_diagnostics
+from perceptjax.learning.imitation_study import (
+    e8_signals,
+    finite_check,
+    segmentation_purity,
+    shared_unit,
+)
 
 __all__ = [
     "RUNS",
@@ -246,18 +252,13 @@ def run_unit(cfg: PusherImitationConfig, seed: int, run: str, exp: Experiment, d
             f"grasped {np.round(np.asarray(rec['grasp_share']), 2).tolist()}"
         )
 
-    def check(it, metrics):
-        bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
-        if bad:
-            raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
-
     state, hist = exp.train(
         unit_key(f"train_{run}_s{seed}", lcfg, cfg.horizon, cfg.train_mode, cfg.demos_key()),
         step,
         learner.init(jax.random.PRNGKey(seed)),
         jax.random.PRNGKey(10_000 + seed),
         int(cfg.iterations),
-        check=check,
+        check=finite_check(run, seed),
         describe=describe,
         checkpoint_every=int(cfg.checkpoint_every),
     )
@@ -340,8 +341,6 @@ def summarize(cfg: PusherImitationConfig, results: dict) -> dict:
     out = {}
     for (seed, run), res in results.items():
         hist = res["history"]
-        n = len(np.asarray(hist["pred_loss"]))
-        tail = slice(int(0.9 * n), n)
         out[f"{run}/s{seed}"] = {
             "grasp_rate": np.asarray(res["grasp_rate"]).tolist(),
             "push_rate": np.asarray(res["push_rate"]).tolist(),
@@ -349,12 +348,7 @@ def summarize(cfg: PusherImitationConfig, results: dict) -> dict:
             "switch_grasped": float(np.asarray(res["switch_grasped"])),
             "switch_rate": float(np.asarray(res["switch_rate"])),
             "purity": float(np.asarray(res["purity"])),
-            "pred_loss_end": float(np.mean(np.asarray(hist["pred_loss"])[tail])),
-            "log_k": math.log(2.0),
-            "d_acc_below_095": float(np.mean(np.asarray(hist["d_acc"]) < 0.95)),
-            "d_acc_end": float(np.mean(np.asarray(hist["d_acc"])[tail])),
-            "iterations": n,
-            "train_seconds": float(np.sum(np.asarray(hist["seconds"]))),
+            **e8_signals(hist, math.log(2.0)),
         }
     return out
 
@@ -426,19 +420,5 @@ def plot_all(outdir: str, cfg: PusherImitationConfig, results: dict) -> list[str
     names = ["pusher_intentions.png", "pusher_diagnostics.png"]
     fig.savefig(os.path.join(outdir, names[0]), dpi=110)
     plt.close(fig)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
-    for (seed, run), res in items:
-        h = res["history"]
-        a1.plot(np.asarray(h["pred_loss"]), label=f"{run} s{seed}")
-        a2.plot(np.asarray(h["d_acc"]), label=f"{run} s{seed}")
-    a1.axhline(math.log(2.0), color="k", ls=":", lw=1, label="log K")
-    a1.set_title("predictor loss")
-    a2.axhline(0.95, color="k", ls=":", lw=1)
-    a2.set_title("held-out D accuracy")
-    for ax in (a1, a2):
-        ax.set_xlabel("iteration")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(os.path.join(outdir, names[1]), dpi=110)
-    plt.close(fig)
+    plot_diagnostics(os.path.join(outdir, names[1]), items, math.log(2.0))
     return names

@@ -42,8 +42,10 @@ __all__ = [
     "ImitationStudyConfig",
     "checks",
     "choices",
+    "e8_signals",
     "evaluate",
     "expert_summary",
+    "finite_check",
     "path_classifier_accuracy",
     "run_unit",
     "segmentation_purity",
@@ -344,6 +346,34 @@ def evaluate(env: IntentionWrapper, model, state, cfg: EvalConfig, key: jax.Arra
         "targets": np.asarray(out[0][2]),
         "plot_tips": np.stack([np.asarray(o[3]) for o in out]),
         "plot_targets": np.asarray(layout),
+    }
+
+
+def finite_check(run: str, seed: int):
+    """``check(iteration, metrics)`` for ``Experiment.train``: raises ``FloatingPointError``
+    naming the run, the seed and every non-finite metric."""
+
+    def check(it, metrics):
+        bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
+        if bad:
+            raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
+
+    return check
+
+
+def e8_signals(hist: dict, log_k: float) -> dict:
+    """The E8 diagnostics of one run's history: the predictor loss and held-out D accuracy
+    over the last 10 % of iterations, the share of iterations with D accuracy below 0.95,
+    ``log_k``, the iteration count and the training seconds."""
+    n = len(np.asarray(hist["pred_loss"]))
+    tail = slice(int(0.9 * n), n)
+    return {
+        "pred_loss_end": float(np.mean(np.asarray(hist["pred_loss"])[tail])),
+        "log_k": float(log_k),
+        "d_acc_below_095": float(np.mean(np.asarray(hist["d_acc"]) < 0.95)),
+        "d_acc_end": float(np.mean(np.asarray(hist["d_acc"])[tail])),
+        "iterations": n,
+        "train_seconds": float(np.sum(np.asarray(hist["seconds"]))),
     }
 
 
