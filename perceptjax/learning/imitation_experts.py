@@ -26,6 +26,7 @@ from perceptjax.learning.gail import Demonstrations
 
 __all__ = [
     "EXPERT_KINDS",
+    "BestEvaluation",
     "ExpertConfig",
     "demonstrations",
     "expert_policy",
@@ -98,6 +99,37 @@ def slot_observation(obs: jax.Array, slot, num_targets: int) -> jax.Array:
     return jnp.concatenate([obs[..., : lay["targets"][0]], tgt, rel], axis=-1)
 
 
+class BestEvaluation:
+    """brax PPO callbacks (``progress_fn``, ``policy_params_fn``) that record the metric
+    ``metric`` of every evaluation (``steps``, ``values``) and keep the parameters of the
+    best one (``params``, ``step``, ``value``; largest with ``maximize``, else smallest).
+    brax hands over an evaluation's parameters just before its metrics, so an evaluation
+    whose parameters never came (brax's step-0 evaluation) is recorded but never kept.
+    ``log(step, value)`` is called at every evaluation."""
+
+    def __init__(self, metric: str, maximize: bool, log=None):
+        self.metric, self.maximize, self.log = metric, maximize, log
+        self.steps, self.values = [], []
+        self.params, self.step = None, -1
+        self.value = -float("inf") if maximize else float("inf")
+        self._pending = {}
+
+    def keep_params(self, step, make_policy, params):
+        self._pending = {int(step): jax.tree.map(np.asarray, params)}
+
+    def progress(self, step, metrics):
+        if self.metric not in metrics:
+            return
+        v = float(metrics[self.metric])
+        self.steps.append(int(step))
+        self.values.append(v)
+        better = v > self.value if self.maximize else v < self.value
+        if better and int(step) in self._pending:
+            self.params, self.step, self.value = self._pending[int(step)], int(step), v
+        if self.log:
+            self.log(step, v)
+
+
 def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:
     """Trains the single-target reaching expert with brax's PPO (unchanged).
 
@@ -112,23 +144,11 @@ def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:
     from brax.training.agents.ppo import train as ppo
 
     env = MultiReacher(num_targets=1, horizon=horizon)
-    curve_s, curve_d = [], []
-    best = {"d": float("inf"), "params": None, "step": -1}
-    pending = {}  # brax hands over an evaluation's parameters just before its metrics
-
-    def keep_params(step, make_policy, params):
-        pending.clear()
-        pending[int(step)] = jax.tree.map(np.asarray, params)
-
-    def progress(step, metrics):
-        if "eval/episode_final_distance" in metrics:
-            d = float(metrics["eval/episode_final_distance"])
-            curve_s.append(int(step))
-            curve_d.append(d)
-            if d < best["d"] and int(step) in pending:
-                best.update(d=d, params=pending[int(step)], step=int(step))
-            if log:
-                log(f"expert PPO: {step} steps, final distance {d:.4f} m")
+    best = BestEvaluation(
+        "eval/episode_final_distance",
+        maximize=False,
+        log=log and (lambda step, d: log(f"expert PPO: {step} steps, final distance {d:.4f} m")),
+    )
 
     _, params, _ = ppo.train(
         environment=env,
@@ -146,20 +166,20 @@ def train_expert(cfg: ExpertConfig, horizon: int, log=None) -> dict:
         normalize_observations=True,
         deterministic_eval=True,
         seed=int(cfg.seed),
-        progress_fn=progress,
-        policy_params_fn=keep_params,
+        progress_fn=best.progress,
+        policy_params_fn=best.keep_params,
         network_factory=functools.partial(
             ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=tuple(cfg.hidden)
         ),
     )
-    if best["params"] is not None:
-        params = best["params"]
+    if best.params is not None:
+        params = best.params
     return {
         "params": flax.serialization.to_state_dict(tuple(params)),
-        "final_distance": np.asarray(curve_d),
-        "steps": np.asarray(curve_s),
-        "best_step": np.asarray(best["step"]),
-        "best_final_distance": np.asarray(best["d"]),
+        "final_distance": np.asarray(best.values),
+        "steps": np.asarray(best.steps),
+        "best_step": np.asarray(best.step),
+        "best_final_distance": np.asarray(best.value),
     }
 
 

@@ -35,6 +35,7 @@ from perceptjax.envs.locomotion import Locomotion, skill_names
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning.baselines import ensure_brax_compat
 from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
+from perceptjax.learning.imitation_experts import BestEvaluation
 from perceptjax.learning.imitation_plots import plot_diagnostics
 from perceptjax.learning.imitation_study import (
     e8_signals,
@@ -222,23 +223,12 @@ def train_expert(cfg: LocomotionExpertConfig, robot: str, skill: str, log=None) 
 
     env = Locomotion(robot, skill, terminate=bool(cfg.terminate))
     k = skill_names(robot).index(skill)
-    steps, returns = [], []
-    best = {"r": -float("inf"), "params": None, "step": -1}
-    pending = {}  # brax hands over an evaluation's parameters just before its metrics
-
-    def keep_params(step, make_policy, params):
-        pending.clear()
-        pending[int(step)] = jax.tree.map(np.asarray, params)
-
-    def progress(step, metrics):
-        if "eval/episode_reward" in metrics:
-            r = float(metrics["eval/episode_reward"])
-            steps.append(int(step))
-            returns.append(r)
-            if r > best["r"] and int(step) in pending:
-                best.update(r=r, params=pending[int(step)], step=int(step))
-            if log:
-                log(f"expert {robot} {skill}: {step} steps, eval return {r:.1f}")
+    best = BestEvaluation(
+        "eval/episode_reward",
+        maximize=True,
+        log=log
+        and (lambda step, r: log(f"expert {robot} {skill}: {step} steps, eval return {r:.1f}")),
+    )
 
     with jax.numpy_rank_promotion("allow"):
         _, params, _ = ppo.train(
@@ -259,22 +249,22 @@ def train_expert(cfg: LocomotionExpertConfig, robot: str, skill: str, log=None) 
             normalize_observations=True,
             deterministic_eval=True,
             seed=int(cfg.seed) + k,
-            progress_fn=progress,
-            policy_params_fn=keep_params,
+            progress_fn=best.progress,
+            policy_params_fn=best.keep_params,
             network_factory=functools.partial(
                 ppo_networks.make_ppo_networks,
                 policy_hidden_layer_sizes=tuple(int(w) for w in cfg.policy_hidden),
                 value_hidden_layer_sizes=tuple(int(w) for w in cfg.value_hidden),
             ),
         )
-    if best["params"] is not None:
-        params = best["params"]
+    if best.params is not None:
+        params = best.params
     return {
         "params": flax.serialization.to_state_dict(tuple(params)),
-        "steps": np.asarray(steps, np.int64),
-        "eval_return": np.asarray(returns, np.float64),
-        "best_step": np.asarray(best["step"]),
-        "best_return": np.asarray(best["r"]),
+        "steps": np.asarray(best.steps, np.int64),
+        "eval_return": np.asarray(best.values, np.float64),
+        "best_step": np.asarray(best.step),
+        "best_return": np.asarray(best.value),
     }
 
 
