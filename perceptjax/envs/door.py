@@ -24,6 +24,15 @@ door), so the cost is a function of x.
 Conditions: the base at the four corners of the square (training); ``reset`` draws a
 uniform position in the square (testing).
 
+Placement [choice]: the hinge stands 0.70 m in front of the square's centre. With it at
+0.55 m (the first version) the handle's arc passed within 0.1–0.15 m of the bases nearest the
+door: the arm, holding the handle from its start configuration (elbow up, prong down), hit
+its elbow limit at −0.475 / −0.55 rad from the two near corners and before −0.8 rad from
+48 % of random test positions (:func:`handle_path`), so opening the door would have needed
+a change of arm configuration mid-pull. At 0.70 m the start configuration holds the handle
+to at least −0.95 rad from every corner, and :func:`scripted_open` opens the door past
+−0.8 rad from every corner and every tested position (tests).
+
 Network input (``observation``): ``"state"``, the whole TVLG state (28), or ``"joints"``,
 the joint angles and velocities only (arm q and q̇, door angle and angular velocity; 14),
 the network input of the public GPS door. With ``"joints"`` the network does not see the
@@ -32,16 +41,19 @@ base position: the arm starts in the same configuration from every base.
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from brax.envs.base import State
+from scipy.optimize import least_squares
 
 from perceptjax.control.cost import RobustCost, RobustTerm
 from perceptjax.envs.base import register
 from perceptjax.envs.mjx_task import MJXTask
 
 # Door geometry (world frame). The hinge is a vertical axis at HINGE; the closed panel
-# extends from the hinge towards −y, its robot-side face at x = HINGE[0] − 0.02.
-HINGE = np.array([0.55, 0.30])
+# extends from the hinge towards −y, its robot-side face at x = HINGE[0] − 0.02. The
+# placement is a choice (module docstring).
+HINGE = np.array([0.70, 0.30])
 PANEL_HALF = np.array([0.02, 0.30, 0.40])  # thickness, width, height (half sizes)
 HANDLE_Z = 0.45
 HANDLE_OFF = 0.06  # bar axis distance from the panel face
@@ -248,6 +260,130 @@ class DoorOpening(MJXTask):
             metrics=metrics,
             info={**state.info, "t": t + 1, "min": running},
         )
+
+
+def _hook_ik(m, d, target, theta, v0, slide=0.04, prong_weight=0.1):
+    """Joint angles and hook slide ``v`` [7] putting the hook's bottom at ``target`` [3]
+    moved by ``v[6]`` (|v[6]| ≤ ``slide``) along the handle bar, prong near vertical, door at
+    ``theta``; least squares from ``v0`` (weakly regularised towards it). Returns ``(v,
+    position error (m), number of contacts at the solution)``."""
+    bottom, tip = (m.site(n).id for n in ("hook_bottom", "hook_tip"))
+    lo = np.r_[m.jnt_range[:6, 0], -slide - 1e-9]
+    hi = np.r_[m.jnt_range[:6, 1], slide + 1e-9]
+    bar = np.array([-np.sin(theta), np.cos(theta), 0.0])
+
+    def residual(v):
+        d.qpos[:6], d.qpos[6] = v[:6], theta
+        mujoco.mj_kinematics(m, d)
+        b, t = d.site_xpos[bottom], d.site_xpos[tip]
+        return np.concatenate([b - target - v[6] * bar, prong_weight * (t[:2] - b[:2]), 1e-3 * (v - v0)])
+
+    sol = least_squares(residual, np.clip(v0, lo, hi), bounds=(lo, hi))
+    d.qpos[:6], d.qpos[6] = sol.x[:6], theta
+    mujoco.mj_forward(m, d)
+    return sol.x, float(np.linalg.norm(sol.fun[:3])), int(d.ncon)
+
+
+def _check_base(base) -> np.ndarray:
+    base = np.asarray(base, float)
+    if base.shape != (2,) or not np.all(np.abs(base) <= SQUARE + 1e-9):
+        raise ValueError(
+            f"`base` must be an xy position [2] in the square |x|, |y| ≤ {SQUARE}; got {base!r}."
+        )
+    return base
+
+
+def handle_path(env: DoorOpening, base, theta_end: float = -1.0, num: int = 21):
+    """The arm's path holding the handle from its start configuration (``ARM_Q0``: elbow
+    up, prong down) as the door opens from 0 to ``theta_end``, for a base at ``base`` [2]:
+    inverse kinematics at ``num`` hinge angles, each from the previous solution, with the
+    hook's bottom in the handle's gap (it may slide 4 cm along the bar) and the prong near
+    vertical. The path ends where the solution leaves the handle (error > 2 mm) or the hook
+    touches the door (the elbow at its limit, typically).
+
+    Returns ``(thetas [k], q [k, 6])``: the hinge angles held (``thetas[-1]`` is the most
+    open; ``k = 0`` if the closed door's handle is out of reach) and the joint angles.
+    """
+    base = _check_base(base)
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.mocap_pos[0, :2] = base
+    v, thetas, path = np.r_[ARM_Q0, 0.0], [], []
+    for theta in np.linspace(0.0, float(theta_end), int(num)):
+        v, err, ncon = _hook_ik(m, d, np.asarray(handle_points(theta))[0], theta, v)
+        if err > 2e-3 or ncon:
+            break
+        thetas.append(theta)
+        path.append(v[:6])
+    return np.asarray(thetas), np.asarray(path).reshape(-1, 6)
+
+
+def scripted_open(
+    env: DoorOpening, base, natural_frequency: float = 20.0, lead: float = 0.1
+) -> dict:
+    """A scripted door opener for a base at ``base`` [2], on MuJoCo's C engine with
+    ``env``'s model: the check that the door can be opened past the success angle within
+    ``env.horizon`` steps under the action bounds, by the hook's contact (the hook is the
+    arm's only colliding part).
+
+    1. Steps 0–20: joint-space cosine move from ``ARM_Q0`` to 8 cm above the handle (the
+       start of :func:`handle_path`).
+    2. Steps 20–32: down into the handle's gap.
+    3. Then the pull: the reference is :func:`handle_path` at the door's current angle
+       minus ``lead`` (rad), so the prong presses the bar towards the robot.
+
+    Each control step tracks the reference with computed torque (``M (ω² Δq − 2ω q̇) + bias
+    − passive``, critically damped at ``natural_frequency`` rad/s), divided by the gears and
+    clipped to [-1, 1].
+
+    Returns:
+      ``{"min_angle": min_t θ_t (rad), "angles": [T], "actions": [T, 6], "reach": the most
+      open angle of the planned path}``.
+    """
+    base = _check_base(base)
+    thetas, path = handle_path(env, base)
+    if len(thetas) < 2:
+        raise ValueError(f"the handle is out of the arm's reach from `base` {base}.")
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.mocap_pos[0, :2] = base
+    above = np.asarray(handle_points(0.0))[1] + np.array([0.0, 0.0, 0.03])
+    q_above = _hook_ik(m, d, above, 0.0, np.r_[path[0], 0.0], slide=0.0)[0][:6]
+    d = mujoco.MjData(m)
+    d.qpos[:6] = ARM_Q0
+    d.mocap_pos[0, :2] = base
+    mujoco.mj_forward(m, d)
+    gear, wn = m.actuator_gear[:6, 0], float(natural_frequency)
+    M = np.zeros((m.nv, m.nv))
+    angles, actions = [], []
+
+    def ease(t, t0, t1):
+        return 0.5 - 0.5 * np.cos(np.pi * (t - t0) / (t1 - t0))
+
+    for t in range(env.horizon):
+        if t <= 20:
+            q_ref = ARM_Q0 + ease(t, 0, 20) * (q_above - ARM_Q0)
+        elif t <= 32:
+            q_ref = q_above + ease(t, 20, 32) * (path[0] - q_above)
+        else:
+            held = np.clip(d.qpos[6] - lead, thetas[-1], 0.0)
+            q_ref = np.array([np.interp(-held, -thetas, path[:, j]) for j in range(6)])
+        mujoco.mj_fullM(m, d, M)
+        acc = np.zeros(m.nv)
+        acc[:6] = wn**2 * (q_ref - d.qpos[:6]) - 2 * wn * d.qvel[:6]
+        tau = (M @ acc)[:6] + d.qfrc_bias[:6] - d.qfrc_passive[:6]
+        d.ctrl[:] = np.clip(tau / gear, -1.0, 1.0)
+        actions.append(d.ctrl.copy())
+        for _ in range(env.n_frames):
+            mujoco.mj_step(m, d)
+        angles.append(float(d.qpos[6]))
+    angles = np.asarray(angles)
+    return {
+        "min_angle": float(angles.min()),
+        "angles": angles,
+        "actions": np.asarray(actions),
+        "reach": float(thetas[-1]),
+    }
 
 
 register("door_opening", DoorOpening)

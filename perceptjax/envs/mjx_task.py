@@ -7,6 +7,7 @@ build their cost."""
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from brax.envs.base import Env
 from mujoco import mjx
 
@@ -22,6 +23,26 @@ class MJXEnv(Env):
     def __init__(self, xml: str):
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
         self.sys = mjx.put_model(self.mj_model)
+        m = self.mj_model
+        mocap = np.flatnonzero(m.body_mocapid >= 0)
+        # mocap bodies with child bodies (the door's arm base); see ``placed_model``
+        self._mocap_bodies = mocap if np.isin(m.body_parentid, mocap).any() else mocap[:0]
+        self._mocap_index = m.body_mocapid[self._mocap_bodies]
+
+    def placed_model(self, data):
+        """``self.sys`` with each mocap body that has child bodies moved to ``data``'s mocap
+        pose. MJX's kinematics sets a mocap body's pose after its pass down the kinematic
+        tree, so the body's children stay where the model's ``body_pos`` / ``body_quat``
+        put it, where MuJoCo's C engine moves them with it. Mocap bodies are children of
+        the world, so their model pose is their world pose; writing the mocap pose there
+        makes MJX agree with the C engine (a test). Models without such bodies get
+        ``self.sys`` unchanged."""
+        if not len(self._mocap_bodies):
+            return self.sys
+        ids, idx = self._mocap_bodies, self._mocap_index
+        pos = jnp.asarray(self.sys.body_pos).at[ids].set(data.mocap_pos[idx])
+        quat = jnp.asarray(self.sys.body_quat).at[ids].set(data.mocap_quat[idx])
+        return self.sys.replace(body_pos=pos, body_quat=quat)
 
     @property
     def action_size(self) -> int:
@@ -39,13 +60,14 @@ class MJXEnv(Env):
         if mocap_xy is not None:
             mocap = data.mocap_pos.at[0, :2].set(jnp.asarray(mocap_xy, data.mocap_pos.dtype))
             data = data.replace(mocap_pos=mocap)
-        return mjx.forward(self.sys, data)
+        return mjx.forward(self.placed_model(data), data)
 
     def pipeline_step(self, data, action):
         data = data.replace(ctrl=action.astype(data.ctrl.dtype))
+        sys = self.placed_model(data)
 
         def body(d, _):
-            return mjx.step(self.sys, d), None
+            return mjx.step(sys, d), None
 
         data, _ = jax.lax.scan(body, data, None, length=self.n_frames)
         return data

@@ -277,6 +277,77 @@ def test_door_success_angle_is_within_the_arms_reach_from_every_corner():
         assert err < 1e-3, (base, err)
 
 
+@jax.numpy_rank_promotion("allow")
+def test_mjx_moves_a_mocap_bodys_children_with_it_as_the_c_engine_does(door_env):
+    """The door's arm hangs off a mocap base: MJX alone leaves the arm at the model's base
+    position (its kinematics places mocap bodies after the tree pass), MuJoCo's C engine
+    moves it with the base. ``placed_model`` makes them agree; models without a mocap body
+    that has children keep their model."""
+    import mujoco
+    from mujoco import mjx
+
+    from perceptjax.envs import door
+
+    env = door_env
+    base = np.array([0.1, -0.07])
+    q = np.r_[door.ARM_Q0, -0.3]
+    d = mujoco.MjData(env.mj_model)
+    d.qpos[:], d.mocap_pos[0, :2] = q, base
+    mujoco.mj_forward(env.mj_model, d)
+    ps = jax.jit(lambda: env.pipeline_init(jnp.asarray(q), jnp.zeros(7), jnp.asarray(base)))()
+    np.testing.assert_allclose(ps.site_xpos, d.site_xpos, atol=1e-5)
+    np.testing.assert_allclose(ps.xpos, d.xpos, atol=1e-5)
+    raw = jax.jit(lambda p: mjx.forward(env.sys, p))(ps)  # MJX's own model: the arm stays put
+    assert np.abs(np.asarray(raw.site_xpos) - d.site_xpos).max() > 0.05
+    pusher = envs.make("gripper_pusher")
+    assert pusher.placed_model(None) is pusher.sys
+
+
+def test_scripted_open_opens_the_door_from_every_corner_and_test_position(door_env):
+    """The door can be opened past the success angle (−0.8 rad) within T = 100 under the
+    action bounds, by the hook's contact, from each training corner and from random test
+    positions: a scripted opener (handle path by inverse kinematics from the start
+    configuration, computed torque) on MuJoCo's C engine. The start configuration holds
+    the handle to at least −0.95 rad everywhere, and the door stays shut until the hook is
+    in the handle."""
+    from perceptjax.envs import door
+
+    env = door_env
+    bases = np.r_[door.CORNERS, np.random.default_rng(0).uniform(-door.SQUARE, door.SQUARE, (6, 2))]
+    for base in bases:
+        out = door.scripted_open(env, base)
+        assert out["min_angle"] <= door.SUCCESS_ANGLE - 0.1, (base, out["min_angle"])
+        assert out["reach"] <= -0.95
+        assert np.all(np.abs(out["actions"]) <= 1.0) and out["actions"].shape == (env.horizon, 6)
+        np.testing.assert_allclose(out["angles"][:30], 0.0, atol=0.01)
+    with pytest.raises(ValueError, match="base"):
+        door.scripted_open(env, [0.3, 0.0])
+    with pytest.raises(ValueError, match="base"):
+        door.handle_path(env, [0.0, 0.0, 0.0])
+
+
+@pytest.mark.slow
+@jax.numpy_rank_promotion("allow")
+def test_scripted_open_replays_on_mjx(door_env):
+    """The scripted opener's actions, replayed open loop through the MJX env from a near
+    corner, open the door along the same angles as on the C engine (measured: 0.004 rad)."""
+    from perceptjax.envs import door
+
+    env = door_env
+    out = door.scripted_open(env, door.CORNERS[3])
+
+    @jax.jit
+    def replay(actions):
+        def body(s, a):
+            s = env.step(s, a)
+            return s, s.pipeline_state.qpos[6]
+
+        return jax.lax.scan(body, env.reset_to(3), actions)[1]
+
+    angles = np.asarray(replay(jnp.asarray(out["actions"])))
+    np.testing.assert_allclose(angles, out["angles"], atol=0.02)
+
+
 @pytest.mark.parametrize("name", ["point_mass", "reacher", "gripper_pusher", "door_opening"])
 @jax.numpy_rank_promotion("allow")  # brax / mjx broadcast implicitly
 def test_every_control_env_conforms_to_the_protocol_and_the_brax_interface(name):
