@@ -37,7 +37,7 @@ def test_shipped_configs_parse(name, shipped_config):
     assert cfg.prior.max_clusters == (8 if name in cpu_prior else 20)
     if name == "pilqr_door_mdgps":
         assert cfg.mdgps.on_policy and cfg.local.step_rule == "constant"
-        assert cfg.task.observation == "joints" and cfg.mdgps.hidden == (100, 100)
+        assert cfg.task.observation == "state" and cfg.mdgps.hidden == (100, 100)
 
 
 def test_group_overrides_reach_the_library_objects(shipped_config):
