@@ -1,7 +1,8 @@
 # Walker-2D on one GPU: experts of 8M PPO steps each, 300 learner iterations of 128 x 250
-# steps (32 000 steps; spec 25 000) per run, one seed. About an hour on an H200 (one expert
-# measured: 444 s); resumable between units and every 10 learner iterations, so it runs in
-# 10-minute pieces (benchmarks/gpu_run.sh walker) as long as one expert fits in one piece.
+# steps (32 000 steps; spec 25 000) per run, one seed. About 1.5 GPU hours (measured: the
+# experts 444 s on an H200, 382 s and 398 s on an H100; a learner iteration 5.4 s on an
+# H100); resumable between units and every 10 learner iterations, so it runs in 10-minute
+# pieces (benchmarks/gpu_run.sh walker) as long as one expert fits in one piece.
 defaults:
   - imitation_walker
   - _self_
