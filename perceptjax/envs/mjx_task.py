@@ -35,8 +35,9 @@ class MJXEnv(Env):
         tree, so the body's children stay where the model's ``body_pos`` / ``body_quat``
         put it, where MuJoCo's C engine moves them with it. Mocap bodies are children of
         the world, so their model pose is their world pose; writing the mocap pose there
-        makes MJX agree with the C engine (a test). Models without such bodies get
-        ``self.sys`` unchanged."""
+        makes MJX agree with the C engine (a test). MuJoCo Warp fixed the same ordering
+        (google-deepmind/mujoco_warp#858); MJX's JAX implementation in mujoco 4.1–4.2 still
+        has it. Models without such bodies get ``self.sys`` unchanged."""
         if not len(self._mocap_bodies):
             return self.sys
         ids, idx = self._mocap_bodies, self._mocap_index
