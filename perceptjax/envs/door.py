@@ -276,7 +276,9 @@ def _hook_ik(m, d, target, theta, v0, slide=0.04, prong_weight=0.1):
         d.qpos[:6], d.qpos[6] = v[:6], theta
         mujoco.mj_kinematics(m, d)
         b, t = d.site_xpos[bottom], d.site_xpos[tip]
-        return np.concatenate([b - target - v[6] * bar, prong_weight * (t[:2] - b[:2]), 1e-3 * (v - v0)])
+        return np.concatenate(
+            [b - target - v[6] * bar, prong_weight * (t[:2] - b[:2]), 1e-3 * (v - v0)]
+        )
 
     sol = least_squares(residual, np.clip(v0, lo, hi), bounds=(lo, hi))
     d.qpos[:6], d.qpos[6] = sol.x[:6], theta
