@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [walker] [locomotion] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [walker] [door] [locomotion] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -120,6 +120,22 @@ for part in "${parts[@]}"; do
         2>/dev/null
       tar czf "$out/walker_run.tgz" -C /tmp walker_run
       ;;
+    door)
+      # ch. 6 door runs (default pilqr_door_mdgps, E4; DOOR_CONFIG=pilqr_door_paper for E2 at
+      # the spec's budget), resumable per iteration like walker: the run folder comes back as
+      # $out/door_run.tgz; carried back in as door_run.tgz, or committed as
+      # benchmarks/results/gpu_door/run.tgz, it is unpacked first and the run resumes.
+      mkdir -p "$out/door"
+      for f in door_run.tgz benchmarks/results/gpu_door/run.tgz; do
+        [ -f "$f" ] && { tar xzf "$f" -C /tmp; echo "resuming from $f"; break; }
+      done
+      timeout "${DOOR_TIMEOUT:-520}" python3 experiments/pilqr.py \
+        --config-name "${DOOR_CONFIG:-pilqr_door_mdgps}" hydra.run.dir=/tmp/door_run \
+        >> "$out/door/log.txt" 2>&1
+      echo "door exit $?"; grep -v -i "warp\|INFO" "$out/door/log.txt" | tail -15
+      cp /tmp/door_run/*.json /tmp/door_run/*.txt /tmp/door_run/*.png "$out/door/" 2>/dev/null
+      tar czf "$out/door_run.tgz" -C /tmp door_run
+      ;;
     locomotion)
       # the ch. 7 Walker-2D: one imitation iteration at the GPU config's 128 x 250 steps vs
       # brax PPO; then the env step: ours vs brax's env vs raw mjx.step vs the C engine, with
@@ -137,7 +153,7 @@ for part in "${parts[@]}"; do
       timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, walker, locomotion, scaling)"; exit 2 ;;
+    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, walker, door, locomotion, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"
