@@ -305,8 +305,15 @@ def handle_path(env: DoorOpening, base, theta_end: float = -1.0, num: int = 21):
 
     Returns ``(thetas [k], q [k, 6])``: the hinge angles held (``thetas[-1]`` is the most
     open; ``k = 0`` if the closed door's handle is out of reach) and the joint angles.
+
+    Raises ``ValueError`` for a ``base`` outside the square, ``theta_end`` outside the
+    hinge's opening range [-1.6, 0) or ``num`` < 2.
     """
     base = _check_base(base)
+    if not -1.6 <= float(theta_end) < 0.0:
+        raise ValueError(f"`theta_end` must be in [-1.6, 0) rad (opening); got {theta_end}.")
+    if int(num) < 2:
+        raise ValueError(f"`num` must be at least 2; got {num}.")
     m = env.mj_model
     d = mujoco.MjData(m)
     d.mocap_pos[0, :2] = base
@@ -328,11 +335,13 @@ def scripted_open(
     ``env.horizon`` steps under the action bounds, by the hook's contact (the hook is the
     arm's only colliding part).
 
-    1. Steps 0–20: joint-space cosine move from ``ARM_Q0`` to 8 cm above the handle (the
-       start of :func:`handle_path`).
-    2. Steps 20–32: down into the handle's gap.
+    1. Steps 0–20: joint-space cosine move from ``ARM_Q0`` to a pose with the hook's
+       bottom 8 cm above the point inside the handle (inverse kinematics seeded from the
+       first pose of :func:`handle_path`).
+    2. Steps 20–32: down to that first pose, the hook in the handle's gap.
     3. Then the pull: the reference is :func:`handle_path` at the door's current angle
-       minus ``lead`` (rad), so the prong presses the bar towards the robot.
+       minus ``lead`` (rad), clipped to the path's range, so the prong presses the bar
+       towards the robot.
 
     Each control step tracks the reference with computed torque (``M (ω² Δq − 2ω q̇) + bias
     − passive``, critically damped at ``natural_frequency`` rad/s), divided by the gears and
@@ -341,8 +350,18 @@ def scripted_open(
     Returns:
       ``{"min_angle": min_t θ_t (rad), "angles": [T], "actions": [T, 6], "reach": the most
       open angle of the planned path}``.
+
+    Raises ``ValueError`` for a ``base`` outside the square or from which the handle is out
+    of reach, ``env.horizon`` < 40 (no time to pull), ``natural_frequency`` ≤ 0 or
+    ``lead`` < 0.
     """
     base = _check_base(base)
+    if env.horizon < 40:
+        raise ValueError(f"`env.horizon` must be at least 40 steps; got {env.horizon}.")
+    if not float(natural_frequency) > 0.0:
+        raise ValueError(f"`natural_frequency` must be positive; got {natural_frequency}.")
+    if not float(lead) >= 0.0:
+        raise ValueError(f"`lead` must be non-negative; got {lead}.")
     thetas, path = handle_path(env, base)
     if len(thetas) < 2:
         raise ValueError(f"the handle is out of the arm's reach from `base` {base}.")
@@ -350,7 +369,10 @@ def scripted_open(
     d = mujoco.MjData(m)
     d.mocap_pos[0, :2] = base
     above = np.asarray(handle_points(0.0))[1] + np.array([0.0, 0.0, 0.03])
-    q_above = _hook_ik(m, d, above, 0.0, np.r_[path[0], 0.0], slide=0.0)[0][:6]
+    v_above, err, ncon = _hook_ik(m, d, above, 0.0, np.r_[path[0], 0.0], slide=0.0)
+    if err > 2e-3 or ncon:
+        raise ValueError(f"no collision-free pose above the handle from `base` {base}.")
+    q_above = v_above[:6]
     d = mujoco.MjData(m)
     d.qpos[:6] = ARM_Q0
     d.mocap_pos[0, :2] = base

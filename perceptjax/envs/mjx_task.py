@@ -26,7 +26,7 @@ class MJXEnv(Env):
         m = self.mj_model
         mocap = np.flatnonzero(m.body_mocapid >= 0)
         # mocap bodies with child bodies (the door's arm base); see ``placed_model``
-        self._mocap_bodies = mocap if np.isin(m.body_parentid, mocap).any() else mocap[:0]
+        self._mocap_bodies = mocap[np.isin(mocap, m.body_parentid)]
         self._mocap_index = m.body_mocapid[self._mocap_bodies]
 
     def placed_model(self, data):
@@ -41,8 +41,10 @@ class MJXEnv(Env):
         if not len(self._mocap_bodies):
             return self.sys
         ids, idx = self._mocap_bodies, self._mocap_index
+        q = data.mocap_quat[idx]
+        q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)  # as MJX and MuJoCo normalise it
         pos = jnp.asarray(self.sys.body_pos).at[ids].set(data.mocap_pos[idx])
-        quat = jnp.asarray(self.sys.body_quat).at[ids].set(data.mocap_quat[idx])
+        quat = jnp.asarray(self.sys.body_quat).at[ids].set(q)
         return self.sys.replace(body_pos=pos, body_quat=quat)
 
     @property

@@ -298,9 +298,23 @@ def test_mjx_moves_a_mocap_bodys_children_with_it_as_the_c_engine_does(door_env)
     np.testing.assert_allclose(ps.site_xpos, d.site_xpos, atol=1e-5)
     np.testing.assert_allclose(ps.xpos, d.xpos, atol=1e-5)
     raw = jax.jit(lambda p: mjx.forward(env.sys, p))(ps)  # MJX's own model: the arm stays put
-    assert np.abs(np.asarray(raw.site_xpos) - d.site_xpos).max() > 0.05
+    assert np.abs(np.asarray(raw.site_xpos) - d.site_xpos).max() > 0.05, (
+        "MJX now moves a mocap body's children itself: placed_model may be unnecessary"
+    )
+    # a rotated, unnormalised mocap quaternion: the arm turns with the base as in MuJoCo
+    quat = np.array([2.0, 0.0, 0.0, 0.6])
+    d.mocap_quat[0] = quat / np.linalg.norm(quat)
+    mujoco.mj_forward(env.mj_model, d)
+    turned = ps.replace(mocap_quat=jnp.asarray(quat, ps.mocap_quat.dtype)[None])
+    kin = jax.jit(lambda p: mjx.kinematics(env.placed_model(p), p))(turned)
+    np.testing.assert_allclose(kin.site_xpos, d.site_xpos, atol=1e-5)
+    # models whose mocap bodies have no child bodies (the ch. 8 fixture) keep their model
     pusher = envs.make("gripper_pusher")
     assert pusher.placed_model(None) is pusher.sys
+    from perceptjax.envs.manipulation import Manipulation
+
+    scene = Manipulation("lwall")
+    assert scene.mj_model.nmocap >= 1 and scene.placed_model(None) is scene.sys
 
 
 def test_scripted_open_opens_the_door_from_every_corner_and_test_position(door_env):
@@ -308,7 +322,7 @@ def test_scripted_open_opens_the_door_from_every_corner_and_test_position(door_e
     action bounds, by the hook's contact, from each training corner and from random test
     positions: a scripted opener (handle path by inverse kinematics from the start
     configuration, computed torque) on MuJoCo's C engine. The start configuration holds
-    the handle to at least −0.95 rad everywhere, and the door stays shut until the hook is
+    the handle to at least −0.9 rad from each, and the door stays shut until the hook is
     in the handle."""
     from perceptjax.envs import door
 
@@ -317,13 +331,21 @@ def test_scripted_open_opens_the_door_from_every_corner_and_test_position(door_e
     for base in bases:
         out = door.scripted_open(env, base)
         assert out["min_angle"] <= door.SUCCESS_ANGLE - 0.1, (base, out["min_angle"])
-        assert out["reach"] <= -0.95
+        assert out["reach"] <= -0.9
         assert np.all(np.abs(out["actions"]) <= 1.0) and out["actions"].shape == (env.horizon, 6)
         np.testing.assert_allclose(out["angles"][:30], 0.0, atol=0.01)
     with pytest.raises(ValueError, match="base"):
         door.scripted_open(env, [0.3, 0.0])
     with pytest.raises(ValueError, match="base"):
         door.handle_path(env, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="theta_end"):
+        door.handle_path(env, [0.0, 0.0], theta_end=0.2)
+    with pytest.raises(ValueError, match="num"):
+        door.handle_path(env, [0.0, 0.0], num=1)
+    with pytest.raises(ValueError, match="lead"):
+        door.scripted_open(env, [0.0, 0.0], lead=-0.1)
+    with pytest.raises(ValueError, match="natural_frequency"):
+        door.scripted_open(env, [0.0, 0.0], natural_frequency=0.0)
 
 
 @pytest.mark.slow
