@@ -5,7 +5,8 @@
 # Network input: the whole TVLG state (the default) [departure from the GPS door's joint
 # angles and velocities]: the arm starts in the same configuration from every base and
 # only contact depends on the base, so a network that sees the joints alone moves the hook
-# to the same place from every base, while the handle moves by up to 0.1 m with the base
+# to the same place from every base, while the handle, relative to the arm, moves with the
+# base (up to 0.28 m between opposite corners)
 # (task.observation=joints gives that input).
 defaults:
   - pilqr_door
