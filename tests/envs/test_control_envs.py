@@ -189,8 +189,14 @@ def door_env():
     return envs.make("door_opening")
 
 
+@pytest.fixture(scope="module")
+def door_forward(door_env):
+    """The door's forward kinematics at (q [7], base [2]), compiled once per module."""
+    return jax.jit(lambda q, base: door_env.pipeline_init(q, jnp.zeros_like(q), base))
+
+
 @jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
-def test_door_handle_points_cost_switch_and_metrics(door_env):
+def test_door_handle_points_cost_switch_and_metrics(door_env, door_forward):
     """The cost's closed-form handle points ride on the door (MuJoCo's site positions at
     any hinge angle); the approach term switches targets after t = 25; the metrics."""
     from perceptjax.envs import door
@@ -198,7 +204,10 @@ def test_door_handle_points_cost_switch_and_metrics(door_env):
     env = door_env
     sites = jnp.array([env.mj_model.site(n).id for n in ("in_handle", "above_handle")])
     base = jnp.array([0.05, -0.08])
-    forward = jax.jit(lambda q: env.pipeline_init(q, jnp.zeros(7), base))
+
+    def forward(q):
+        return door_forward(q, base)
+
     for theta in (0.0, -0.4, -1.1):
         q = jnp.concatenate([jnp.asarray(door.ARM_Q0), jnp.array([theta])])
         ps = forward(q)
@@ -278,7 +287,7 @@ def test_door_success_angle_is_within_the_arms_reach_from_every_corner():
 
 
 @jax.numpy_rank_promotion("allow")
-def test_mjx_moves_a_mocap_bodys_children_with_it_as_the_c_engine_does(door_env):
+def test_mjx_moves_a_mocap_bodys_children_with_it_as_the_c_engine_does(door_env, door_forward):
     """The door's arm hangs off a mocap base: MJX alone leaves the arm at the model's base
     position (its kinematics places mocap bodies after the tree pass), MuJoCo's C engine
     moves it with the base. ``placed_model`` makes them agree; models without a mocap body
@@ -294,20 +303,25 @@ def test_mjx_moves_a_mocap_bodys_children_with_it_as_the_c_engine_does(door_env)
     d = mujoco.MjData(env.mj_model)
     d.qpos[:], d.mocap_pos[0, :2] = q, base
     mujoco.mj_forward(env.mj_model, d)
-    ps = jax.jit(lambda: env.pipeline_init(jnp.asarray(q), jnp.zeros(7), jnp.asarray(base)))()
+    ps = door_forward(jnp.asarray(q), jnp.asarray(base))
     np.testing.assert_allclose(ps.site_xpos, d.site_xpos, atol=1e-5)
     np.testing.assert_allclose(ps.xpos, d.xpos, atol=1e-5)
-    raw = jax.jit(lambda p: mjx.forward(env.sys, p))(ps)  # MJX's own model: the arm stays put
-    assert np.abs(np.asarray(raw.site_xpos) - d.site_xpos).max() > 0.05, (
+
+    @jax.jit
+    def sites(p):  # MJX's own model and the placed one
+        own = mjx.kinematics(env.sys, p).site_xpos
+        return own, mjx.kinematics(env.placed_model(p), p).site_xpos
+
+    own, _ = sites(ps)  # MJX's own model: the arm stays put
+    assert np.abs(np.asarray(own) - d.site_xpos).max() > 0.05, (
         "MJX now moves a mocap body's children itself: placed_model may be unnecessary"
     )
     # a rotated, unnormalised mocap quaternion: the arm turns with the base as in MuJoCo
     quat = np.array([2.0, 0.0, 0.0, 0.6])
     d.mocap_quat[0] = quat / np.linalg.norm(quat)
     mujoco.mj_forward(env.mj_model, d)
-    turned = ps.replace(mocap_quat=jnp.asarray(quat, ps.mocap_quat.dtype)[None])
-    kin = jax.jit(lambda p: mjx.kinematics(env.placed_model(p), p))(turned)
-    np.testing.assert_allclose(kin.site_xpos, d.site_xpos, atol=1e-5)
+    _, placed = sites(ps.replace(mocap_quat=jnp.asarray(quat, ps.mocap_quat.dtype)[None]))
+    np.testing.assert_allclose(placed, d.site_xpos, atol=1e-5)
     # models whose mocap bodies have no child bodies (the ch. 8 fixture) keep their model
     pusher = envs.make("gripper_pusher")
     assert pusher.placed_model(None) is pusher.sys
