@@ -37,6 +37,24 @@ if [ ! -f "$out/$card.json" ] && [ -f "benchmarks/results/$card.json" ]; then
 fi
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
 python3 -c "import jax, mujoco, brax; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'brax', brax.__version__)"
+# resume_run NAME LIMIT SCRIPT CONFIG [OVERRIDES...]: a resumable experiment run in
+# /tmp/NAME_run, unpacked first from NAME_run.tgz (carried back in with run's carry) or the
+# committed benchmarks/results/gpu_NAME/run.tgz; it runs under `timeout LIMIT`, its log and
+# results go to $out/NAME/ and the run folder (checkpoints included) to $out/NAME_run.tgz.
+resume_run() {
+  local name=$1 limit=$2 script=$3 config=$4
+  shift 4
+  mkdir -p "$out/$name"
+  for f in "${name}_run.tgz" "benchmarks/results/gpu_${name}/run.tgz"; do
+    [ -f "$f" ] && { tar xzf "$f" -C /tmp; echo "resuming from $f"; break; }
+  done
+  timeout "$limit" python3 "$script" --config-name "$config" hydra.run.dir="/tmp/${name}_run" \
+    "$@" >> "$out/$name/log.txt" 2>&1
+  echo "$name exit $?"; grep -v -i "warp\|INFO" "$out/$name/log.txt" | tail -15
+  cp /tmp/"${name}"_run/*.json /tmp/"${name}"_run/*.txt /tmp/"${name}"_run/*.png "$out/$name/" \
+    2>/dev/null
+  tar czf "$out/${name}_run.tgz" -C /tmp "${name}_run"
+}
 parts=("$@")
 [ ${#parts[@]} -eq 0 ] && parts=(filters envs)
 for part in "${parts[@]}"; do
@@ -104,37 +122,16 @@ for part in "${parts[@]}"; do
       ;;
     walker)
       # ch. 7 Walker-2D imitation at configs/imitation/imitation_walker_gpu.yaml: three brax
-      # PPO experts, their demonstrations, the intention-cost and GAIL runs. The run folder
-      # (checkpoints included) comes back as $out/walker_run.tgz; carried back in as
-      # walker_run.tgz (run's carry), or committed as benchmarks/results/gpu_walker/run.tgz
-      # (the forward expert, trained on an H200), it is unpacked first and the run resumes.
-      mkdir -p "$out/walker"
-      for f in walker_run.tgz benchmarks/results/gpu_walker/run.tgz; do
-        [ -f "$f" ] && { tar xzf "$f" -C /tmp; echo "resuming from $f"; break; }
-      done
-      timeout "${WALKER_TIMEOUT:-520}" python3 experiments/imitation_locomotion.py \
-        --config-name imitation_walker_gpu hydra.run.dir=/tmp/walker_run demo_cache="" \
-        compilation_cache=false >> "$out/walker/log.txt" 2>&1
-      echo "walker exit $?"; grep -v -i "warp\|INFO" "$out/walker/log.txt" | tail -15
-      cp /tmp/walker_run/*.json /tmp/walker_run/*.txt /tmp/walker_run/*.png "$out/walker/" \
-        2>/dev/null
-      tar czf "$out/walker_run.tgz" -C /tmp walker_run
+      # PPO experts, their demonstrations, the intention-cost and GAIL runs (the committed
+      # run folder holds the three experts, the demonstrations and 50 learner iterations)
+      resume_run walker "${WALKER_TIMEOUT:-520}" experiments/imitation_locomotion.py \
+        imitation_walker_gpu demo_cache="" compilation_cache=false
       ;;
     door)
       # ch. 6 door runs (default pilqr_door_mdgps, E4; DOOR_CONFIG=pilqr_door_paper for E2 at
-      # the spec's budget), resumable per iteration like walker: the run folder comes back as
-      # $out/door_run.tgz; carried back in as door_run.tgz, or committed as
-      # benchmarks/results/gpu_door/run.tgz, it is unpacked first and the run resumes.
-      mkdir -p "$out/door"
-      for f in door_run.tgz benchmarks/results/gpu_door/run.tgz; do
-        [ -f "$f" ] && { tar xzf "$f" -C /tmp; echo "resuming from $f"; break; }
-      done
-      timeout "${DOOR_TIMEOUT:-520}" python3 experiments/pilqr.py \
-        --config-name "${DOOR_CONFIG:-pilqr_door_mdgps}" hydra.run.dir=/tmp/door_run \
-        >> "$out/door/log.txt" 2>&1
-      echo "door exit $?"; grep -v -i "warp\|INFO" "$out/door/log.txt" | tail -15
-      cp /tmp/door_run/*.json /tmp/door_run/*.txt /tmp/door_run/*.png "$out/door/" 2>/dev/null
-      tar czf "$out/door_run.tgz" -C /tmp door_run
+      # the spec's budget)
+      resume_run door "${DOOR_TIMEOUT:-520}" experiments/pilqr.py \
+        "${DOOR_CONFIG:-pilqr_door_mdgps}"
       ;;
     locomotion)
       # the ch. 7 Walker-2D: one imitation iteration at the GPU config's 128 x 250 steps vs

@@ -48,7 +48,7 @@ from scipy.optimize import least_squares
 
 from perceptjax.control.cost import RobustCost, RobustTerm
 from perceptjax.envs.base import register
-from perceptjax.envs.mjx_task import MJXTask
+from perceptjax.envs.mjx_task import MJXTask, track_joints
 
 # Door geometry (world frame). The hinge is a vertical axis at HINGE; the closed panel
 # extends from the hinge towards −y, its robot-side face at x = HINGE[0] − 0.02. The
@@ -343,9 +343,8 @@ def scripted_open(
        minus ``lead`` (rad), clipped to the path's range, so the prong presses the bar
        towards the robot.
 
-    Each control step tracks the reference with computed torque (``M (ω² Δq − 2ω q̇) + bias
-    − passive``, critically damped at ``natural_frequency`` rad/s), divided by the gears and
-    clipped to [-1, 1].
+    Each control step tracks the reference with
+    :func:`~perceptjax.envs.mjx_task.track_joints` at ``natural_frequency`` rad/s.
 
     Returns:
       ``{"min_angle": min_t θ_t (rad), "angles": [T], "actions": [T, 6], "reach": the most
@@ -377,8 +376,6 @@ def scripted_open(
     d.qpos[:6] = ARM_Q0
     d.mocap_pos[0, :2] = base
     mujoco.mj_forward(m, d)
-    gear, wn = m.actuator_gear[:6, 0], float(natural_frequency)
-    M = np.zeros((m.nv, m.nv))
     angles, actions = [], []
 
     def ease(t, t0, t1):
@@ -392,14 +389,7 @@ def scripted_open(
         else:
             held = np.clip(d.qpos[6] - lead, thetas[-1], 0.0)
             q_ref = np.array([np.interp(-held, -thetas, path[:, j]) for j in range(6)])
-        mujoco.mj_fullM(m, d, M)
-        acc = np.zeros(m.nv)
-        acc[:6] = wn**2 * (q_ref - d.qpos[:6]) - 2 * wn * d.qvel[:6]
-        tau = (M @ acc)[:6] + d.qfrc_bias[:6] - d.qfrc_passive[:6]
-        d.ctrl[:] = np.clip(tau / gear, -1.0, 1.0)
-        actions.append(d.ctrl.copy())
-        for _ in range(env.n_frames):
-            mujoco.mj_step(m, d)
+        actions.append(track_joints(m, d, q_ref, natural_frequency, env.n_frames))
         angles.append(float(d.qpos[6]))
     angles = np.asarray(angles)
     return {

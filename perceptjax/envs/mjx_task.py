@@ -14,6 +14,24 @@ from mujoco import mjx
 from perceptjax.envs.base import ControlTask
 
 
+def track_joints(m, d, q_ref, natural_frequency: float, n_frames: int) -> np.ndarray:
+    """One control step of a scripted controller on MuJoCo's C engine: the first
+    ``len(q_ref)`` joints (one motor each, in order) track ``q_ref`` by computed torque
+    (``M (ω² Δq − 2ω q̇) + bias − passive``, critically damped at ``natural_frequency``
+    rad/s), divided by the gears and clipped to [-1, 1]; then ``n_frames`` physics steps.
+    Returns the action [len(q_ref)]."""
+    n, wn = len(q_ref), float(natural_frequency)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    acc = np.zeros(m.nv)
+    acc[:n] = wn**2 * (q_ref - d.qpos[:n]) - 2 * wn * d.qvel[:n]
+    tau = (M @ acc)[:n] + d.qfrc_bias[:n] - d.qfrc_passive[:n]
+    d.ctrl[:n] = np.clip(tau / m.actuator_gear[:n, 0], -1.0, 1.0)
+    for _ in range(n_frames):
+        mujoco.mj_step(m, d)
+    return d.ctrl[:n].copy()
+
+
 class MJXEnv(Env):
     """A brax ``Env`` on an MJCF model stepped by ``mujoco.mjx`` (``n_frames`` substeps per
     control step); subclasses define ``observation_size``, ``reset`` and ``step``."""

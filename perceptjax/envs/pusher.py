@@ -41,7 +41,7 @@ from brax.envs.base import State
 
 from perceptjax.control.cost import RobustCost, RobustTerm
 from perceptjax.envs.base import register
-from perceptjax.envs.mjx_task import MJXTask
+from perceptjax.envs.mjx_task import MJXTask, track_joints
 
 _XML = """
 <mujoco model="gripper_pusher">
@@ -224,9 +224,8 @@ def scripted_push(env: GripperPusher, condition: int, natural_frequency: float =
     3. the push, to 1.3 cm past the goal (the block sits against the palm there) at step 92
        of the T = 100.
 
-    Each control step tracks the inverse-kinematics joint angles with computed torque
-    (``M (ω² Δq − 2ω q̇) + bias − passive``, critically damped at ``natural_frequency``
-    rad/s), scaled by the gears and clipped to the action bounds [-1, 1].
+    Each control step tracks the inverse-kinematics joint angles with
+    :func:`~perceptjax.envs.mjx_task.track_joints` at ``natural_frequency`` rad/s.
 
     Returns:
       ``{"final_distance": block–goal distance (m) at the end, "block_path": [T, 2],
@@ -253,10 +252,7 @@ def scripted_push(env: GripperPusher, condition: int, natural_frequency: float =
     else:
         waypoints.append((pre, psi, 25))
     waypoints.append((goal + 0.013 * direction, psi, 92))
-    gear = m.actuator_gear[:, 0]
-    wn = float(natural_frequency)
     qref, path, actions = ARM_Q0.copy(), [], []
-    M = np.zeros((m.nv, m.nv))
     for t in range(env.horizon):
         p, y = waypoints[-1][0], waypoints[-1][1]
         for (pa, ya, ta), (pb, yb, tb) in zip(waypoints[:-1], waypoints[1:], strict=True):
@@ -265,14 +261,7 @@ def scripted_push(env: GripperPusher, condition: int, natural_frequency: float =
                 p, y = pa + s * (pb - pa), ya + s * (yb - ya)
                 break
         qref = _arm_ik(p, y, qref)
-        mujoco.mj_fullM(m, d, M)
-        acc = np.zeros(m.nv)
-        acc[:4] = wn**2 * (qref - d.qpos[:4]) - 2 * wn * d.qvel[:4]
-        tau = (M @ acc)[:4] + d.qfrc_bias[:4] - d.qfrc_passive[:4]
-        d.ctrl[:] = np.clip(tau / gear, -1.0, 1.0)
-        actions.append(d.ctrl.copy())
-        for _ in range(env.n_frames):
-            mujoco.mj_step(m, d)
+        actions.append(track_joints(m, d, qref, natural_frequency, env.n_frames))
         path.append(d.qpos[4:6].copy())
     path = np.asarray(path)
     return {
