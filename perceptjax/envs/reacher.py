@@ -20,7 +20,13 @@ from brax.envs.reacher import Reacher as BraxReacher
 from perceptjax.control.cost import RobustCost, RobustTerm
 from perceptjax.envs.base import ControlTask, register
 
-_TIP = brax_base.Transform.create(pos=jnp.array([0.11, 0.0, 0.0]))
+TIP_OFFSET = (0.11, 0.0, 0.0)  # fingertip in the second link's frame (m)
+
+
+def _tip() -> brax_base.Transform:
+    """The fingertip's transform in the second link's frame (built on use: importing the
+    module creates no JAX array)."""
+    return brax_base.Transform.create(pos=jnp.array(TIP_OFFSET))
 
 
 class Reacher(ControlTask, BraxReacher):
@@ -69,12 +75,12 @@ class Reacher(ControlTask, BraxReacher):
     @staticmethod
     def _state_of(ps) -> jax.Array:
         link, motion = ps.x.take(1), ps.xd.take(1)
-        tip = link.do(_TIP).pos[:2]
+        tip = link.do(_tip()).pos[:2]
         # velocity of a point fixed in the link: v + ω × (R · offset), the offset rotated
         # into the world frame. brax's reacher observation adds ω × offset unrotated, which
         # is not the fingertip's velocity once the arm turns; we use the true one in the
         # state and in the observation. [departure]
-        offset = brax_math.rotate(_TIP.pos, link.rot)
+        offset = brax_math.rotate(_tip().pos, link.rot)
         tip_vel = (motion.vel + jnp.cross(motion.ang, offset))[:2]
         return jnp.concatenate([ps.q[:2], ps.qd[:2], tip, tip_vel, ps.q[2:4]])
 

@@ -13,7 +13,7 @@ from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
 from perceptjax.io.results import format_table, to_jsonable, write_json, write_outputs
-from perceptjax.io.runtime import configure_jax
+from perceptjax.io.runtime import configure_jax, single_worker_cpu_backend
 
 __all__ = [
     "ConfigError",
@@ -32,6 +32,7 @@ __all__ = [
     "restore_latest",
     "save_checkpoint",
     "settings_hash",
+    "single_worker_cpu_backend",
     "save_figure",
     "scatter_xy",
     "time_series_band",

@@ -2,21 +2,119 @@
 
 import logging
 import os
+import warnings
 
 import jax
 
 #: environment variable naming the persistent compilation cache's folder
 CACHE_ENV = "PERCEPTJAX_COMPILATION_CACHE"
+#: environment variable that, set to ``shared``, keeps XLA's default CPU worker pool
+CPU_POOL_ENV = "PERCEPTJAX_XLA_CPU_POOL"
 
 
 def configure_jax(compilation_cache: bool = True) -> None:
-    """float64, quiet absl/jax loggers and (optionally) the persistent XLA compilation cache
-    for compiles over one second, in ``$PERCEPTJAX_COMPILATION_CACHE`` or else
+    """float64, quiet absl/jax loggers, a deadlock-free CPU backend
+    (:func:`single_worker_cpu_backend`) and (optionally) the persistent XLA compilation
+    cache for compiles over one second, in ``$PERCEPTJAX_COMPILATION_CACHE`` or else
     ``~/.cache/perceptjax/jax``."""
     jax.config.update("jax_enable_x64", True)
     for name in ("absl", "jax"):
         logging.getLogger(name).setLevel(logging.WARNING)
+    if os.environ.get(CPU_POOL_ENV, "single") != "shared":
+        single_worker_cpu_backend()
     if compilation_cache:
         folder = os.environ.get(CACHE_ENV) or os.path.expanduser("~/.cache/perceptjax/jax")
         jax.config.update("jax_compilation_cache_dir", folder)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _backends_initialized() -> bool:
+    try:
+        from jax._src import xla_bridge
+    except ImportError:  # pragma: no cover - private module moved
+        return False
+    return bool(getattr(xla_bridge, "backends_are_initialized", lambda: False)())
+
+
+def single_worker_cpu_backend() -> bool:
+    """Creates JAX's CPU backend with one intra-op worker thread, so that batched LAPACK
+    calls cannot deadlock it. Returns whether it did (False: the backends already existed,
+    or the platform has no ``sched_setaffinity``).
+
+    Why: jaxlib 0.10's CPU LAPACK kernels (Cholesky, triangular solve, …) split a batch
+    whose work exceeds about 2e5 flop into chunks, schedule them on XLA's intra-op worker
+    pool and wait. The kernel itself usually runs on a pool worker (the continuation of an
+    earlier asynchronous thunk), so when as many such kernels run at once as the pool has
+    workers, every worker waits for chunks that no worker is free to run, and the process
+    hangs at 0 % CPU. On two cores this happened to the door's MDGPS-LQR-FLM run (the GMM
+    prior's per-cluster solves over 20 episodes × 99 steps, [4, 8, 62, 1980]). With one
+    worker the kernels run their batch inline.
+
+    How: XLA sizes the pool from the process's CPU affinity when the backend is created, so
+    the affinity is narrowed to one core for that moment and then restored. Compilation and
+    the Python thread keep every core; only XLA's intra-op parallelism is given up (on two
+    cores a scan of batched 7 × 7 Cholesky factors and solves took 3.6 s either way).
+    ``PERCEPTJAX_XLA_CPU_POOL=shared`` skips it; so does an installed GPU plugin.
+    """
+    if _backends_initialized():
+        if not _single_worker_pool_active():
+            warnings.warn(
+                "perceptjax.io.configure_jax: JAX's backends were created before it was "
+                "called, so XLA's CPU pool keeps all its workers (batched LAPACK calls can "
+                "deadlock it on jaxlib 0.10); call configure_jax before any JAX computation.",
+                stacklevel=3,
+            )
+        return False
+    if not hasattr(os, "sched_getaffinity") or _accelerator_plugin():
+        # (no affinity API: macOS / Windows; with a GPU plugin, creating the backends would
+        # also start the GPU client's threads on one core, and the CPU backend is not the
+        # one that computes there)
+        return False
+    cpus = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(cpus)})
+    try:
+        jax.devices("cpu")
+    finally:
+        os.sched_setaffinity(0, cpus)
+    return True
+
+
+def _accelerator_plugin() -> bool:
+    """Whether a GPU PJRT plugin for JAX is installed (CUDA or ROCm)."""
+    import importlib.util
+
+    names = ("jax_cuda12_plugin", "jax_cuda13_plugin", "jax_rocm60_plugin", "jax_rocm7_plugin")
+    if any(importlib.util.find_spec(n) is not None for n in names):
+        return True
+    try:
+        import jax_plugins  # namespace package of PJRT plugins
+    except ImportError:
+        return False
+    import pkgutil
+
+    return any(
+        m.name.startswith(("xla_cuda", "xla_rocm"))
+        for m in pkgutil.iter_modules(jax_plugins.__path__)
+    )
+
+
+def _single_worker_pool_active() -> bool:
+    """Whether this process's XLA CPU pool has one worker (Linux thread names)."""
+    return xla_cpu_pool_threads() == 1
+
+
+def xla_cpu_pool_threads() -> int | None:
+    """Number of XLA intra-op CPU worker threads in this process (``tf_XLAEigen``), or
+    None where ``/proc`` is not available."""
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:  # pragma: no cover - not Linux
+        return None
+    count = 0
+    for tid in tasks:
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as fh:
+                count += fh.read().strip() == "tf_XLAEigen"
+        except OSError:
+            continue
+    return count

@@ -1,0 +1,116 @@
+"""The process-wide JAX setup of the experiment entry points (perceptjax.io.runtime).
+
+Each check runs in a fresh interpreter: what it tests is how JAX's backends are created.
+"""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+pytestmark = pytest.mark.skipif(
+    not hasattr(os, "sched_getaffinity"), reason="needs Linux CPU affinity"
+)
+
+
+def _python(code: str, timeout: float, **env) -> subprocess.CompletedProcess:
+    environ = {**os.environ, "JAX_PLATFORMS": "cpu", **env}
+    return subprocess.run(
+        [sys.executable, "-W", "ignore", "-c", textwrap.dedent(code)],
+        cwd=ROOT,
+        env=environ,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_importing_perceptjax_creates_no_backend():
+    """configure_jax can only size XLA's CPU pool before the backends exist, so no module
+    may create a JAX array at import time."""
+    out = _python(
+        """
+        import importlib, pkgutil
+        import perceptjax
+        from jax._src import xla_bridge
+        for m in pkgutil.walk_packages(perceptjax.__path__, "perceptjax."):
+            importlib.import_module(m.name)
+            assert not xla_bridge.backends_are_initialized(), m.name
+        print("ok")
+        """,
+        timeout=300,
+    )
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+def test_configure_jax_single_worker_pool_and_affinity_restored():
+    out = _python(
+        """
+        import os
+        before = os.sched_getaffinity(0)
+        from perceptjax.io.runtime import configure_jax, xla_cpu_pool_threads
+        configure_jax(compilation_cache=False)
+        import jax.numpy as jnp
+        float(jnp.linalg.cholesky(jnp.eye(3)[None].repeat(4, 0)).sum())
+        print(xla_cpu_pool_threads(), os.sched_getaffinity(0) == before)
+        """,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["1", "True"]
+
+
+def test_configure_jax_opt_out_and_late_call_warns():
+    out = _python(
+        """
+        import os, warnings
+        import jax.numpy as jnp
+        from perceptjax.io.runtime import configure_jax, xla_cpu_pool_threads
+        float(jnp.ones(2).sum())             # backends created first
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            configure_jax(compilation_cache=False)
+        print(xla_cpu_pool_threads() == os.cpu_count() or xla_cpu_pool_threads() > 1,
+              any("before it was called" in str(x.message) for x in w))
+        """,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    if len(os.sched_getaffinity(0)) > 1:
+        assert out.stdout.split() == ["True", "True"]
+
+
+DEADLOCK = """
+import jax, jax.numpy as jnp
+from perceptjax.io.runtime import configure_jax
+configure_jax(compilation_cache=False)
+
+def body(c, _):   # two independent batched LAPACK chains of 1024 x 7 x 7
+    a, b = c
+    la = jnp.linalg.cholesky(a @ jnp.swapaxes(a, -1, -2) + 7 * jnp.eye(7))
+    lb = jnp.linalg.cholesky(b @ jnp.swapaxes(b, -1, -2) + 7 * jnp.eye(7))
+    xa = jax.scipy.linalg.solve_triangular(la, a, lower=True)
+    xb = jax.scipy.linalg.solve_triangular(lb, b, lower=True)
+    return (0.5 * a + 0.1 * xa, 0.5 * b + 0.1 * xb), None
+
+k = jax.random.split(jax.random.PRNGKey(0), 2)
+a, b = (jax.random.normal(kk, (1024, 7, 7)) for kk in k)
+f = jax.jit(lambda a, b: jax.lax.scan(body, (a, b), None, length=2000)[0])
+for _ in range(2):
+    jax.block_until_ready(f(a, b))
+print("ok")
+"""
+
+
+@pytest.mark.slow
+def test_batched_lapack_does_not_deadlock():
+    """Regression: with jaxlib 0.10's shared pool this program hangs at 0 % CPU on two
+    cores (measured 3 of 3 runs; PERCEPTJAX_XLA_CPU_POOL=shared reproduces it); with
+    configure_jax's single worker it finishes in about 15 s."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("the deadlock needs a pool of two or more workers")
+    out = _python(DEADLOCK, timeout=240)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
