@@ -93,13 +93,20 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
     summary, rows = study.summarize(cfg, env, conditions, results)
     rows += study.baseline_rows(baselines)
     radius = float(env.goal_radius)
-    files = [plots.learning_curves(outdir, cfg.task.name, conditions, results, radius)]
+    label = env.metric_label
+    files = [plots.learning_curves(outdir, cfg.task.name, conditions, results, radius, label)]
     if "pilqr" in results:
         files.append(plots.step_rule(outdir, conditions, results["pilqr"][0]))
     if cfg.mdgps is not None:
         files.append(
             plots.network_policies(
-                outdir, cfg.task.name, results, baselines, len(conditions), cfg.test_episodes
+                outdir,
+                cfg.task.name,
+                results,
+                baselines,
+                len(conditions),
+                cfg.test_episodes,
+                label,
             )
         )
     out = {

@@ -1,16 +1,8 @@
-"""Test configuration: float64 (the spec asks for it), strict promotion rules, and the
-entry points' single-worker CPU backend (perceptjax.io.runtime: jaxlib 0.10's batched
-LAPACK can deadlock XLA's shared pool)."""
-
-import os
+"""Test configuration: float64 (the spec asks for it) and strict promotion rules."""
 
 import jax
 import pytest
 
-from perceptjax.io.runtime import CPU_POOL_ENV, single_worker_cpu_backend
-
-if os.environ.get(CPU_POOL_ENV, "single") != "shared":
-    single_worker_cpu_backend()
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 jax.config.update("jax_numpy_dtype_promotion", "standard")

@@ -10,9 +10,11 @@ from perceptjax.learning.baselines import SUBSTITUTES
 __all__ = ["learning_curves", "network_policies", "step_rule"]
 
 
-def learning_curves(outdir, task, conditions, results, radius) -> str:
-    """Final distance over episodes per condition, mean ± std over seeds, one line per
-    algorithm; ``results[alg]`` is a list (seeds) of histories."""
+def learning_curves(
+    outdir, task, conditions, results, radius, label: str = "final distance [m]"
+) -> str:
+    """The task metric (``label``: its axis label) over episodes per condition, mean ± std
+    over seeds, one line per algorithm; ``results[alg]`` is a list (seeds) of histories."""
     M = len(conditions)
     fig, axes = plt.subplots(1, M, figsize=(3.6 * M, 3.2), squeeze=False)
     for alg, runs in results.items():
@@ -27,7 +29,7 @@ def learning_curves(outdir, task, conditions, results, radius) -> str:
         ax.axhline(radius, color="k", ls=":", lw=1)
         ax.set_title(f"{task} condition {c}")
         ax.set_xlabel("episodes per condition")
-        ax.set_ylabel("final distance [m]")
+        ax.set_ylabel(label)
     axes[0, 0].legend(fontsize=8)
     return save_figure(fig, os.path.join(outdir, "learning_curves.png"))
 
@@ -55,9 +57,17 @@ def step_rule(outdir, conditions, history) -> str:
     return save_figure(fig, os.path.join(outdir, "step_rule.png"))
 
 
-def network_policies(outdir, task, results, baselines, num_conditions, test_episodes) -> str:
-    """MDGPS networks' test distance over training episodes against the baselines' best
-    learning curves."""
+def network_policies(
+    outdir,
+    task,
+    results,
+    baselines,
+    num_conditions,
+    test_episodes,
+    label: str = "final distance [m]",
+) -> str:
+    """MDGPS networks' test metric (``label``: the task metric's axis label) over training
+    episodes against the baselines' best learning curves."""
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for alg, runs in results.items():
         g = np.stack([r["global_final_distance"] for r in runs])
@@ -72,7 +82,7 @@ def network_policies(outdir, task, results, baselines, num_conditions, test_epis
         )
     ax.set_xscale("log")
     ax.set_xlabel("training episodes (all conditions)")
-    ax.set_ylabel(f"final distance, {test_episodes} test episodes [m]")
-    ax.set_title(f"{task}: network policies")
+    ax.set_ylabel(label)
+    ax.set_title(f"{task}: network policies, mean of {test_episodes} test episodes", fontsize=10)
     ax.legend(fontsize=8)
     return save_figure(fig, os.path.join(outdir, "network_policies.png"))

@@ -107,6 +107,7 @@ class ControlTask:
     hard_conditions: tuple = ()  # conditions the task calls hard (E1's failure check)
     distance_slices: tuple = ((0, 2), (2, 4))
     secondary_name: str | None = None  # name of an optional second episode metric
+    metric_label: str = "final distance [m]"  # the task metric's axis label in plots
     # TVLG-state coordinates of the manipulated object and how far (m or rad) they must
     # move from their initial values to count as first contact (None: no such object).
     contact_slice: tuple | None = None

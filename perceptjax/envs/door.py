@@ -183,6 +183,7 @@ class DoorOpening(MJXTask):
         )
 
     goal_radius = 0.2  # |θ − θ*| ≤ 0.2 rad, i.e. θ ≤ −0.8 (the spec's success)
+    metric_label = "max(min θ + 1, 0) [rad]"
     contact_slice = (12, 13)  # the hinge angle: first contact when the door has moved 0.01 rad
     contact_tol = 0.01
 

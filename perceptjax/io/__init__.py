@@ -13,7 +13,11 @@ from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
 from perceptjax.io.results import format_table, to_jsonable, write_json, write_outputs
-from perceptjax.io.runtime import configure_jax, single_worker_cpu_backend
+from perceptjax.io.runtime import (
+    configure_jax,
+    sequential_cpu_scheduler,
+    single_worker_cpu_backend,
+)
 
 __all__ = [
     "ConfigError",
@@ -31,6 +35,7 @@ __all__ = [
     "format_table",
     "restore_latest",
     "save_checkpoint",
+    "sequential_cpu_scheduler",
     "settings_hash",
     "single_worker_cpu_backend",
     "save_figure",

@@ -8,24 +8,74 @@ import jax
 
 #: environment variable naming the persistent compilation cache's folder
 CACHE_ENV = "PERCEPTJAX_COMPILATION_CACHE"
-#: environment variable that, set to ``shared``, keeps XLA's default CPU worker pool
+#: environment variable choosing how the CPU backend avoids jaxlib 0.10's LAPACK deadlock:
+#: ``sequential`` (default), ``single`` or ``shared`` (see :func:`configure_jax`)
 CPU_POOL_ENV = "PERCEPTJAX_XLA_CPU_POOL"
+CPU_POOL_MODES = ("sequential", "single", "shared")
+#: the XLA flag of the ``sequential`` mode
+SEQUENTIAL_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 
 
 def configure_jax(compilation_cache: bool = True) -> None:
-    """float64, quiet absl/jax loggers, a deadlock-free CPU backend
-    (:func:`single_worker_cpu_backend`) and (optionally) the persistent XLA compilation
-    cache for compiles over one second, in ``$PERCEPTJAX_COMPILATION_CACHE`` or else
-    ``~/.cache/perceptjax/jax``."""
+    """float64, quiet absl/jax loggers, the CPU backend's guard against jaxlib 0.10's
+    batched-LAPACK deadlock, and (optionally) the persistent XLA compilation cache for
+    compiles over one second, in ``$PERCEPTJAX_COMPILATION_CACHE`` or else
+    ``~/.cache/perceptjax/jax``.
+
+    The guard (``$PERCEPTJAX_XLA_CPU_POOL``, before the first JAX computation):
+
+    - ``sequential`` (default): XLA's CPU scheduler orders independent operations one after
+      another (``--xla_cpu_enable_concurrency_optimized_scheduler=false``), so that two
+      batched LAPACK kernels rarely run at once. It removed the hang from every case
+      measured (below) at no compile cost, but it is not a guarantee.
+    - ``single``: :func:`single_worker_cpu_backend`, a guarantee; compilation gets one LLVM
+      worker (on two cores a door-env compile took 27.5 s against 19.4 s), so use it for
+      long CPU runs.
+    - ``shared``: XLA's defaults.
+    """
     jax.config.update("jax_enable_x64", True)
     for name in ("absl", "jax"):
         logging.getLogger(name).setLevel(logging.WARNING)
-    if os.environ.get(CPU_POOL_ENV, "single") != "shared":
+    mode = os.environ.get(CPU_POOL_ENV, "sequential")
+    if mode not in CPU_POOL_MODES:
+        raise ValueError(f"${CPU_POOL_ENV} must be one of {CPU_POOL_MODES}; got {mode!r}.")
+    if mode == "sequential":
+        sequential_cpu_scheduler()
+    elif mode == "single":
         single_worker_cpu_backend()
     if compilation_cache:
         folder = os.environ.get(CACHE_ENV) or os.path.expanduser("~/.cache/perceptjax/jax")
         jax.config.update("jax_compilation_cache_dir", folder)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def sequential_cpu_scheduler() -> bool:
+    """Adds :data:`SEQUENTIAL_FLAG` to ``XLA_FLAGS`` before the backends exist; returns
+    whether the flag is in effect (False with a warning where the backends already existed
+    without it).
+
+    Measured on two cores: a scan over two independent chains of batched 7 × 7 Cholesky
+    factors and solves at batch 1024 hangs with XLA's defaults (3 of 3 runs) and finishes
+    with the flag (4 of 4); the door's MDGPS-LQR-FLM run at 20 episodes per corner hangs
+    without it and runs (25-26 s per iteration) with it.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_enable_concurrency_optimized_scheduler" in flags:
+        return SEQUENTIAL_FLAG in flags.split()
+    if _backends_initialized():
+        _warn_late("XLA's CPU scheduler keeps its concurrent order")
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} {SEQUENTIAL_FLAG}".strip()
+    return True
+
+
+def _warn_late(what: str) -> None:
+    warnings.warn(
+        f"perceptjax.io.configure_jax: JAX's backends were created before it was called, so "
+        f"{what} (batched LAPACK calls can deadlock it on jaxlib 0.10); call configure_jax "
+        "before any JAX computation.",
+        stacklevel=4,
+    )
 
 
 def _backends_initialized() -> bool:
@@ -51,19 +101,14 @@ def single_worker_cpu_backend() -> bool:
     worker the kernels run their batch inline.
 
     How: XLA sizes the pool from the process's CPU affinity when the backend is created, so
-    the affinity is narrowed to one core for that moment and then restored. Compilation and
-    the Python thread keep every core; only XLA's intra-op parallelism is given up (on two
-    cores a scan of batched 7 × 7 Cholesky factors and solves took 3.6 s either way).
-    ``PERCEPTJAX_XLA_CPU_POOL=shared`` skips it; so does an installed GPU plugin.
+    the affinity is narrowed to one core for that moment and then restored for every thread.
+    The compiler's LLVM pool is sized the same way, so compiles get one worker (on two cores
+    a door-env compile took 27.5 s against 19.4 s); a scan of batched 7 × 7 Cholesky factors
+    and solves ran 3.6 s either way. Skipped where a GPU plugin is installed.
     """
     if _backends_initialized():
         if not _single_worker_pool_active():
-            warnings.warn(
-                "perceptjax.io.configure_jax: JAX's backends were created before it was "
-                "called, so XLA's CPU pool keeps all its workers (batched LAPACK calls can "
-                "deadlock it on jaxlib 0.10); call configure_jax before any JAX computation.",
-                stacklevel=3,
-            )
+            _warn_late("XLA's CPU pool keeps all its workers")
         return False
     if not hasattr(os, "sched_getaffinity") or _accelerator_plugin():
         # (no affinity API: macOS / Windows; with a GPU plugin, creating the backends would
@@ -75,7 +120,13 @@ def single_worker_cpu_backend() -> bool:
     try:
         jax.devices("cpu")
     finally:
-        os.sched_setaffinity(0, cpus)
+        # every thread the backend started (its one pool worker, the compiler's) inherited
+        # the narrowed affinity: give them all the cores back; only the pool's size stays
+        for tid in [0] + [int(t) for t in os.listdir("/proc/self/task")]:
+            try:
+                os.sched_setaffinity(tid, cpus)
+            except OSError:
+                pass
     return True
 
 

@@ -46,6 +46,25 @@ def test_importing_perceptjax_creates_no_backend():
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
 
 
+def test_configure_jax_default_sets_the_sequential_scheduler():
+    out = _python(
+        """
+        import os
+        from perceptjax.io.runtime import SEQUENTIAL_FLAG, configure_jax, xla_cpu_pool_threads
+        configure_jax(compilation_cache=False)
+        import jax.numpy as jnp
+        float(jnp.ones(2).sum())
+        print(SEQUENTIAL_FLAG in os.environ["XLA_FLAGS"].split(), xla_cpu_pool_threads())
+        """,
+        timeout=120,
+        XLA_FLAGS="--xla_cpu_enable_fast_math=false",
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    flag, threads = out.stdout.split()
+    assert flag == "True"
+    assert int(threads) == len(os.sched_getaffinity(0))  # the pool keeps its workers
+
+
 def test_configure_jax_single_worker_pool_and_affinity_restored():
     out = _python(
         """
@@ -55,32 +74,45 @@ def test_configure_jax_single_worker_pool_and_affinity_restored():
         configure_jax(compilation_cache=False)
         import jax.numpy as jnp
         float(jnp.linalg.cholesky(jnp.eye(3)[None].repeat(4, 0)).sum())
-        print(xla_cpu_pool_threads(), os.sched_getaffinity(0) == before)
+        tasks = os.listdir("/proc/self/task")
+        restored = all(os.sched_getaffinity(int(t)) == before for t in tasks)
+        print(xla_cpu_pool_threads(), restored)
         """,
         timeout=120,
+        PERCEPTJAX_XLA_CPU_POOL="single",
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["1", "True"]
 
 
-def test_configure_jax_opt_out_and_late_call_warns():
+@pytest.mark.parametrize("mode", ["sequential", "single"])
+def test_configure_jax_late_call_warns(mode):
     out = _python(
         """
-        import os, warnings
+        import warnings
         import jax.numpy as jnp
-        from perceptjax.io.runtime import configure_jax, xla_cpu_pool_threads
+        from perceptjax.io.runtime import configure_jax
         float(jnp.ones(2).sum())             # backends created first
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
             configure_jax(compilation_cache=False)
-        print(xla_cpu_pool_threads() == os.cpu_count() or xla_cpu_pool_threads() > 1,
-              any("before it was called" in str(x.message) for x in w))
+        print(any("before it was called" in str(x.message) for x in w))
         """,
         timeout=120,
+        PERCEPTJAX_XLA_CPU_POOL=mode,
+        XLA_FLAGS="",
     )
     assert out.returncode == 0, out.stderr[-2000:]
-    if len(os.sched_getaffinity(0)) > 1:
-        assert out.stdout.split() == ["True", "True"]
+    if mode == "sequential" or len(os.sched_getaffinity(0)) > 1:
+        assert out.stdout.split() == ["True"]
+
+
+def test_configure_jax_rejects_unknown_pool_mode(monkeypatch):
+    from perceptjax.io.runtime import CPU_POOL_ENV, configure_jax
+
+    monkeypatch.setenv(CPU_POOL_ENV, "many")
+    with pytest.raises(ValueError, match="PERCEPTJAX_XLA_CPU_POOL"):
+        configure_jax(compilation_cache=False)
 
 
 DEADLOCK = """
@@ -106,11 +138,12 @@ print("ok")
 
 
 @pytest.mark.slow
-def test_batched_lapack_does_not_deadlock():
-    """Regression: with jaxlib 0.10's shared pool this program hangs at 0 % CPU on two
-    cores (measured 3 of 3 runs; PERCEPTJAX_XLA_CPU_POOL=shared reproduces it); with
-    configure_jax's single worker it finishes in about 15 s."""
+@pytest.mark.parametrize("mode", ["sequential", "single"])
+def test_batched_lapack_does_not_deadlock(mode):
+    """Regression: with XLA's defaults (``PERCEPTJAX_XLA_CPU_POOL=shared``) this program
+    hangs at 0 % CPU on two cores (measured 3 of 3 runs); with either guard it finishes
+    (about 15-20 s)."""
     if len(os.sched_getaffinity(0)) < 2:
         pytest.skip("the deadlock needs a pool of two or more workers")
-    out = _python(DEADLOCK, timeout=240)
+    out = _python(DEADLOCK, timeout=240, PERCEPTJAX_XLA_CPU_POOL=mode, XLA_FLAGS="")
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
