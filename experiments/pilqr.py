@@ -93,7 +93,7 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
     summary, rows = study.summarize(cfg, env, conditions, results)
     rows += study.baseline_rows(baselines)
     radius = float(env.goal_radius)
-    label = env.metric_label
+    label = getattr(env, "metric_label", "final distance [m]")
     files = [plots.learning_curves(outdir, cfg.task.name, conditions, results, radius, label)]
     if "pilqr" in results:
         files.append(plots.step_rule(outdir, conditions, results["pilqr"][0]))

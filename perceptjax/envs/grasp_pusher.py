@@ -163,8 +163,8 @@ def arm_ik(p: jax.Array, psi: jax.Array, qref: jax.Array) -> jax.Array:
 
 
 # Joint PD gains of the scripted experts (N·m/rad, N·m·s/rad).
-KP = np.array([6.0, 3.0, 0.6, 0.6], np.float32)  # (NumPy: importing creates no JAX backend)
-KD = np.array([0.6, 0.3, 0.04, 0.04], np.float32)
+KP = np.array([6.0, 3.0, 0.6, 0.6])  # (NumPy: importing creates no JAX backend)
+KD = np.array([0.6, 0.3, 0.04, 0.04])
 
 
 def expert_action(obs: jax.Array, skill) -> jax.Array:

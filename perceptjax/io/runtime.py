@@ -2,6 +2,7 @@
 
 import logging
 import os
+import re
 import warnings
 
 import jax
@@ -27,18 +28,19 @@ def configure_jax(compilation_cache: bool = True) -> None:
     - ``sequential`` (default): XLA's CPU scheduler orders independent operations one after
       another (``--xla_cpu_enable_concurrency_optimized_scheduler=false``), so that two
       batched LAPACK kernels rarely run at once. It removed the hang from every case
-      measured (below) at no compile cost, but it is not a guarantee.
+      measured (below) at a small compile cost (a door-env compile 22.8 s against 19.4 s),
+      but it is not a guarantee.
     - ``single``: :func:`single_worker_cpu_backend`, a guarantee; compilation gets one LLVM
       worker (on two cores a door-env compile took 27.5 s against 19.4 s), so use it for
       long CPU runs.
     - ``shared``: XLA's defaults.
     """
-    jax.config.update("jax_enable_x64", True)
-    for name in ("absl", "jax"):
-        logging.getLogger(name).setLevel(logging.WARNING)
     mode = os.environ.get(CPU_POOL_ENV, "sequential")
     if mode not in CPU_POOL_MODES:
         raise ValueError(f"${CPU_POOL_ENV} must be one of {CPU_POOL_MODES}; got {mode!r}.")
+    jax.config.update("jax_enable_x64", True)
+    for name in ("absl", "jax"):
+        logging.getLogger(name).setLevel(logging.WARNING)
     if mode == "sequential":
         sequential_cpu_scheduler()
     elif mode == "single":
@@ -60,8 +62,9 @@ def sequential_cpu_scheduler() -> bool:
     without it and runs (25-26 s per iteration) with it.
     """
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_enable_concurrency_optimized_scheduler" in flags:
-        return SEQUENTIAL_FLAG in flags.split()
+    given = re.findall(r"--xla_cpu_enable_concurrency_optimized_scheduler(?:=(\S*))?", flags)
+    if given:  # the user's own setting wins (the last one, as XLA reads them)
+        return given[-1].strip("'\"").lower() in ("false", "0")
     if _backends_initialized():
         _warn_late("XLA's CPU scheduler keeps its concurrent order")
         return False
@@ -110,19 +113,33 @@ def single_worker_cpu_backend() -> bool:
         if not _single_worker_pool_active():
             _warn_late("XLA's CPU pool keeps all its workers")
         return False
-    if not hasattr(os, "sched_getaffinity") or _accelerator_plugin():
-        # (no affinity API: macOS / Windows; with a GPU plugin, creating the backends would
-        # also start the GPU client's threads on one core, and the CPU backend is not the
-        # one that computes there)
+    if not hasattr(os, "sched_getaffinity"):  # pragma: no cover - macOS / Windows
+        return False
+    if _accelerator_plugin():
+        # creating the backends would also start the GPU client's threads on one core, and
+        # the CPU backend is not the one that computes there
+        warnings.warn(
+            "single_worker_cpu_backend: a GPU plugin is installed; XLA's CPU pool is left "
+            "as it is.",
+            stacklevel=2,
+        )
         return False
     cpus = os.sched_getaffinity(0)
     os.sched_setaffinity(0, {min(cpus)})
     try:
         jax.devices("cpu")
+    except RuntimeError as err:  # no CPU platform (JAX_PLATFORMS without cpu)
+        warnings.warn(f"single_worker_cpu_backend: no CPU backend ({err}).", stacklevel=2)
+        return False
     finally:
+        os.sched_setaffinity(0, cpus)
         # every thread the backend started (its one pool worker, the compiler's) inherited
         # the narrowed affinity: give them all the cores back; only the pool's size stays
-        for tid in [0] + [int(t) for t in os.listdir("/proc/self/task")]:
+        try:
+            tids = [int(t) for t in os.listdir("/proc/self/task")]
+        except OSError:  # pragma: no cover - no /proc
+            tids = []
+        for tid in tids:
             try:
                 os.sched_setaffinity(tid, cpus)
             except OSError:

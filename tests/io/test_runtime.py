@@ -10,6 +10,8 @@ import textwrap
 
 import pytest
 
+from perceptjax.io.runtime import CPU_POOL_ENV
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 pytestmark = pytest.mark.skipif(
     not hasattr(os, "sched_getaffinity"), reason="needs Linux CPU affinity"
@@ -17,7 +19,9 @@ pytestmark = pytest.mark.skipif(
 
 
 def _python(code: str, timeout: float, **env) -> subprocess.CompletedProcess:
-    environ = {**os.environ, "JAX_PLATFORMS": "cpu", **env}
+    # the parent's guard settings stay out unless a test passes its own
+    inherited = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", CPU_POOL_ENV)}
+    environ = {**inherited, "JAX_PLATFORMS": "cpu", **env}
     return subprocess.run(
         [sys.executable, "-W", "ignore", "-c", textwrap.dedent(code)],
         cwd=ROOT,
@@ -116,6 +120,8 @@ def test_configure_jax_rejects_unknown_pool_mode(monkeypatch):
 
 
 DEADLOCK = """
+import os
+os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:2])  # two workers: two chains fill them
 import jax, jax.numpy as jnp
 from perceptjax.io.runtime import configure_jax
 configure_jax(compilation_cache=False)
@@ -147,3 +153,20 @@ def test_batched_lapack_does_not_deadlock(mode):
         pytest.skip("the deadlock needs a pool of two or more workers")
     out = _python(DEADLOCK, timeout=240, PERCEPTJAX_XLA_CPU_POOL=mode, XLA_FLAGS="")
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+@pytest.mark.parametrize(
+    "flags, in_effect",
+    [
+        ("--xla_cpu_enable_concurrency_optimized_scheduler=false", True),
+        ("--xla_cpu_enable_concurrency_optimized_scheduler=0", True),
+        ("--xla_cpu_enable_concurrency_optimized_scheduler=true", False),
+        ("--xla_cpu_enable_concurrency_optimized_scheduler", False),
+    ],
+)
+def test_sequential_scheduler_respects_the_users_flag(monkeypatch, flags, in_effect):
+    from perceptjax.io.runtime import sequential_cpu_scheduler
+
+    monkeypatch.setenv("XLA_FLAGS", flags)
+    assert sequential_cpu_scheduler() is in_effect
+    assert os.environ["XLA_FLAGS"] == flags  # left as the user set it
