@@ -74,13 +74,13 @@ class Reacher(ControlTask, BraxReacher):
 
     @staticmethod
     def _state_of(ps) -> jax.Array:
-        link, motion = ps.x.take(1), ps.xd.take(1)
-        tip = link.do(_tip()).pos[:2]
+        link, motion, tip_in_link = ps.x.take(1), ps.xd.take(1), _tip()
+        tip = link.do(tip_in_link).pos[:2]
         # velocity of a point fixed in the link: v + ω × (R · offset), the offset rotated
         # into the world frame. brax's reacher observation adds ω × offset unrotated, which
         # is not the fingertip's velocity once the arm turns; we use the true one in the
         # state and in the observation. [departure]
-        offset = brax_math.rotate(_tip().pos, link.rot)
+        offset = brax_math.rotate(tip_in_link.pos, link.rot)
         tip_vel = (motion.vel + jnp.cross(motion.ang, offset))[:2]
         return jnp.concatenate([ps.q[:2], ps.qd[:2], tip, tip_vel, ps.q[2:4]])
 

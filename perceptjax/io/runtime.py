@@ -110,7 +110,7 @@ def single_worker_cpu_backend() -> bool:
     and solves ran 3.6 s either way. Skipped where a GPU plugin is installed.
     """
     if _backends_initialized():
-        if not _single_worker_pool_active():
+        if xla_cpu_pool_threads() != 1:
             _warn_late("XLA's CPU pool keeps all its workers")
         return False
     if not hasattr(os, "sched_getaffinity"):  # pragma: no cover - macOS / Windows
@@ -135,11 +135,7 @@ def single_worker_cpu_backend() -> bool:
         os.sched_setaffinity(0, cpus)
         # every thread the backend started (its one pool worker, the compiler's) inherited
         # the narrowed affinity: give them all the cores back; only the pool's size stays
-        try:
-            tids = [int(t) for t in os.listdir("/proc/self/task")]
-        except OSError:  # pragma: no cover - no /proc
-            tids = []
-        for tid in tids:
+        for tid in _thread_ids():
             try:
                 os.sched_setaffinity(tid, cpus)
             except OSError:
@@ -166,20 +162,22 @@ def _accelerator_plugin() -> bool:
     )
 
 
-def _single_worker_pool_active() -> bool:
-    """Whether this process's XLA CPU pool has one worker (Linux thread names)."""
-    return xla_cpu_pool_threads() == 1
+def _thread_ids() -> list[int]:
+    """This process's thread ids (Linux ``/proc``; empty elsewhere)."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # pragma: no cover - not Linux
+        return []
 
 
 def xla_cpu_pool_threads() -> int | None:
     """Number of XLA intra-op CPU worker threads in this process (``tf_XLAEigen``), or
     None where ``/proc`` is not available."""
-    try:
-        tasks = os.listdir("/proc/self/task")
-    except OSError:  # pragma: no cover - not Linux
+    tids = _thread_ids()
+    if not tids:  # pragma: no cover - not Linux
         return None
     count = 0
-    for tid in tasks:
+    for tid in tids:
         try:
             with open(f"/proc/self/task/{tid}/comm") as fh:
                 count += fh.read().strip() == "tf_XLAEigen"
