@@ -59,7 +59,9 @@ def run(cfg: study.PILQRExperiment, outdir: str) -> dict:
             cfg.mdgps,
             init_policies=init_policies,
         )
-        step = study.gps_step(learner, env, cfg.mdgps, test_keys, batch_mesh(cfg.devices))
+        step = study.gps_step(
+            learner, env, cfg.mdgps, test_keys, batch_mesh(cfg.devices), conditions
+        )
         results[alg] = []
         for s in range(cfg.seeds):
             _, history = exp.train(

@@ -41,7 +41,7 @@ from perceptjax.core.learner import Learner
 from perceptjax.core.sharding import constrain_batch
 from perceptjax.envs.base import ControlEnv
 
-__all__ = ["GPSState", "PriorConfig", "evaluate_global", "gps"]
+__all__ = ["GPSState", "PriorConfig", "evaluate_global", "global_episode_metrics", "gps"]
 
 
 class PriorConfig(NamedTuple):
@@ -302,19 +302,43 @@ def gps(
     return Learner(init=init, update=update, collect=collect)
 
 
+def global_episode_metrics(
+    env: ControlEnv,
+    config: mdgps_lib.MDGPSConfig,
+    policy,
+    keys: jax.Array | None = None,
+    conditions: Sequence[int] | jax.Array | None = None,
+    mesh=None,
+) -> jax.Array:
+    """Final task metric of each episode of the deterministic global policy ``policy``:
+    from random starts ``env.reset(k)``, one per key of ``keys`` [E, 2], or from the
+    training conditions ``env.reset_to(c)``, one per entry of ``conditions`` [M] (exactly
+    one of the two). Returns [E] or [M]. Under ``jit`` with a ``mesh``
+    (:func:`perceptjax.core.sharding.batch_mesh`) the episodes are split over its devices.
+    The two together separate what the network fails to imitate (its metric on the
+    training conditions against the local policies') from what it fails to generalise
+    (random starts against training conditions)."""
+    if (keys is None) == (conditions is None):
+        raise ValueError("global_episode_metrics: pass exactly one of `keys` and `conditions`")
+    net = mdgps_lib.make_network(env.action_size, config)
+    act = lambda o, x, t: mdgps_lib.mean_action(net, policy, env.policy_observation(x))
+    if keys is None:
+        starts, start = jnp.asarray(conditions, jnp.int32), env.reset_to
+    else:
+        starts, start = keys, env.reset
+
+    def one(s):
+        x, _, _ = rollout_policy_fn(env, act, start(s), env.horizon)
+        return env.episode_distance(x)
+
+    return jax.vmap(one)(constrain_batch(starts, mesh))
+
+
 def evaluate_global(
     env: ControlEnv, config: mdgps_lib.MDGPSConfig, policy, keys: jax.Array, mesh=None
 ) -> tuple[jax.Array, jax.Array]:
     """Mean final task metric and success fraction (metric ≤ ``env.goal_radius``) of the
     deterministic global policy ``policy`` on random starts ``env.reset(k)``, one episode per
-    key of ``keys`` [E, 2]; under ``jit`` with a ``mesh``
-    (:func:`perceptjax.core.sharding.batch_mesh`) the episodes are split over its devices."""
-    net = mdgps_lib.make_network(env.action_size, config)
-    act = lambda o, x, t: mdgps_lib.mean_action(net, policy, env.policy_observation(x))
-
-    def one(k):
-        x, _, _ = rollout_policy_fn(env, act, env.reset(k), env.horizon)
-        return env.episode_distance(x)
-
-    d = jax.vmap(one)(constrain_batch(keys, mesh))
+    key of ``keys`` [E, 2] (:func:`global_episode_metrics`)."""
+    d = global_episode_metrics(env, config, policy, keys=keys, mesh=mesh)
     return jnp.mean(d), jnp.mean(d <= env.goal_radius)

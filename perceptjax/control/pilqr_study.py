@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.control.diagnostics import check_finite, step_rule_at_contact
-from perceptjax.control.gps import PriorConfig, evaluate_global
+from perceptjax.control.gps import PriorConfig, global_episode_metrics
 from perceptjax.control.mdgps import MDGPSConfig
 from perceptjax.control.pilqr import ALGORITHMS, PILQRConfig
 from perceptjax.control.tvlg import TVLGPolicy, pd_policy
@@ -46,6 +46,8 @@ RECORDED = (
     "secondary",
     "global_final_distance",
     "global_success",
+    "global_test_distance",
+    "global_train_distance",
 )
 
 
@@ -149,19 +151,34 @@ class PILQRExperiment:
         return self.samples * (self.pi2_sample_multiplier if algorithm == "pi2" else 1)
 
 
-def gps_step(learner: Learner, env, mdgps: MDGPSConfig | None, test_keys: jax.Array, mesh=None):
-    """One GPS iteration ``(state, key) -> (state, metrics)``, jitted; with MDGPS it adds
-    the network's ``global_final_distance`` and ``global_success`` on ``test_keys``, whose
-    episodes are split over ``mesh``'s devices (:func:`perceptjax.core.sharding.batch_mesh`;
-    None: one device)."""
+def gps_step(
+    learner: Learner,
+    env,
+    mdgps: MDGPSConfig | None,
+    test_keys: jax.Array,
+    mesh=None,
+    conditions=None,
+):
+    """One GPS iteration ``(state, key) -> (state, metrics)``, jitted. With MDGPS it adds
+    the network's per-episode final metric on ``test_keys`` (``global_test_distance`` [E],
+    episodes split over ``mesh``'s devices, :func:`perceptjax.core.sharding.batch_mesh`;
+    None: one device), its mean ``global_final_distance`` and ``global_success``, and, given
+    the training ``conditions``, the network's final metric from each of them
+    (``global_train_distance`` [M])."""
     step = iteration(learner)
 
     def run(state, key):
         state, met = step(state, key)
         if mdgps is not None:
-            met["global_final_distance"], met["global_success"] = evaluate_global(
-                env, mdgps, state.global_policy, test_keys, mesh
-            )
+            gp = state.global_policy
+            d = global_episode_metrics(env, mdgps, gp, keys=test_keys, mesh=mesh)
+            met["global_test_distance"] = d
+            met["global_final_distance"] = jnp.mean(d)
+            met["global_success"] = jnp.mean(d <= env.goal_radius)
+            if conditions is not None:
+                met["global_train_distance"] = global_episode_metrics(
+                    env, mdgps, gp, conditions=conditions
+                )
         return state, met
 
     return jax.jit(run)
@@ -199,6 +216,9 @@ def describe(mdgps: bool):
         if mdgps:
             g, s = float(rec["global_final_distance"]), float(rec["global_success"])
             msg += f" global {g:.4f} (success {s:.0%})"
+            if "global_train_distance" in rec:
+                train = float(np.mean(rec["global_train_distance"]))
+                msg += f", on the training conditions {train:.4f}"
         return msg
 
     return text
@@ -232,6 +252,22 @@ def summarize(cfg: PILQRExperiment, env, conditions, results: dict):
             gs = np.stack([r["global_success"] for r in runs])[:, -1]
             s["global_final_distance_mean"], s["global_final_distance_std"] = g.mean(), g.std()
             s["global_success_mean"] = float(gs.mean())
+            if all("global_test_distance" in r for r in runs):  # (older units lack them)
+                d = np.stack([r["global_test_distance"][-1] for r in runs])  # [S, E]
+                s["global_test_distance_median"] = float(np.median(d))
+                s["global_test_distance_p90"] = float(np.quantile(d, 0.9))
+            if all("global_train_distance" in r for r in runs):
+                tr = np.stack([r["global_train_distance"][-1] for r in runs])  # [S, M]
+                s["global_train_distance_mean"] = tr.mean(0)
+                rows.append(
+                    {
+                        "algorithm": f"mdgps-{alg} (network, training conditions)",
+                        "condition": "all",
+                        "episodes": s["total_episodes"],
+                        "final distance": f"{tr.mean():.4f} ± {tr.mean(1).std():.4f}",
+                        "success": f"{np.mean(tr <= env.goal_radius):.0%}",
+                    }
+                )
             rows.append(
                 {
                     "algorithm": f"mdgps-{alg} (network, {cfg.test_episodes} test episodes)",

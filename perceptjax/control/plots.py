@@ -67,12 +67,22 @@ def network_policies(
     label: str = "final distance [m]",
 ) -> str:
     """MDGPS networks' test metric (``label``: the task metric's axis label) over training
-    episodes against the baselines' best learning curves."""
+    episodes against the baselines' best learning curves; dashed, where recorded, the
+    networks' metric from the training conditions."""
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for alg, runs in results.items():
         g = np.stack([r["global_final_distance"] for r in runs])
         ep = runs[0]["episodes_per_condition"] * num_conditions
-        ax.plot(ep, g.mean(0), marker="o", label=f"MDGPS-{alg}")
+        (line,) = ax.plot(ep, g.mean(0), marker="o", label=f"MDGPS-{alg}")
+        if all("global_train_distance" in r for r in runs):
+            tr = np.stack([np.mean(r["global_train_distance"], axis=-1) for r in runs])
+            ax.plot(
+                ep,
+                tr.mean(0),
+                ls="--",
+                color=line.get_color(),
+                label=f"MDGPS-{alg}, training conditions",
+            )
     for name, b in baselines.items():
         ax.plot(
             b["best"]["episodes"],

@@ -179,3 +179,31 @@ def test_door_joint_observation_and_task_config():
         TaskConfig(name="door_opening", observation="pixels").validate()
     with pytest.raises(ValueError, match="`observation`"):
         DoorOpening(observation="pixels")
+
+
+def test_global_episode_metrics_from_conditions_and_random_starts(on_policy_run):
+    """The network's per-episode metric from the training conditions equals a step-by-step
+    rollout of its mean action from ``reset_to``; from random keys its mean and success
+    are ``evaluate_global``'s; passing neither or both is refused."""
+    env, cfg, (*_, state2), *_ = on_policy_run
+    gp = state2.global_policy
+    net = mdgps.make_network(env.action_size, cfg)
+    d = gps.global_episode_metrics(env, cfg, gp, conditions=[0, 1])
+    assert d.shape == (2,)
+    for c in (0, 1):
+        s, xs = env.reset_to(c), []
+        for _ in range(env.horizon):
+            xs.append(env.tvlg_state(s))
+            s = env.step(s, mdgps.mean_action(net, gp, env.policy_observation(xs[-1])))
+        ref = env.episode_distance(jnp.stack(xs))
+        np.testing.assert_allclose(float(d[c]), float(ref), rtol=1e-6, atol=1e-9)
+    keys = jax.random.split(jax.random.PRNGKey(5), 4)
+    per = gps.global_episode_metrics(env, cfg, gp, keys=keys)
+    mean, success = gps.evaluate_global(env, cfg, gp, keys)
+    assert per.shape == (4,)
+    np.testing.assert_allclose(float(mean), float(jnp.mean(per)), rtol=1e-12)
+    assert float(success) == float(jnp.mean(per <= env.goal_radius))
+    with pytest.raises(ValueError, match="exactly one of `keys` and `conditions`"):
+        gps.global_episode_metrics(env, cfg, gp)
+    with pytest.raises(ValueError, match="exactly one"):
+        gps.global_episode_metrics(env, cfg, gp, keys=keys, conditions=[0])

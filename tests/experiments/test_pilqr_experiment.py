@@ -125,6 +125,15 @@ def test_mdgps_network_learns_point_mass_from_random_starts(tmp_path, run_main):
     gs = out["history"]["pilqr"][0]["global_success"]
     assert gs[0] == 0.0 and gs[-1] > 0.5
     assert out["checks"]["mdgps_pilqr_network_success"] == gs[-1]
+    # per-episode test metrics [iterations, E] whose mean is the recorded one, and the
+    # network from the four training conditions [iterations, 4], which it learns too
+    h = out["history"]["pilqr"][0]
+    per = np.asarray(h["global_test_distance"])
+    assert per.shape == (7, 20)
+    np.testing.assert_allclose(per.mean(1), g, rtol=1e-9)
+    train = np.asarray(h["global_train_distance"])
+    assert train.shape == (7, 4) and train[-1].mean() < 0.5 * train[0].mean()
+    np.testing.assert_allclose(out["summary"]["pilqr"]["global_train_distance_mean"], train[-1])
     assert np.asarray(out["history"]["pilqr"][0]["success"]).shape == (7, 4)
     assert out["summary"]["pilqr"]["total_episodes"] == 4 * 8 * 7
     assert (tmp_path / "network_policies.png").stat().st_size > 0
