@@ -26,6 +26,7 @@ learner:
   clip: 0.2
   gamma: 0.99
   gae_lambda: 0.95
+  predictor_noise: 0.0    # σ_p on p_ψ's training inputs (0: the method; an E1 ablation)
 expert:
   kind: ppo
   timesteps: 3000000

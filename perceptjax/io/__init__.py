@@ -8,7 +8,7 @@ from perceptjax.io.checkpoint import (
     settings_hash,
 )
 from perceptjax.io.cli import check_overrides, experiment_main
-from perceptjax.io.config import ConfigError, parse_config, to_dict
+from perceptjax.io.config import ConfigError, key_neutral, parse_config, to_dict
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.io.plots import bar_comparison, save_figure, scatter_xy, time_series_band
 from perceptjax.io.progress import Progress
@@ -24,6 +24,7 @@ __all__ = [
     "Experiment",
     "check_overrides",
     "experiment_main",
+    "key_neutral",
     "parse_config",
     "to_dict",
     "unit_key",

@@ -29,6 +29,8 @@ __all__ = [
     "closest_keys",
     "config_leaves",
     "is_schema",
+    "key_dict",
+    "key_neutral",
     "parse_config",
     "schema_fields",
     "to_dict",
@@ -327,4 +329,33 @@ def to_dict(cfg) -> dict:
         return {k: to_dict(v) for k, v in items.items()}
     if isinstance(cfg, tuple | list):
         return [to_dict(v) for v in cfg]
+    return cfg
+
+
+_KEY_NEUTRAL = "perceptjax_key_neutral"
+
+
+def key_neutral(default):
+    """A dataclass config field added after results were stored under checkpoint keys:
+    at ``default`` it is left out of :func:`key_dict` (so out of
+    :func:`perceptjax.io.unit_key`), and those results stay restorable; any other value
+    enters the key as usual. Use as ``x: float = key_neutral(0.0)``."""
+    return dataclasses.field(default=default, metadata={_KEY_NEUTRAL: True})
+
+
+def key_dict(cfg):
+    """:func:`to_dict` for checkpoint keys: fields declared with :func:`key_neutral` are
+    left out where they hold their default."""
+    if is_schema(type(cfg)):
+        if hasattr(cfg, "_asdict"):
+            items = cfg._asdict()
+        else:
+            items = {
+                f.name: getattr(cfg, f.name)
+                for f in dataclasses.fields(cfg)
+                if not (f.metadata.get(_KEY_NEUTRAL) and getattr(cfg, f.name) == f.default)
+            }
+        return {k: key_dict(v) for k, v in items.items()}
+    if isinstance(cfg, tuple | list):
+        return [key_dict(v) for v in cfg]
     return cfg

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from perceptjax.io.checkpoint import CheckpointManager, ResultStore, settings_hash
-from perceptjax.io.config import to_dict
+from perceptjax.io.config import key_dict
 from perceptjax.io.progress import Progress
 from perceptjax.io.results import write_outputs
 
@@ -36,8 +36,9 @@ __all__ = ["Experiment", "unit_key"]
 
 def unit_key(name: str, *settings) -> str:
     """``"<name>_<hash>"``: the checkpoint key of a unit whose result depends on
-    ``settings`` (config objects, dicts or plain values)."""
-    items = {str(i): to_dict(s) for i, s in enumerate(settings)}
+    ``settings`` (config objects, dicts or plain values; a field declared with
+    :func:`perceptjax.io.config.key_neutral` is left out at its default)."""
+    items = {str(i): key_dict(s) for i, s in enumerate(settings)}
     return f"{name}_{settings_hash(items)}"
 
 

@@ -18,7 +18,9 @@ function each):
 2. ``disc_steps`` Adam steps on the discriminator's cross-entropy, each on a minibatch of
    generator pairs and as many expert pairs, both standardised with the expert data's
    statistics plus Gaussian instance noise σ_n;
-3. ``predictor_steps`` Adam steps on ``−log p_ψ(i | s, a)`` over the batch's triples;
+3. ``predictor_steps`` Adam steps on ``−log p_ψ(i | s, a)`` over the batch's triples
+   (standardised like D's inputs; with ``predictor_noise`` σ_p > 0, plus Gaussian noise
+   of that standard deviation);
 4. rewards recomputed with the updated networks, without noise;
 5. PPO on the rewards: brax.training's ``compute_ppo_loss`` (its GAE and clipped
    surrogate) over ``epochs`` × ``minibatches``; PPO stands in for the dissertation's TRPO
@@ -48,6 +50,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from perceptjax.core.checks import Count, Fraction, NonNegative, Positive, check_shape
 from perceptjax.core.learner import Learner
 from perceptjax.envs.intention import INTENTION_KINDS, IntentionWrapper, check_intention
+from perceptjax.io.config import key_neutral
 from perceptjax.learning.networks import MLP
 
 __all__ = [
@@ -109,6 +112,12 @@ class GailConfig:
         gets confident, the returns (and the value loss) grow into the hundreds, and the
         shared gradient-norm clip leaves the policy almost no step (measured: no progress
         in 300 iterations).
+      predictor_noise: σ_p, standard deviation (standardised units) of Gaussian noise on
+        the intention predictor's training inputs (0: none, the method). The rewards read
+        p_ψ on clean inputs, as they read D. With noise, intentions that differ by less
+        than about σ_p in (s, a) cannot be told apart, so the intention term keeps asking
+        for larger behavioural differences instead of being satisfied by any small one
+        (an option for the stall of ch. 7's E1, not the dissertation's method).
     """
 
     intention: str = "categorical"
@@ -142,6 +151,7 @@ class GailConfig:
     holdout: Fraction = 0.1
     env_reward_weight: NonNegative = 0.0
     reward_normalization: bool = True
+    predictor_noise: NonNegative = key_neutral(0.0)
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -161,6 +171,8 @@ class GailConfig:
             )
         if not 0.0 <= float(self.holdout) < 1.0:
             raise ValueError(f"`holdout` must be in [0, 1); got {self.holdout}.")
+        if not float(self.predictor_noise) >= 0.0:
+            raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
         return self
 
     @property
@@ -551,11 +563,15 @@ def gail_learner(
             d_step, (state.disc, state.disc_opt), jax.random.split(k_d, int(cfg.disc_steps))
         )
 
-        # 3. intention predictor (no instance noise)
+        # 3. intention predictor (instance noise σ_p, default none)
         def p_step(carry, k):
             params, opt = carry
             idx = jax.random.choice(k, B * T, (m,), replace=False)
-            loss, grads = jax.value_and_grad(pred_loss)(params, gen[idx], code[idx])
+            x = gen[idx]
+            if float(cfg.predictor_noise) > 0.0:  # (σ_p = 0 keeps the earlier key stream)
+                k_n = jax.random.fold_in(k, 1)
+                x = x + float(cfg.predictor_noise) * jax.random.normal(k_n, x.shape, x.dtype)
+            loss, grads = jax.value_and_grad(pred_loss)(params, x, code[idx])
             upd, opt = pred_opt.update(grads, opt, params)
             return (optax.apply_updates(params, upd), opt), loss
 

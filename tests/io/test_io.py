@@ -115,3 +115,31 @@ def test_checkpoint_keeps_zero_size_leaves(tmp_path):
     np.testing.assert_array_equal(back["qpos"], state["qpos"])
     _, untargeted = restore_latest(str(tmp_path / "ck"), None)  # as a result store restores
     assert untargeted["e"].shape == (2, 0) and untargeted["act"].dtype == np.float32
+
+
+def test_key_neutral_field_keeps_earlier_checkpoint_keys():
+    """A field added with ``key_neutral`` leaves the unit key of the config as it was
+    before the field existed while it holds its default; any other value changes it."""
+    import dataclasses
+
+    from perceptjax.io import key_neutral, to_dict, unit_key
+
+    @dataclasses.dataclass(frozen=True)
+    class Before:
+        a: float = 1.0
+        inner: tuple = (1, 2)
+
+    @dataclasses.dataclass(frozen=True)
+    class After:
+        a: float = 1.0
+        inner: tuple = (1, 2)
+        b: float = key_neutral(0.0)
+
+    @dataclasses.dataclass(frozen=True)
+    class Outer:
+        child: After = After()
+
+    assert unit_key("u", Before(), 3) == unit_key("u", After(), 3)
+    assert unit_key("u", Before()) != unit_key("u", After(b=0.5))
+    assert unit_key("u", {"child": to_dict(Before())}) == unit_key("u", Outer())
+    assert to_dict(After()) == {"a": 1.0, "inner": [1, 2], "b": 0.0}  # results keep it

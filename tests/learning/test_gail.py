@@ -109,6 +109,22 @@ def test_predictor_learns_the_intention(setup):
     assert float(m["pred_loss"]) < 0.2 * np.log(2)
 
 
+def test_predictor_noise_hides_small_intention_differences(setup):
+    """With σ_p = 5 standard units on p_ψ's training inputs, the same ±0.7 action code
+    that p_ψ learns above (loss < 0.2 log 2) is near chance: the loss stays > 0.8 log 2
+    (the Bayes limit at that noise is about 0.97 log 2)."""
+    env, _, _, _, _, _, batch = setup
+    learner, _ = gail_learner(env, replace(CFG, predictor_noise=5.0), _demos(), horizon=T)
+    state, update = learner.init(jax.random.PRNGKey(0)), jax.jit(learner.update)
+    sign = jnp.where(batch.code[..., :1] > 0.5, 0.7, -0.7)
+    coded = batch._replace(action=jnp.broadcast_to(sign, batch.action.shape))
+    for i in range(5):
+        state, m = update(state, coded, jax.random.PRNGKey(30 + i))
+    assert float(m["pred_loss"]) > 0.8 * np.log(2)
+    with pytest.raises(ValueError, match="`predictor_noise`"):
+        replace(CFG, predictor_noise=-0.1).validate()
+
+
 def test_model_reward_is_the_assembled_reward(setup):
     """A3 through the learner's own networks: model.reward = log σ(f_w) + λ_I log p_ψ."""
     _, _, model, state, _, _, batch = setup
