@@ -483,7 +483,7 @@ def render_pilqr(r: dict) -> list[str]:
     rows = []
     for alg, s in summary.items():
         extra = [k[: -len("_mean")] for k in s if k.endswith("_mean") and k not in known]
-        extra = [k for k in extra if isinstance(s[k + "_mean"], list)]
+        extra = [k for k in extra if isinstance(s[k + "_mean"], list) and k + "_std" in s]
         if "global_final_distance_mean" in s:
             rows.append(
                 {

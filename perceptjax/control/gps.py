@@ -29,6 +29,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from perceptjax.control import dynamics as dy
 from perceptjax.control import mdgps as mdgps_lib
@@ -320,6 +321,17 @@ def global_episode_metrics(
     (random starts against training conditions)."""
     if (keys is None) == (conditions is None):
         raise ValueError("global_episode_metrics: pass exactly one of `keys` and `conditions`")
+    if conditions is not None:
+        try:
+            given = np.ravel(np.asarray(conditions))
+        except jax.errors.TracerArrayConversionError:  # traced: checked by the caller
+            given = np.zeros(0, int)
+        bad = [int(c) for c in given if not 0 <= int(c) < env.num_conditions]
+        if bad:
+            raise ValueError(
+                f"`conditions` holds {bad}; the env has {env.num_conditions} conditions "
+                f"(0 … {env.num_conditions - 1})."
+            )
     net = mdgps_lib.make_network(env.action_size, config)
     act = lambda o, x, t: mdgps_lib.mean_action(net, policy, env.policy_observation(x))
     if keys is None:

@@ -185,8 +185,8 @@ def gps_step(
 
 
 def record(metrics: dict) -> dict:
-    """The per-iteration history kept from one iteration's metrics (the network's entries
-    NaN without MDGPS)."""
+    """The per-iteration history kept from one iteration's metrics (without MDGPS the
+    network's mean and success are NaN and its per-episode entries absent)."""
     out = {k: metrics[k] for k in RECORDED if k in metrics}
     for k in ("global_final_distance", "global_success"):
         out.setdefault(k, np.asarray(np.nan))
@@ -225,7 +225,8 @@ def describe(mdgps: bool):
 
 
 def summarize(cfg: PILQRExperiment, env, conditions, results: dict):
-    """Per-algorithm summary of the last iteration (means / stds over seeds) and the table
+    """Per-algorithm summary of the last iteration (means / stds over seeds; the network's
+    test-distance median and 90th percentile pool seeds and test episodes) and the table
     rows. ``results[alg]`` is a list (seeds) of histories."""
     summary, rows = {}, []
     for alg, runs in results.items():
@@ -256,18 +257,6 @@ def summarize(cfg: PILQRExperiment, env, conditions, results: dict):
                 d = np.stack([r["global_test_distance"][-1] for r in runs])  # [S, E]
                 s["global_test_distance_median"] = float(np.median(d))
                 s["global_test_distance_p90"] = float(np.quantile(d, 0.9))
-            if all("global_train_distance" in r for r in runs):
-                tr = np.stack([r["global_train_distance"][-1] for r in runs])  # [S, M]
-                s["global_train_distance_mean"] = tr.mean(0)
-                rows.append(
-                    {
-                        "algorithm": f"mdgps-{alg} (network, training conditions)",
-                        "condition": "all",
-                        "episodes": s["total_episodes"],
-                        "final distance": f"{tr.mean():.4f} ± {tr.mean(1).std():.4f}",
-                        "success": f"{np.mean(tr <= env.goal_radius):.0%}",
-                    }
-                )
             rows.append(
                 {
                     "algorithm": f"mdgps-{alg} (network, {cfg.test_episodes} test episodes)",
@@ -277,6 +266,19 @@ def summarize(cfg: PILQRExperiment, env, conditions, results: dict):
                     "success": f"{gs.mean():.0%}",
                 }
             )
+            if all("global_train_distance" in r for r in runs):
+                tr = np.stack([r["global_train_distance"][-1] for r in runs])  # [S, M]
+                s["global_train_distance_mean"] = tr.mean(0)  # per condition, over seeds
+                s["global_train_distance_std"] = tr.std(0)
+                rows.append(
+                    {
+                        "algorithm": f"mdgps-{alg} (network, training conditions)",
+                        "condition": "all",
+                        "episodes": s["total_episodes"],
+                        "final distance": f"{tr.mean():.4f} ± {tr.mean(1).std():.4f}",
+                        "success": f"{np.mean(tr <= env.goal_radius):.0%}",
+                    }
+                )
         for j, c in enumerate(conditions):
             rows.append(
                 {

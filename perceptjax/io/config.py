@@ -339,15 +339,23 @@ def key_neutral(default):
     """A dataclass config field added after results were stored under checkpoint keys:
     at ``default`` it is left out of :func:`key_dict` (so out of
     :func:`perceptjax.io.unit_key`), and those results stay restorable; any other value
-    enters the key as usual. Use as ``x: float = key_neutral(0.0)``."""
+    enters the key as usual. Use as ``x: float = key_neutral(0.0)`` in a dataclass (not a
+    ``NamedTuple``), and pass the config object itself to ``unit_key`` (a config turned
+    into a dict first keeps the field in the key)."""
     return dataclasses.field(default=default, metadata={_KEY_NEUTRAL: True})
 
 
 def key_dict(cfg):
     """:func:`to_dict` for checkpoint keys: fields declared with :func:`key_neutral` are
-    left out where they hold their default."""
+    left out where they hold their default. (Dataclass fields only: a ``NamedTuple``
+    field with a :func:`key_neutral` default raises a ``TypeError``.)"""
     if is_schema(type(cfg)):
         if hasattr(cfg, "_asdict"):
+            if any(isinstance(v, dataclasses.Field) for v in cfg._asdict().values()):
+                raise TypeError(
+                    f"{type(cfg).__name__}: key_neutral() applies to dataclass fields, "
+                    "not to NamedTuple fields"
+                )
             items = cfg._asdict()
         else:
             items = {

@@ -228,9 +228,20 @@ class Experiment:
 
 
 def _stack(rows: list[dict]) -> dict:
+    """``{metric: [rows, ...]}``. A metric missing from some rows (a history stored before
+    the metric was recorded, then resumed) is NaN there, so the newer rows keep it."""
     if not rows:
         return {}
-    return {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    out = {}
+    for k in keys:
+        like = next(np.asarray(r[k]) for r in rows if k in r)
+        if any(k not in r for r in rows):
+            fill = np.full(like.shape, np.nan)
+            out[k] = np.stack([np.asarray(r[k], float) if k in r else fill for r in rows])
+        else:
+            out[k] = np.stack([r[k] for r in rows])
+    return out
 
 
 def _save_npz(path: str, arrays: dict) -> None:

@@ -428,10 +428,12 @@ def gail_learner(
       ``(learner, model)``. ``collect(state, key) -> GailBatch``; ``update(state, batch,
       key) -> (state, metrics)`` with metrics (scalars): ``d_loss``, ``d_acc_expert`` and
       ``d_acc_generator`` (held out: expert pairs D never trains on, and this batch's
-      pairs before D trains on them), ``d_acc``, ``pred_loss`` and ``pred_acc`` (this
-      batch's triples before p_ψ trains on them; accuracy: argmax = i, or |μ − i| < 0.2),
-      ``noise``, ``mean_log_d``, ``mean_log_p``, ``reward``, ``env_return``, PPO's
-      ``policy_loss``, ``v_loss``, ``kl``, ``policy_std``.
+      pairs before D trains on them), ``d_acc``, ``pred_loss`` (p_ψ's training loss, on
+      the noisy inputs when ``predictor_noise`` > 0), ``pred_acc`` (this batch's clean
+      triples before p_ψ trains on them; accuracy: argmax = i, or |μ − i| < 0.2),
+      ``noise``, ``mean_log_d``, ``mean_log_p`` (clean: what the rewards read),
+      ``reward``, ``env_return``, PPO's ``policy_loss``, ``v_loss``, ``kl``,
+      ``policy_std``.
     """
     cfg = cfg.validate()
     if not isinstance(env, IntentionWrapper):

@@ -182,27 +182,36 @@ def test_door_joint_observation_and_task_config():
 
 
 def test_global_episode_metrics_from_conditions_and_random_starts(on_policy_run):
-    """The network's per-episode metric from the training conditions equals a step-by-step
-    rollout of its mean action from ``reset_to``; from random keys its mean and success
-    are ``evaluate_global``'s; passing neither or both is refused."""
+    """The network's per-episode metric, from the training conditions and (jitted) from
+    random keys, equals a step-by-step rollout of its mean action from ``reset_to`` /
+    ``reset``; ``evaluate_global`` is its mean and success; passing neither or both, or a
+    condition out of range, is refused."""
     env, cfg, (*_, state2), *_ = on_policy_run
     gp = state2.global_policy
     net = mdgps.make_network(env.action_size, cfg)
-    d = gps.global_episode_metrics(env, cfg, gp, conditions=[0, 1])
-    assert d.shape == (2,)
-    for c in (0, 1):
-        s, xs = env.reset_to(c), []
+
+    def reference(start):
+        s, xs = start, []
         for _ in range(env.horizon):
             xs.append(env.tvlg_state(s))
             s = env.step(s, mdgps.mean_action(net, gp, env.policy_observation(xs[-1])))
-        ref = env.episode_distance(jnp.stack(xs))
-        np.testing.assert_allclose(float(d[c]), float(ref), rtol=1e-6, atol=1e-9)
-    keys = jax.random.split(jax.random.PRNGKey(5), 4)
-    per = gps.global_episode_metrics(env, cfg, gp, keys=keys)
+        return float(env.episode_distance(jnp.stack(xs)))
+
+    d = gps.global_episode_metrics(env, cfg, gp, conditions=(0, 1))
+    assert d.shape == (2,)
+    for c in (0, 1):
+        np.testing.assert_allclose(float(d[c]), reference(env.reset_to(c)), rtol=1e-6, atol=1e-9)
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    per = jax.jit(lambda p: gps.global_episode_metrics(env, cfg, p, keys=keys))(gp)
+    assert per.shape == (3,)
+    for i in range(3):
+        ref = reference(env.reset(keys[i]))
+        np.testing.assert_allclose(float(per[i]), ref, rtol=1e-6, atol=1e-9)
     mean, success = gps.evaluate_global(env, cfg, gp, keys)
-    assert per.shape == (4,)
     np.testing.assert_allclose(float(mean), float(jnp.mean(per)), rtol=1e-12)
     assert float(success) == float(jnp.mean(per <= env.goal_radius))
+    with pytest.raises(ValueError, match="`conditions`"):
+        gps.global_episode_metrics(env, cfg, gp, conditions=[0, env.num_conditions])
     with pytest.raises(ValueError, match="exactly one of `keys` and `conditions`"):
         gps.global_episode_metrics(env, cfg, gp)
     with pytest.raises(ValueError, match="exactly one"):

@@ -143,3 +143,34 @@ def test_key_neutral_field_keeps_earlier_checkpoint_keys():
     assert unit_key("u", Before()) != unit_key("u", After(b=0.5))
     assert unit_key("u", {"child": to_dict(Before())}) == unit_key("u", Outer())
     assert to_dict(After()) == {"a": 1.0, "inner": [1, 2], "b": 0.0}  # results keep it
+
+
+def test_resumed_history_keeps_a_metric_recorded_only_after_the_resume(tmp_path):
+    """A history stored before a metric existed, then extended: the new metric is kept
+    for the new iterations and NaN for the stored ones; the old metric is unchanged."""
+    from perceptjax.io import Experiment
+
+    step = lambda s, k: (s + 1.0, {"a": s, "b": jnp.stack([s, 2 * s])})
+    only_a = lambda m: {"a": m["a"]}
+    exp = Experiment(str(tmp_path), "t", progress=False)
+    _, h2 = exp.train("u", step, jnp.zeros(()), jax.random.PRNGKey(0), 2, record=only_a)
+    assert set(h2) == {"a", "seconds"}
+    exp = Experiment(str(tmp_path), "t", progress=False)
+    _, h4 = exp.train("u", step, jnp.zeros(()), jax.random.PRNGKey(0), 4)
+    np.testing.assert_array_equal(h4["a"], [0.0, 1.0, 2.0, 3.0])
+    assert h4["b"].shape == (4, 2)
+    assert np.isnan(h4["b"][:2]).all()
+    np.testing.assert_array_equal(h4["b"][2:], [[2.0, 4.0], [3.0, 6.0]])
+
+
+def test_key_neutral_refused_in_a_named_tuple():
+    from typing import NamedTuple
+
+    from perceptjax.io import key_neutral, unit_key
+
+    class Bad(NamedTuple):
+        a: float = 1.0
+        b: float = key_neutral(0.0)
+
+    with pytest.raises(TypeError, match="dataclass fields"):
+        unit_key("u", Bad())

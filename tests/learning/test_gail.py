@@ -107,12 +107,15 @@ def test_predictor_learns_the_intention(setup):
     _, m = update(state, coded, jax.random.PRNGKey(40))
     assert float(m["pred_acc"]) == 1.0
     assert float(m["pred_loss"]) < 0.2 * np.log(2)
+    assert -float(m["mean_log_p"]) < 0.2 * np.log(2)  # what the rewards read
 
 
-def test_predictor_noise_hides_small_intention_differences(setup):
-    """With σ_p = 5 standard units on p_ψ's training inputs, the same ±0.7 action code
-    that p_ψ learns above (loss < 0.2 log 2) is near chance: the loss stays > 0.8 log 2
-    (the Bayes limit at that noise is about 0.97 log 2)."""
+def test_predictor_noise_keeps_the_intention_term_from_vanishing(setup):
+    """With σ_p = 5 standard units on p_ψ's training inputs, the ±0.7 action code that
+    p_ψ learns above (loss < 0.2 log 2) stays hard under noise (training loss > 0.8 log 2;
+    the Bayes limit there is about 0.97 log 2), and on the clean pairs the rewards read,
+    ``−log p_ψ`` stays above 0.3 log 2 instead of falling towards 0: the intention term
+    still asks for a larger difference."""
     env, _, _, _, _, _, batch = setup
     learner, _ = gail_learner(env, replace(CFG, predictor_noise=5.0), _demos(), horizon=T)
     state, update = learner.init(jax.random.PRNGKey(0)), jax.jit(learner.update)
@@ -121,6 +124,7 @@ def test_predictor_noise_hides_small_intention_differences(setup):
     for i in range(5):
         state, m = update(state, coded, jax.random.PRNGKey(30 + i))
     assert float(m["pred_loss"]) > 0.8 * np.log(2)
+    assert -float(m["mean_log_p"]) > 0.3 * np.log(2)
     with pytest.raises(ValueError, match="`predictor_noise`"):
         replace(CFG, predictor_noise=-0.1).validate()
 
