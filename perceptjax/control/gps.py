@@ -94,6 +94,17 @@ class GPSState(NamedTuple):
     gmm: Any = None
 
 
+def _checked_conditions(env: ControlEnv, conditions) -> tuple[int, ...]:
+    """``conditions`` as a tuple of ints, each an index of one of ``env``'s conditions."""
+    conditions = tuple(int(c) for c in conditions)
+    if not conditions or not all(0 <= c < env.num_conditions for c in conditions):
+        raise ValueError(
+            f"`conditions` must be a non-empty list of indices in [0, {env.num_conditions}); "
+            f"got {conditions}"
+        )
+    return conditions
+
+
 def gps(
     env: ControlEnv,
     local: LocalOptimizer,
@@ -131,12 +142,7 @@ def gps(
     """
     if not isinstance(env, ControlEnv):
         raise TypeError(f"`env` must follow perceptjax.envs.base.ControlEnv; got {type(env)}")
-    conditions = tuple(int(c) for c in conditions)
-    if not conditions or not all(0 <= c < env.num_conditions for c in conditions):
-        raise ValueError(
-            f"`conditions` must be a non-empty list of indices in [0, {env.num_conditions}); "
-            f"got {conditions}"
-        )
+    conditions = _checked_conditions(env, conditions)
     if int(samples) < 2:
         raise ValueError(f"`samples` must be >= 2; got {samples}")
     if not sigma0 > 0:
@@ -323,15 +329,9 @@ def global_episode_metrics(
         raise ValueError("global_episode_metrics: pass exactly one of `keys` and `conditions`")
     if conditions is not None:
         try:
-            given = np.ravel(np.asarray(conditions))
+            _checked_conditions(env, np.ravel(np.asarray(conditions)))
         except jax.errors.TracerArrayConversionError:  # traced: checked by the caller
-            given = np.zeros(0, int)
-        bad = [int(c) for c in given if not 0 <= int(c) < env.num_conditions]
-        if bad:
-            raise ValueError(
-                f"`conditions` holds {bad}; the env has {env.num_conditions} conditions "
-                f"(0 … {env.num_conditions - 1})."
-            )
+            pass
     net = mdgps_lib.make_network(env.action_size, config)
     act = lambda o, x, t: mdgps_lib.mean_action(net, policy, env.policy_observation(x))
     if keys is None:

@@ -320,15 +320,31 @@ def unknown_key(key: str, schema, prefix: str = "") -> ConfigError:
 
 def to_dict(cfg) -> dict:
     """A (nested) config object as plain dicts and lists (for ``results.json``)."""
+    return _as_dict(cfg, for_key=False)
+
+
+def _as_dict(cfg, for_key: bool):
+    """:func:`to_dict`; ``for_key``: :func:`key_dict`'s form (fields declared with
+    :func:`key_neutral` left out at their default)."""
     if is_schema(type(cfg)):
-        items = (
-            cfg._asdict()
-            if hasattr(cfg, "_asdict")
-            else {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
-        )
-        return {k: to_dict(v) for k, v in items.items()}
+        if hasattr(cfg, "_asdict"):
+            items = cfg._asdict()
+            if for_key and any(isinstance(v, dataclasses.Field) for v in items.values()):
+                raise TypeError(
+                    f"{type(cfg).__name__}: key_neutral() applies to dataclass fields, "
+                    "not to NamedTuple fields"
+                )
+        else:
+            items = {
+                f.name: getattr(cfg, f.name)
+                for f in dataclasses.fields(cfg)
+                if not (
+                    for_key and f.metadata.get(_KEY_NEUTRAL) and getattr(cfg, f.name) == f.default
+                )
+            }
+        return {k: _as_dict(v, for_key) for k, v in items.items()}
     if isinstance(cfg, tuple | list):
-        return [to_dict(v) for v in cfg]
+        return [_as_dict(v, for_key) for v in cfg]
     return cfg
 
 
@@ -349,21 +365,4 @@ def key_dict(cfg):
     """:func:`to_dict` for checkpoint keys: fields declared with :func:`key_neutral` are
     left out where they hold their default. (Dataclass fields only: a ``NamedTuple``
     field with a :func:`key_neutral` default raises a ``TypeError``.)"""
-    if is_schema(type(cfg)):
-        if hasattr(cfg, "_asdict"):
-            if any(isinstance(v, dataclasses.Field) for v in cfg._asdict().values()):
-                raise TypeError(
-                    f"{type(cfg).__name__}: key_neutral() applies to dataclass fields, "
-                    "not to NamedTuple fields"
-                )
-            items = cfg._asdict()
-        else:
-            items = {
-                f.name: getattr(cfg, f.name)
-                for f in dataclasses.fields(cfg)
-                if not (f.metadata.get(_KEY_NEUTRAL) and getattr(cfg, f.name) == f.default)
-            }
-        return {k: key_dict(v) for k, v in items.items()}
-    if isinstance(cfg, tuple | list):
-        return [key_dict(v) for v in cfg]
-    return cfg
+    return _as_dict(cfg, for_key=True)

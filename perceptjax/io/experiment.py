@@ -235,12 +235,11 @@ def _stack(rows: list[dict]) -> dict:
     keys = list(dict.fromkeys(k for r in rows for k in r))
     out = {}
     for k in keys:
-        like = next(np.asarray(r[k]) for r in rows if k in r)
-        if any(k not in r for r in rows):
-            fill = np.full(like.shape, np.nan)
-            out[k] = np.stack([np.asarray(r[k], float) if k in r else fill for r in rows])
-        else:
+        if all(k in r for r in rows):
             out[k] = np.stack([r[k] for r in rows])
+        else:
+            fill = np.full(np.shape(next(r[k] for r in rows if k in r)), np.nan)
+            out[k] = np.stack([np.asarray(r[k], float) if k in r else fill for r in rows])
     return out
 
 
