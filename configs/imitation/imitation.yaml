@@ -27,6 +27,10 @@ learner:
   gamma: 0.99
   gae_lambda: 0.95
   predictor_noise: 0.0    # σ_p on p_ψ's training inputs (0: the method; an E1 ablation)
+  generator: ppo          # policy update: ppo (the spec's substitute) or trpo (the dissertation's)
+  max_kl: 0.01            # TRPO only: trust region, CG iterations, Fisher damping (GAIL's)
+  cg_iterations: 10
+  cg_damping: 0.1
 expert:
   kind: ppo
   timesteps: 3000000

@@ -22,9 +22,14 @@ function each):
    (standardised like D's inputs; with ``predictor_noise`` σ_p > 0, plus Gaussian noise
    of that standard deviation);
 4. rewards recomputed with the updated networks, without noise;
-5. PPO on the rewards: brax.training's ``compute_ppo_loss`` (its GAE and clipped
-   surrogate) over ``epochs`` × ``minibatches``; PPO stands in for the dissertation's TRPO
-   (spec §5 item 5, a reported deviation);
+5. the generator's policy update on the rewards, one of
+   - ``generator="ppo"`` (default): brax.training's ``compute_ppo_loss`` (its GAE and
+     clipped surrogate) over ``epochs`` × ``minibatches``, the spec's permitted substitute
+     for TRPO (spec §5 item 5, a reported deviation);
+   - ``generator="trpo"``: the dissertation's update, one trust-region step
+     (:func:`perceptjax.learning.trpo.trpo_step`) on the importance-weighted GAE
+     advantages with brax's ``compute_gae``, then ``epochs`` × ``minibatches`` Adam steps
+     fitting the value function to the GAE returns;
 6. σ_n annealed linearly to 0 at ``noise_anneal`` of ``iterations`` (or adapted to the
    held-out discriminator accuracy).
 
@@ -52,8 +57,10 @@ from perceptjax.core.learner import Learner
 from perceptjax.envs.intention import INTENTION_KINDS, IntentionWrapper, check_intention
 from perceptjax.io.config import key_neutral
 from perceptjax.learning.networks import MLP
+from perceptjax.learning.trpo import gaussian_kl, trpo_step
 
 __all__ = [
+    "GENERATORS",
     "REWARD_FORMS",
     "Demonstrations",
     "GailBatch",
@@ -68,6 +75,7 @@ __all__ = [
 ]
 
 REWARD_FORMS = ("log", "positive")
+GENERATORS = ("ppo", "trpo")
 _LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
 
 
@@ -97,9 +105,9 @@ class GailConfig:
       disc_batch: generator pairs (and as many expert pairs) per discriminator step; the
         predictor's minibatch too.
       lr_disc, lr_predictor: Adam learning rates.
-      lr_policy: PPO's Adam learning rate.
+      lr_policy: PPO's Adam learning rate (under TRPO, the value function's).
       epochs, minibatches: PPO epochs per iteration and minibatches per epoch (the
-        minibatches split the B episodes).
+        minibatches split the B episodes); under TRPO, the value fit's.
       clip, gamma, gae_lambda: PPO's ratio clip, discount and GAE λ.
       vf_coefficient, max_grad_norm: value-loss weight and global gradient-norm clip.
       holdout: fraction of the expert pairs held out for the D-accuracy diagnostic.
@@ -118,6 +126,11 @@ class GailConfig:
         than about σ_p in (s, a) cannot be told apart, so the intention term keeps asking
         for larger behavioural differences instead of being satisfied by any small one
         (an option for the stall of ch. 7's E1, not the dissertation's method).
+      generator: the policy update, ``"ppo"`` (the substitute, default) or ``"trpo"``
+        (the dissertation's; spec §5: use ``gamma`` 0.995 and ``gae_lambda`` 0.97 with it).
+      max_kl, cg_iterations, cg_damping: TRPO's trust region δ on the mean
+        KL(π_old ‖ π_θ), conjugate-gradient iterations and Fisher damping (GAIL's
+        defaults; read only under TRPO). ``clip`` and ``vf_coefficient`` are PPO's only.
     """
 
     intention: str = "categorical"
@@ -152,6 +165,10 @@ class GailConfig:
     env_reward_weight: NonNegative = 0.0
     reward_normalization: bool = True
     predictor_noise: NonNegative = key_neutral(0.0)
+    generator: str = key_neutral("ppo")
+    max_kl: Positive = key_neutral(0.01)
+    cg_iterations: Count = key_neutral(10)
+    cg_damping: Positive = key_neutral(0.1)
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -171,6 +188,8 @@ class GailConfig:
             )
         if not 0.0 <= float(self.holdout) < 1.0:
             raise ValueError(f"`holdout` must be in [0, 1); got {self.holdout}.")
+        if self.generator not in GENERATORS:
+            raise ValueError(f"`generator` must be one of {GENERATORS}; got {self.generator!r}.")
         if not float(self.predictor_noise) >= 0.0:
             raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
         return self
@@ -432,8 +451,10 @@ def gail_learner(
       the noisy inputs when ``predictor_noise`` > 0), ``pred_acc`` (this batch's clean
       triples before p_ψ trains on them; accuracy: argmax = i, or |μ − i| < 0.2),
       ``noise``, ``mean_log_d``, ``mean_log_p`` (clean: what the rewards read),
-      ``reward``, ``env_return``, PPO's ``policy_loss``, ``v_loss``, ``kl``,
-      ``policy_std``.
+      ``reward``, ``env_return``, the generator update's ``policy_loss``, ``v_loss``,
+      ``kl``, ``policy_std`` (and under TRPO ``trpo_step_fraction``, the accepted share
+      of the full step, 0 when the line search kept the old policy, and ``trpo_gain``,
+      the surrogate's improvement).
     """
     cfg = cfg.validate()
     if not isinstance(env, IntentionWrapper):
@@ -485,7 +506,8 @@ def gail_learner(
         pred = pred_net.init(k_p, x)
         return GailState(
             policy=params,
-            policy_opt=ppo_opt.init(params),
+            # PPO: Adam over policy and value; TRPO: over the value function only
+            policy_opt=ppo_opt.init(params if cfg.generator == "ppo" else params.value),
             normalizer=normalizer,
             disc=disc,
             disc_opt=disc_opt.init(disc),
@@ -533,6 +555,139 @@ def gail_learner(
         if cfg.intention == "categorical":
             return jnp.mean(jnp.argmax(output, -1) == jnp.argmax(code, -1))
         return jnp.mean(jnp.abs(output[..., 0] - code[..., 0]) < 0.2)
+
+    n_mb = int(cfg.minibatches)
+    dist = networks.parametric_action_distribution
+    policy_apply = networks.policy_network.apply
+    value_apply = networks.value_network.apply
+
+    def minibatch_epochs(step_fn, params, opt, data, key):
+        """``epochs`` passes over ``data`` (leaves [B, …]) in ``minibatches`` shuffled
+        episode minibatches; ``step_fn(params, opt, mb, key) -> (params, opt, metrics)``."""
+
+        def epoch(carry, k):
+            params, opt = carry
+            k_perm, k_mb = jax.random.split(k)
+            perm = jax.random.permutation(k_perm, B)
+            mbs = jax.tree.map(lambda x: x[perm].reshape((n_mb, B // n_mb) + x.shape[1:]), data)
+
+            def mb_step(c, xs):
+                p, o, m = step_fn(*c, *xs)
+                return (p, o), m
+
+            return jax.lax.scan(mb_step, (params, opt), (mbs, jax.random.split(k_mb, n_mb)))
+
+        (params, opt), metrics = jax.lax.scan(
+            epoch, (params, opt), jax.random.split(key, int(cfg.epochs))
+        )
+        return params, opt, metrics
+
+    def ppo_update(state, normalizer, data, key):
+        """brax's PPO loss over ``epochs`` × ``minibatches`` (policy and value together)."""
+
+        def loss_fn(params, mb, k):
+            return ppo_losses.compute_ppo_loss(
+                params,
+                normalizer,
+                mb,
+                k,
+                networks,
+                entropy_cost=float(cfg.lambda_h),
+                discounting=float(cfg.gamma),
+                gae_lambda=float(cfg.gae_lambda),
+                clipping_epsilon=float(cfg.clip),
+                vf_coefficient=float(cfg.vf_coefficient),
+            )
+
+        def step(p, o, mb, k):
+            (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(p, mb, k)
+            upd, o = ppo_opt.update(grads, o, p)
+            return optax.apply_updates(p, upd), o, metrics
+
+        params, opt, m = minibatch_epochs(step, state.policy, state.policy_opt, data, key)
+        return (
+            params,
+            opt,
+            {
+                "policy_loss": jnp.mean(m["policy_loss"]),
+                "v_loss": jnp.mean(m["v_loss"]),
+                "kl": jnp.mean(m["kl_mean"]),
+                "policy_std": jnp.mean(m["policy_dist_mean_std"]),
+            },
+        )
+
+    def trpo_update(state, normalizer, batch, reward, key):
+        """One TRPO step of the policy on GAE advantages of ``reward`` [B, T] (values of
+        the current V_φ; the last step ends the episode), then the value fit to the GAE
+        returns. The sampling policy's distribution is recomputed under ``normalizer``,
+        so the surrogate's ratio is 1 and the KL 0 at the old parameters."""
+        k_ent, k_vf = jax.random.split(key)
+        obs, raw = batch.obs, batch.raw_action
+        old = jax.lax.stop_gradient(policy_apply(normalizer, state.policy.policy, obs))
+        old_dist = dist.create_dist(old)
+        old_log_prob = dist.log_prob(old, raw)
+        values = value_apply(normalizer, state.policy.value, obs)  # [B, T]
+        bootstrap = value_apply(normalizer, state.policy.value, batch.next_obs[:, -1])
+        termination = jnp.broadcast_to((jnp.arange(T) == T - 1).astype(reward.dtype), (B, T))
+        returns, adv = ppo_losses.compute_gae(  # time-major [T, B]
+            truncation=jnp.zeros((T, B), reward.dtype),
+            termination=termination.T,
+            rewards=reward.T,
+            values=values.T,
+            bootstrap_value=bootstrap,
+            lambda_=float(cfg.gae_lambda),
+            discount=float(cfg.gamma),
+        )
+        returns, adv = returns.T, adv.T  # [B, T]
+        adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
+
+        def surrogate(p):
+            logits = policy_apply(normalizer, p, obs)
+            ratio = jnp.exp(dist.log_prob(logits, raw) - old_log_prob)
+            out = jnp.mean(ratio * adv)
+            if float(cfg.lambda_h) > 0.0:
+                out = out + float(cfg.lambda_h) * jnp.mean(dist.entropy(logits, k_ent))
+            return out
+
+        def mean_kl(p):
+            new = dist.create_dist(policy_apply(normalizer, p, obs))
+            return jnp.mean(gaussian_kl(old_dist.loc, old_dist.scale, new.loc, new.scale))
+
+        policy, info = trpo_step(
+            surrogate,
+            mean_kl,
+            state.policy.policy,
+            max_kl=float(cfg.max_kl),
+            cg_iterations=int(cfg.cg_iterations),
+            damping=float(cfg.cg_damping),
+        )
+
+        def v_loss(v, mb):
+            pred = value_apply(normalizer, v, mb[0])
+            return 0.5 * jnp.mean(jnp.square(pred - mb[1]))
+
+        def v_step(v, o, mb, k):
+            loss, grads = jax.value_and_grad(v_loss)(v, mb)
+            upd, o = ppo_opt.update(grads, o, v)
+            return optax.apply_updates(v, upd), o, loss
+
+        value, opt, losses = minibatch_epochs(
+            v_step, state.policy.value, state.policy_opt, (obs, returns), k_vf
+        )
+        scale = dist.create_dist(policy_apply(normalizer, policy, obs)).scale
+        params = ppo_losses.PPONetworkParams(policy=policy, value=value)
+        return (
+            params,
+            opt,
+            {
+                "policy_loss": -(surrogate(policy)),
+                "v_loss": jnp.mean(losses),
+                "kl": info.kl,
+                "policy_std": jnp.mean(scale),
+                "trpo_step_fraction": info.step_fraction,
+                "trpo_gain": info.gain,
+            },
+        )
 
     def update(state, batch, key):
         check_shape("batch.obs", batch.obs, (B, T, d_s + d_c))
@@ -592,62 +747,28 @@ def gail_learner(
         if cfg.reward_normalization:
             ppo_reward = (reward - jnp.mean(reward)) / (jnp.std(reward) + 1e-8)
 
-        # 5. PPO (brax's loss): finite horizon, the last step ends the episode
+        # 5. the generator's update: finite horizon, the last step ends the episode
         normalizer = running_statistics.update(state.normalizer, batch.obs)
-        last = (jnp.arange(T) == T - 1).astype(reward.dtype)
-        data = brax_types.Transition(
-            observation=batch.obs,
-            action=batch.action,
-            reward=ppo_reward,
-            discount=jnp.broadcast_to(1.0 - last, (B, T)),
-            next_observation=batch.next_obs,
-            extras={
-                "policy_extras": {
-                    "log_prob": batch.log_prob,
-                    "raw_action": batch.raw_action,
-                    "distribution_params": batch.dist_params,
+        if cfg.generator == "trpo":
+            params, opt, gen_metrics = trpo_update(state, normalizer, batch, ppo_reward, k_ppo)
+        else:
+            last = (jnp.arange(T) == T - 1).astype(reward.dtype)
+            data = brax_types.Transition(
+                observation=batch.obs,
+                action=batch.action,
+                reward=ppo_reward,
+                discount=jnp.broadcast_to(1.0 - last, (B, T)),
+                next_observation=batch.next_obs,
+                extras={
+                    "policy_extras": {
+                        "log_prob": batch.log_prob,
+                        "raw_action": batch.raw_action,
+                        "distribution_params": batch.dist_params,
+                    },
+                    "state_extras": {"truncation": jnp.zeros((B, T), reward.dtype)},
                 },
-                "state_extras": {"truncation": jnp.zeros((B, T), reward.dtype)},
-            },
-        )
-
-        def loss_fn(params, mb, k):
-            return ppo_losses.compute_ppo_loss(
-                params,
-                normalizer,
-                mb,
-                k,
-                networks,
-                entropy_cost=float(cfg.lambda_h),
-                discounting=float(cfg.gamma),
-                gae_lambda=float(cfg.gae_lambda),
-                clipping_epsilon=float(cfg.clip),
-                vf_coefficient=float(cfg.vf_coefficient),
             )
-
-        n_mb = int(cfg.minibatches)
-
-        def epoch(carry, k):
-            params, opt = carry
-            k_perm, k_mb = jax.random.split(k)
-            perm = jax.random.permutation(k_perm, B)
-            mbs = jax.tree.map(lambda x: x[perm].reshape((n_mb, B // n_mb) + x.shape[1:]), data)
-
-            def mb_step(c, xs):
-                p, o = c
-                mb, kk = xs
-                (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(p, mb, kk)
-                upd, o = ppo_opt.update(grads, o, p)
-                return (optax.apply_updates(p, upd), o), metrics
-
-            (params, opt), metrics = jax.lax.scan(
-                mb_step, (params, opt), (mbs, jax.random.split(k_mb, n_mb))
-            )
-            return (params, opt), metrics
-
-        (params, opt), ppo_metrics = jax.lax.scan(
-            epoch, (state.policy, state.policy_opt), jax.random.split(k_ppo, int(cfg.epochs))
-        )
+            params, opt, gen_metrics = ppo_update(state, normalizer, data, k_ppo)
 
         acc_d = 0.5 * (acc_e + acc_g)
         noise = noise_schedule(cfg, state.iteration, state.noise, acc_d)
@@ -674,10 +795,7 @@ def gail_learner(
             "mean_log_p": jnp.mean(log_p),
             "reward": jnp.mean(reward),
             "env_return": jnp.mean(jnp.sum(batch.env_reward, axis=1)),
-            "policy_loss": jnp.mean(ppo_metrics["policy_loss"]),
-            "v_loss": jnp.mean(ppo_metrics["v_loss"]),
-            "kl": jnp.mean(ppo_metrics["kl_mean"]),
-            "policy_std": jnp.mean(ppo_metrics["policy_dist_mean_std"]),
+            **gen_metrics,
         }
         return new, metrics
 

@@ -84,6 +84,51 @@ def test_update_metrics_finite_and_state_advances(setup):
     assert any(jax.tree.leaves(changed))
 
 
+def test_trpo_generator_stays_in_its_trust_region(setup):
+    """``generator="trpo"``: the new policy's mean KL from the sampling policy on the
+    batch, recomputed with brax's own Gaussian KL, is the reported KL and within the line
+    search's 1.5 δ; the surrogate rose; the value fit lowered the value loss on the batch's
+    GAE returns; the PPO-only metrics keep their names."""
+    env, *_, batch = setup
+    cfg = replace(CFG, generator="trpo", max_kl=0.02, epochs=4, lr_policy=1e-2)
+    learner, model = gail_learner(env, cfg, _demos(), horizon=T)
+    state = learner.init(jax.random.PRNGKey(0))
+    new, m = jax.jit(learner.update)(state, batch, jax.random.PRNGKey(2))
+    for k, v in m.items():
+        assert np.shape(v) == () and np.isfinite(v), k
+    net, norm = model.networks, new.normalizer
+    dist = net.parametric_action_distribution
+
+    def d(params):
+        with jax.numpy_rank_promotion("allow"):  # brax's normaliser broadcasts [d]
+            return dist.create_dist(net.policy_network.apply(norm, params, batch.obs))
+
+    kl = float(jnp.mean(d(new.policy.policy).kl_divergence(d(state.policy.policy))))
+    np.testing.assert_allclose(kl, float(m["kl"]), rtol=1e-3)
+    assert 0.0 < kl <= 1.5 * 0.02
+    assert float(m["trpo_gain"]) > 0.0 and float(m["trpo_step_fraction"]) > 0.0
+    assert float(m["policy_loss"]) == pytest.approx(-float(m["trpo_gain"]), rel=1e-6)
+    # the value fit: the squared error to the GAE returns of the rewards the update used
+    # (7.9 from the updated D and p_ψ, standardised; values of the old V) fell
+    from brax.training.agents.ppo.losses import compute_gae
+
+    with jax.numpy_rank_promotion("allow"):
+        r = model.reward(new, batch.obs[..., :4], batch.action, batch.code)  # [B, T]
+        r = (r - jnp.mean(r)) / (jnp.std(r) + 1e-8)
+        v_old, v_new = (
+            net.value_network.apply(norm, p.value, batch.obs) for p in (state.policy, new.policy)
+        )
+        boot = net.value_network.apply(norm, state.policy.value, batch.next_obs[:, -1])
+    end = jnp.broadcast_to((jnp.arange(T) == T - 1).astype(r.dtype), (B, T))
+    returns, _ = compute_gae(
+        jnp.zeros((T, B)), end.T, r.T, v_old.T, boot, lambda_=cfg.gae_lambda, discount=cfg.gamma
+    )
+    err_old, err_new = (float(jnp.mean((v.T - returns) ** 2)) for v in (v_old, v_new))
+    assert err_new < 0.9 * err_old
+    with pytest.raises(ValueError, match="generator"):
+        replace(CFG, generator="sgd").validate()
+
+
 def test_discriminator_learns_to_separate(setup):
     """Expert actions at +0.5, generator actions at −0.5: a few updates drive held-out D
     accuracy to 1 and the cross-entropy well under its chance level 2 log 2."""
