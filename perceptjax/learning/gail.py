@@ -70,6 +70,7 @@ __all__ = [
     "gail_learner",
     "gail_model",
     "gail_reward",
+    "generator_update_choice",
     "intention_log_prob",
     "noise_schedule",
 ]
@@ -292,6 +293,17 @@ def gail_reward(
     if form == "positive":
         return -jax.nn.log_sigmoid(-disc_logit) + lambda_i * (log_p + math.log(num_modes))
     raise ValueError(f"`form` must be one of {REWARD_FORMS}; got {form!r}.")
+
+
+def generator_update_choice(cfg: GailConfig) -> str:
+    """The generator update of ``cfg`` in words, as an experiment's results record it
+    (spec §5 item 5: TRPO; PPO is a deviation)."""
+    if cfg.generator == "trpo":
+        return (
+            f"TRPO (max KL {cfg.max_kl:g}, {cfg.cg_iterations} CG iterations, damping "
+            f"{cfg.cg_damping:g}; value by Adam on GAE returns) as the spec has it"
+        )
+    return "PPO (brax.training's loss and GAE) in place of TRPO [deviation]"
 
 
 def noise_schedule(cfg: GailConfig, iteration, noise, held_out_accuracy) -> jax.Array:

@@ -34,7 +34,12 @@ from perceptjax.envs.intention import IntentionWrapper
 from perceptjax.envs.locomotion import Locomotion, skill_names
 from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning.baselines import ensure_brax_compat
-from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
+from perceptjax.learning.gail import (
+    Demonstrations,
+    GailConfig,
+    gail_learner,
+    generator_update_choice,
+)
 from perceptjax.learning.imitation_experts import BestEvaluation
 from perceptjax.learning.imitation_plots import plot_diagnostics
 from perceptjax.learning.imitation_study import (
@@ -614,7 +619,7 @@ def table(cfg: LocomotionImitationConfig, summary: dict, experts: dict | None = 
 def choices(cfg: LocomotionImitationConfig) -> dict:
     """The spec's open choices as this run makes them (written into results.json)."""
     return {
-        "generator_update": "PPO (brax.training's loss and GAE) in place of TRPO [deviation]",
+        "generator_update": generator_update_choice(cfg.learner),
         "experts": (
             "brax PPO per skill on brax's env"
             + (" with its early termination" if cfg.expert.terminate else " at a fixed horizon")

@@ -28,7 +28,12 @@ from perceptjax.core.checks import Count, NonNegInt, Positive
 from perceptjax.envs.intention import IntentionWrapper
 from perceptjax.envs.multi_reacher import MultiReacher
 from perceptjax.io.experiment import Experiment, unit_key
-from perceptjax.learning.gail import Demonstrations, GailConfig, gail_learner
+from perceptjax.learning.gail import (
+    Demonstrations,
+    GailConfig,
+    gail_learner,
+    generator_update_choice,
+)
 from perceptjax.learning.imitation_experts import (
     ExpertConfig,
     demonstrations,
@@ -560,7 +565,7 @@ def table(summary: dict) -> str:
 def choices(cfg: ImitationStudyConfig) -> dict:
     """The spec's open choices as this run makes them (written into results.json)."""
     return {
-        "generator_update": "PPO (brax.training's loss and GAE) in place of TRPO [deviation]",
+        "generator_update": generator_update_choice(cfg.learner),
         "policy": (
             "brax's tanh_normal PPO policy: the MLP outputs the mean and a softplus scale "
             "(state-dependent; the spec's log σ is state-independent) [departure]"

@@ -106,6 +106,7 @@ def test_residual_pi2_step_stays_within_its_kl_bound(lq):
     np.testing.assert_allclose(cap[lit <= eps], lit[lit <= eps], atol=1e-9)
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_replay_clip_inactive_on_an_exact_model_and_bounds_an_unstable_one(lq):
     policy, samples = _lq_samples(lq)
     clipped = pilqr.PILQRConfig(replay_margin=0.5)
@@ -135,6 +136,7 @@ def test_replay_clip_inactive_on_an_exact_model_and_bounds_an_unstable_one(lq):
         pilqr.PILQRConfig(replay_margin=-1.0).validate()
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_restart_replay_is_exact_on_an_exact_model_and_removes_start_drift(lq):
     """Restarting the model replay at every real state (spec §3.7's alternative): on the
     exact LTI model Ŝ equals the real cost-to-go, also when the samples start away from
@@ -225,6 +227,7 @@ def test_pilqr_is_lqr_flm_then_pi2_on_the_residual(lq):
     assert np.all(np.isnan(np.asarray(met["rho"])))
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_mdgps_step_rule_measures_from_the_network_and_is_shared(lq):
     # (A single-condition call, with no vmapped axis, reads that condition alone:
     # pilqr.mean_over_conditions falls back to the identity.)

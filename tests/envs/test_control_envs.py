@@ -195,6 +195,7 @@ def door_forward(door_env):
     return jax.jit(lambda q, base: door_env.pipeline_init(q, jnp.zeros_like(q), base))
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 @jax.numpy_rank_promotion("allow")  # mjx's own kinematics broadcast implicitly
 def test_door_handle_points_cost_switch_and_metrics(door_env, door_forward):
     """The cost's closed-form handle points ride on the door (MuJoCo's site positions at

@@ -97,6 +97,7 @@ def test_near_block_start_is_clear(scene):
             mp.near_block_pose(mp.Manipulation("lwall").mj_model, (3.0, 0.0, 0.05))
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_reset_observation_fixture_and_ring():
     """The observation is [q (7), q̇ (7), block p (3), quat (4), v (3), goal (3)]; the block
     starts on the 0.2 m ring; the L-wall is parked in pre-training and sits at C only in

@@ -142,6 +142,7 @@ def test_tiny_run_writes_results_and_resumes(tmp_path, run_main, kill_main):
     store.close()
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_passive_bic_fits_prismatic_to_the_erasers_line():
     """R4: a passive fit-based selector explains the erasers' straight-line demonstration
     with a prismatic joint (the free body, not a fit, is reported but not a candidate)."""

@@ -151,6 +151,7 @@ def test_update_functions(fz, data):
         fz.assert_named_or_finite(call, names=names, must_raise=bad)
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 @given(data=st.data())
 def test_particle_filter_and_resampling(fz, data):
     draw = data.draw

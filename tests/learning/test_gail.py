@@ -19,6 +19,7 @@ from perceptjax.learning.gail import (
     gail_learner,
     gail_model,
     gail_reward,
+    generator_update_choice,
     noise_schedule,
 )
 
@@ -127,6 +128,9 @@ def test_trpo_generator_stays_in_its_trust_region(setup):
     assert err_new < 0.9 * err_old
     with pytest.raises(ValueError, match="generator"):
         replace(CFG, generator="sgd").validate()
+    # the results record the update that ran
+    assert generator_update_choice(cfg).startswith("TRPO (max KL 0.02")
+    assert "[deviation]" in generator_update_choice(CFG)
 
 
 def test_discriminator_learns_to_separate(setup):
@@ -155,6 +159,7 @@ def test_predictor_learns_the_intention(setup):
     assert -float(m["mean_log_p"]) < 0.2 * np.log(2)  # what the rewards read
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_predictor_noise_keeps_the_intention_term_from_vanishing(setup):
     """With σ_p = 5 standard units on p_ψ's training inputs, the ±0.7 action code that
     p_ψ learns above (loss < 0.2 log 2) stays hard under noise (training loss > 0.8 log 2;

@@ -166,6 +166,7 @@ def test_learner_bad_arguments(env):
         se.skill_embedding_learner(env, se.EmbeddingConfig(**{**TINY, "capacity": 10}))
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_transfer_env_executes_the_frozen_skill(env, gaussian):
     """HighLevelEnv maps u ∈ [-1, 1]^d to z = center + scale·u and steps the base env with
     the frozen policy's action at z; the flat learner trains a high level on it."""

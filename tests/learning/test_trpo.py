@@ -93,7 +93,9 @@ def test_fisher_products_match_the_dense_kl_hessian(rng):
     g = jax.grad(lambda f: surrogate(unravel(f)))(flat)
     d = np.linalg.solve(h + c * np.eye(n), g)
     full = d * np.sqrt(delta / (0.5 * d @ (h + c * np.eye(n)) @ d))
-    new, info = trpo_step(surrogate, kl, p0, delta, cg_iterations=n, damping=c)
+    new, info = jax.jit(lambda p: trpo_step(surrogate, kl, p, delta, cg_iterations=n, damping=c))(
+        p0
+    )
     step = jax.flatten_util.ravel_pytree(new)[0] - flat
     np.testing.assert_allclose(step, full * info.step_fraction, rtol=1e-6, atol=1e-10)
     assert info.step_fraction > 0 and info.gain > 0

@@ -96,6 +96,7 @@ def test_cost_gradient_finite_and_informative(rng):
     assert np.linalg.norm(g.reshape(2, 3, 3)[:, 2, :2]) > 1e-3
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_ground_term_is_a_one_sided_quadratic():
     r = mr.initial_robot_positions(3).copy()
     x = jnp.concatenate([jnp.asarray(r.reshape(-1)), jnp.zeros(4)])
@@ -162,6 +163,7 @@ def test_mpc_planner_improves_on_warm_start_and_respects_bounds():
     np.testing.assert_allclose(info["cost"], tr.planning_cost(state.controls, b, SCENE), rtol=1e-12)
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_continuation_never_worse_than_either_start():
     """With ``continuation`` the plan is no costlier (full objective) than the plain warm
     start's or the frustum-only solution refined, and equals the cheaper of the two.
@@ -221,6 +223,7 @@ def test_expected_information_form():
         roll(half, "mean")
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_altitude_floor_box(rng):
     """Every control sequence in the box keeps all predicted altitudes above ``z_min``; a
     quadrotor below the floor is made to climb."""
@@ -301,6 +304,7 @@ def test_simulate_shapes_and_finite(short_episode):
     assert np.all(np.asarray(h.target_seen)[:, 0] >= 1)
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_map_and_vmap_batches_give_the_same_episodes(short_episode):
     from perceptjax.planning.tracking_study import run_batch
 
@@ -329,6 +333,7 @@ def test_vmapped_closed_loop_makes_no_batched_lapack_call():
     assert not [c for c in calls if "tensor<4x" in c]
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_static_oracle_reduces_to_no_gap_without_occluders():
     """With one quadrotor and no columns nothing can occlude: both models are the same
     problem, so their optima and true covariances agree to the solver's tolerance (gap 1;
@@ -344,6 +349,7 @@ def test_static_oracle_reduces_to_no_gap_without_occluders():
     assert np.all(np.asarray(o["trace_frustum_only"]) < 2 * 0.05**2)  # below the prior
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_availability_calibration_records_predictions_against_deliveries():
     from perceptjax.planning import tracking_study as ts
 
@@ -362,6 +368,7 @@ def test_availability_calibration_records_predictions_against_deliveries():
     assert c["per_link_kind"]["robot→target"]["mean_predicted"] > 0.9
 
 
+@pytest.mark.slow  # CI-path time; the full suite runs it
 def test_level_planner_step(planners):
     planner, plan = planners(tr.level_planner, SCENE, horizon=1, margin=0.0)
     b = _belief()
