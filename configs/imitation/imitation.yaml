@@ -31,6 +31,8 @@ learner:
   max_kl: 0.01            # TRPO only: trust region, CG iterations, Fisher damping (GAIL's)
   cg_iterations: 10
   cg_damping: 0.1
+  policy_distribution: tanh_normal  # π_θ: tanh_normal (brax's PPO policy) or gaussian (the
+  policy_init_std: 1.0              # spec's: state-independent log σ, σ₀ here; actions clipped)
 expert:
   kind: ppo
   timesteps: 3000000

@@ -61,6 +61,7 @@ from perceptjax.learning.trpo import gaussian_kl, trpo_step
 
 __all__ = [
     "GENERATORS",
+    "POLICY_DISTRIBUTIONS",
     "REWARD_FORMS",
     "Demonstrations",
     "GailBatch",
@@ -71,12 +72,14 @@ __all__ = [
     "gail_model",
     "gail_reward",
     "generator_update_choice",
+    "policy_choice",
     "intention_log_prob",
     "noise_schedule",
 ]
 
 REWARD_FORMS = ("log", "positive")
 GENERATORS = ("ppo", "trpo")
+POLICY_DISTRIBUTIONS = ("tanh_normal", "gaussian")
 _LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
 
 
@@ -132,6 +135,13 @@ class GailConfig:
       max_kl, cg_iterations, cg_damping: TRPO's trust region δ on the mean
         KL(π_old ‖ π_θ), conjugate-gradient iterations and Fisher damping (GAIL's
         defaults; read only under TRPO). ``clip`` and ``vf_coefficient`` are PPO's only.
+      policy_distribution: π_θ's action distribution. ``"tanh_normal"`` (default): brax's
+        PPO policy, the MLP outputs a mean and a softplus scale (state-dependent), the
+        sample is squashed by tanh. ``"gaussian"``: the spec's (§4, GAIL's) policy, the
+        MLP outputs the mean and a state-independent log σ parameter sets the scale; the
+        sample is clipped to [-1, 1] (the experts' action range) for the env and for D and
+        p_ψ, and the log-likelihood is the unclipped sample's.
+      policy_init_std: σ at initialisation under ``"gaussian"`` (log σ = log of it).
     """
 
     intention: str = "categorical"
@@ -170,6 +180,8 @@ class GailConfig:
     max_kl: Positive = key_neutral(0.01)
     cg_iterations: Count = key_neutral(10)
     cg_damping: Positive = key_neutral(0.1)
+    policy_distribution: str = key_neutral("tanh_normal")
+    policy_init_std: Positive = key_neutral(1.0)
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -191,6 +203,13 @@ class GailConfig:
             raise ValueError(f"`holdout` must be in [0, 1); got {self.holdout}.")
         if self.generator not in GENERATORS:
             raise ValueError(f"`generator` must be one of {GENERATORS}; got {self.generator!r}.")
+        if self.policy_distribution not in POLICY_DISTRIBUTIONS:
+            raise ValueError(
+                f"`policy_distribution` must be one of {POLICY_DISTRIBUTIONS}; "
+                f"got {self.policy_distribution!r}."
+            )
+        if not float(self.policy_init_std) > 0.0:
+            raise ValueError(f"`policy_init_std` must be > 0; got {self.policy_init_std}.")
         if not float(self.predictor_noise) >= 0.0:
             raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
         return self
@@ -218,9 +237,10 @@ class Demonstrations(NamedTuple):
 class GailBatch(NamedTuple):
     """One iteration's episodes, leaves ``[B, T, …]``: ``obs`` [B, T, d_s + d_c] (the
     policy's input), ``next_obs`` likewise, ``action`` [B, T, d_a] (executed, in the
-    control range), ``raw_action`` [B, T, d_a] (pre-tanh), ``log_prob`` [B, T],
-    ``dist_params`` [B, T, 2 d_a], ``code`` [B, T, d_c], ``env_reward`` [B, T] (logged,
-    not learned from)."""
+    control range), ``raw_action`` [B, T, d_a] (the sample: pre-tanh, or unclipped under
+    ``"gaussian"``), ``log_prob`` [B, T], ``dist_params`` [B, T, 2 d_a] (loc and raw
+    scale; loc and σ under ``"gaussian"``), ``code`` [B, T, d_c], ``env_reward`` [B, T]
+    (logged, not learned from)."""
 
     obs: jax.Array
     next_obs: jax.Array
@@ -306,6 +326,20 @@ def generator_update_choice(cfg: GailConfig) -> str:
     return "PPO (brax.training's loss and GAE) in place of TRPO [deviation]"
 
 
+def policy_choice(cfg: GailConfig) -> str:
+    """π_θ's parameterisation of ``cfg`` in words, as an experiment's results record it
+    (spec §4: a Gaussian mean with a state-independent log-std parameter)."""
+    if cfg.policy_distribution == "gaussian":
+        return (
+            f"Gaussian: MLP mean and a state-independent log σ (σ₀ = {cfg.policy_init_std:g}), "
+            "actions clipped to [-1, 1], as the spec has it"
+        )
+    return (
+        "brax's tanh_normal PPO policy: the MLP outputs the mean and a softplus scale "
+        "(state-dependent; the spec's log σ is state-independent) [departure]"
+    )
+
+
 def noise_schedule(cfg: GailConfig, iteration, noise, held_out_accuracy) -> jax.Array:
     """σ_n for the next iteration: ``σ₀ max(0, 1 − k / (noise_anneal · iterations))`` at
     iteration ``k + 1`` (constant σ₀ when ``noise_anneal`` = 0), or, adaptive, ``noise``
@@ -370,9 +404,19 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
         policy_hidden_layer_sizes=tuple(int(w) for w in cfg.policy_hidden),
         value_hidden_layer_sizes=tuple(int(w) for w in cfg.value_hidden),
         activation=nn.tanh,
-        # brax's PPO policy: the MLP outputs the mean and a softplus scale of a Gaussian,
-        # squashed by tanh (its noise_std_type / init_noise_std apply to "normal" only)
-        distribution_type="tanh_normal",
+        # "tanh_normal": brax's PPO policy, the MLP outputs the mean and a softplus scale
+        # of a Gaussian, squashed by tanh. "gaussian" (brax's "normal" with a log-σ
+        # parameter): mean from the MLP, a state-independent log σ, no squashing.
+        **(
+            dict(distribution_type="tanh_normal")
+            if cfg.policy_distribution == "tanh_normal"
+            else dict(
+                distribution_type="normal",
+                noise_std_type="log",
+                init_noise_std=float(cfg.policy_init_std),
+                state_dependent_std=False,
+            )
+        ),
     )
     make_policy = ppo_networks.make_inference_fn(networks)
     mean, std = _standardizer(demos, float(cfg.std_floor))
@@ -394,7 +438,16 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
 
     def policy(state, obs, key, deterministic=False):
         params = (state.normalizer, state.policy.policy, state.policy.value)
-        return make_policy(params, deterministic=deterministic)(obs, key)
+        action, extras = make_policy(params, deterministic=deterministic)(obs, key)
+        if cfg.policy_distribution == "gaussian":
+            # the env, D and p_ψ see the executed action; raw_action keeps the sample;
+            # brax's (loc, scale) pair is stored as one [..., 2 d_a] array like tanh_normal's
+            action = jnp.clip(action, -1.0, 1.0)
+            extras = {
+                **extras,
+                "distribution_params": jnp.concatenate(extras["distribution_params"], axis=-1),
+            }
+        return action, extras
 
     def reward(state, s, a, code):
         return gail_reward(
@@ -569,6 +622,13 @@ def gail_learner(
         return jnp.mean(jnp.abs(output[..., 0] - code[..., 0]) < 0.2)
 
     n_mb = int(cfg.minibatches)
+
+    def dist_params(stored):
+        """brax's distribution parameters from a batch's [..., 2 d_a] array."""
+        if cfg.policy_distribution == "gaussian":
+            return tuple(jnp.split(stored, 2, axis=-1))
+        return stored
+
     dist = networks.parametric_action_distribution
     policy_apply = networks.policy_network.apply
     value_apply = networks.value_network.apply
@@ -775,7 +835,7 @@ def gail_learner(
                     "policy_extras": {
                         "log_prob": batch.log_prob,
                         "raw_action": batch.raw_action,
-                        "distribution_params": batch.dist_params,
+                        "distribution_params": dist_params(batch.dist_params),
                     },
                     "state_extras": {"truncation": jnp.zeros((B, T), reward.dtype)},
                 },

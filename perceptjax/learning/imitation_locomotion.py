@@ -39,6 +39,7 @@ from perceptjax.learning.gail import (
     GailConfig,
     gail_learner,
     generator_update_choice,
+    policy_choice,
 )
 from perceptjax.learning.imitation_experts import BestEvaluation
 from perceptjax.learning.imitation_plots import plot_diagnostics
@@ -620,6 +621,7 @@ def choices(cfg: LocomotionImitationConfig) -> dict:
     """The spec's open choices as this run makes them (written into results.json)."""
     return {
         "generator_update": generator_update_choice(cfg.learner),
+        "policy": policy_choice(cfg.learner),
         "experts": (
             "brax PPO per skill on brax's env"
             + (" with its early termination" if cfg.expert.terminate else " at a fixed horizon")

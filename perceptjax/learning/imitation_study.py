@@ -33,6 +33,7 @@ from perceptjax.learning.gail import (
     GailConfig,
     gail_learner,
     generator_update_choice,
+    policy_choice,
 )
 from perceptjax.learning.imitation_experts import (
     ExpertConfig,
@@ -566,10 +567,7 @@ def choices(cfg: ImitationStudyConfig) -> dict:
     """The spec's open choices as this run makes them (written into results.json)."""
     return {
         "generator_update": generator_update_choice(cfg.learner),
-        "policy": (
-            "brax's tanh_normal PPO policy: the MLP outputs the mean and a softplus scale "
-            "(state-dependent; the spec's log σ is state-independent) [departure]"
-        ),
+        "policy": policy_choice(cfg.learner),
         "experts": (
             f"{cfg.expert.kind}: one single-target reaching policy run on each target slot"
         ),

@@ -21,6 +21,7 @@ from perceptjax.learning.gail import (
     gail_reward,
     generator_update_choice,
     noise_schedule,
+    policy_choice,
 )
 
 T, B = 10, 8
@@ -131,6 +132,38 @@ def test_trpo_generator_stays_in_its_trust_region(setup):
     # the results record the update that ran
     assert generator_update_choice(cfg).startswith("TRPO (max KL 0.02")
     assert "[deviation]" in generator_update_choice(CFG)
+
+
+def test_gaussian_policy_state_independent_log_std(setup):
+    """``policy_distribution="gaussian"`` (spec §4): one log σ vector for every state,
+    starting at log σ₀; the executed (and stored) action is the raw sample clipped to
+    [-1, 1], and ``log_prob`` is the raw sample's diagonal-Gaussian density. A TRPO step
+    moves log σ and stays in the trust region."""
+    env, *_ = setup
+    cfg = replace(CFG, policy_distribution="gaussian", policy_init_std=2.0, generator="trpo")
+    learner, model = gail_learner(env, cfg, _demos(), horizon=T)
+    state = learner.init(jax.random.PRNGKey(0))
+    batch = jax.jit(learner.collect)(state, jax.random.PRNGKey(1))
+    log_std = state.policy.policy["params"]["std_logparam"]["log_value"]
+    np.testing.assert_allclose(np.asarray(log_std), np.log(2.0), rtol=1e-6)
+    loc, scale = np.split(np.asarray(batch.dist_params), 2, axis=-1)  # [B, T, 2 d_a]
+    np.testing.assert_allclose(scale, 2.0, rtol=1e-6)  # the same σ at every state
+    raw, act = np.asarray(batch.raw_action), np.asarray(batch.action)
+    assert np.abs(raw).max() > 1.0  # σ₀ = 2: samples leave the control range ...
+    np.testing.assert_array_equal(act, np.clip(raw, -1.0, 1.0))  # ... and are clipped
+    z = (raw - loc) / scale
+    ref = np.sum(-0.5 * z**2 - np.log(scale) - 0.5 * np.log(2 * np.pi), axis=-1)
+    np.testing.assert_allclose(np.asarray(batch.log_prob), ref, rtol=1e-4, atol=1e-4)
+    new, m = jax.jit(learner.update)(state, batch, jax.random.PRNGKey(2))
+    new_log_std = np.asarray(new.policy.policy["params"]["std_logparam"]["log_value"])
+    assert np.all(np.isfinite(new_log_std)) and np.any(new_log_std != np.asarray(log_std))
+    assert 0.0 < float(m["kl"]) <= 1.5 * cfg.max_kl
+    assert "state-independent log σ" in policy_choice(cfg)
+    assert "[departure]" in policy_choice(CFG)
+    with pytest.raises(ValueError, match="policy_distribution"):
+        replace(CFG, policy_distribution="beta").validate()
+    with pytest.raises(ValueError, match="policy_init_std"):
+        replace(CFG, policy_init_std=0.0).validate()
 
 
 def test_discriminator_learns_to_separate(setup):
