@@ -443,10 +443,11 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
             # the env, D and p_ψ see the executed action; raw_action keeps the sample;
             # brax's (loc, scale) pair is stored as one [..., 2 d_a] array like tanh_normal's
             action = jnp.clip(action, -1.0, 1.0)
-            extras = {
-                **extras,
-                "distribution_params": jnp.concatenate(extras["distribution_params"], axis=-1),
-            }
+            if "distribution_params" in extras:  # (a deterministic call has no extras)
+                extras = {
+                    **extras,
+                    "distribution_params": jnp.concatenate(extras["distribution_params"], axis=-1),
+                }
         return action, extras
 
     def reward(state, s, a, code):

@@ -154,6 +154,8 @@ def test_gaussian_policy_state_independent_log_std(setup):
     z = (raw - loc) / scale
     ref = np.sum(-0.5 * z**2 - np.log(scale) - 0.5 * np.log(2 * np.pi), axis=-1)
     np.testing.assert_allclose(np.asarray(batch.log_prob), ref, rtol=1e-4, atol=1e-4)
+    mean_action, _ = model.policy(state, batch.obs[:, 0], None, deterministic=True)
+    np.testing.assert_allclose(mean_action, np.clip(loc[:, 0], -1.0, 1.0), rtol=1e-5)
     new, m = jax.jit(learner.update)(state, batch, jax.random.PRNGKey(2))
     new_log_std = np.asarray(new.policy.policy["params"]["std_logparam"]["log_value"])
     assert np.all(np.isfinite(new_log_std)) and np.any(new_log_std != np.asarray(log_std))
