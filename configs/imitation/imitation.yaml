@@ -33,6 +33,7 @@ learner:
   cg_damping: 0.1
   policy_distribution: tanh_normal  # π_θ: tanh_normal (brax's PPO policy) or gaussian (the
   policy_init_std: 1.0              # spec's: state-independent log σ, σ₀ here; actions clipped)
+  policy_std_bounds: []             # gaussian only: [lo, hi] clamps σ (lo = hi fixes it) [departure]
 expert:
   kind: ppo
   timesteps: 3000000

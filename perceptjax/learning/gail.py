@@ -47,6 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from brax.training import networks as brax_networks
 from brax.training import types as brax_types
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
@@ -142,6 +143,11 @@ class GailConfig:
         sample is clipped to [-1, 1] (the experts' action range) for the env and for D and
         p_ψ, and the log-likelihood is the unclipped sample's.
       policy_init_std: σ at initialisation under ``"gaussian"`` (log σ = log of it).
+      policy_std_bounds: ``()`` (none, the spec's) or ``(lo, hi)``, 0 < lo <= hi: under
+        ``"gaussian"``, σ is clamped into [lo, hi] wherever the policy is evaluated
+        (sampling, likelihoods, KL); ``lo == hi`` fixes σ. A departure, for the E1
+        ablations: an unbounded learned σ collapses, and with an entropy bonus grows
+        without limit, because clipped actions do not feel it.
     """
 
     intention: str = "categorical"
@@ -182,6 +188,7 @@ class GailConfig:
     cg_damping: Positive = key_neutral(0.1)
     policy_distribution: str = key_neutral("tanh_normal")
     policy_init_std: Positive = key_neutral(1.0)
+    policy_std_bounds: tuple[Positive, ...] = key_neutral(())
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -210,6 +217,16 @@ class GailConfig:
             )
         if not float(self.policy_init_std) > 0.0:
             raise ValueError(f"`policy_init_std` must be > 0; got {self.policy_init_std}.")
+        bounds = tuple(float(b) for b in self.policy_std_bounds)
+        if bounds and not (len(bounds) == 2 and 0.0 < bounds[0] <= bounds[1]):
+            raise ValueError(
+                f"`policy_std_bounds` must be () or (lo, hi) with 0 < lo <= hi; got {bounds}."
+            )
+        if bounds and self.policy_distribution != "gaussian":
+            raise ValueError(
+                "`policy_std_bounds` applies to `policy_distribution='gaussian'` only; got "
+                f"{self.policy_distribution!r}."
+            )
         if not float(self.predictor_noise) >= 0.0:
             raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
         return self
@@ -418,6 +435,17 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
             )
         ),
     )
+    if cfg.policy_std_bounds:
+        lo, hi = (float(b) for b in cfg.policy_std_bounds)
+        base = networks.policy_network
+
+        def bounded_apply(*args):
+            loc, scale = base.apply(*args)
+            return loc, jnp.clip(scale, lo, hi)
+
+        networks = networks.replace(
+            policy_network=brax_networks.FeedForwardNetwork(init=base.init, apply=bounded_apply)
+        )
     make_policy = ppo_networks.make_inference_fn(networks)
     mean, std = _standardizer(demos, float(cfg.std_floor))
     disc_net = MLP(tuple(cfg.disc_hidden), 1, zero_output=False, activation=nn.tanh)

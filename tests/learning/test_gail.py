@@ -166,6 +166,33 @@ def test_gaussian_policy_state_independent_log_std(setup):
         replace(CFG, policy_distribution="beta").validate()
     with pytest.raises(ValueError, match="policy_init_std"):
         replace(CFG, policy_init_std=0.0).validate()
+    for bad in ((0.5,), (0.5, 0.2)):
+        with pytest.raises(ValueError, match="policy_std_bounds"):
+            replace(cfg, policy_std_bounds=bad).validate()
+    with pytest.raises(ValueError, match="policy_std_bounds"):
+        replace(CFG, policy_std_bounds=(0.1, 1.0)).validate()  # tanh_normal
+
+
+def test_gaussian_policy_std_bounds(setup):
+    """``policy_std_bounds=(lo, hi)``: the sampling σ is clamped (σ₀ = 2 into [0.3, 0.5]);
+    with lo = hi the TRPO step leaves σ where it is and still moves the mean."""
+    env, *_ = setup
+    base = replace(CFG, policy_distribution="gaussian", policy_init_std=2.0, generator="trpo")
+    learner, _ = gail_learner(env, replace(base, policy_std_bounds=(0.3, 0.5)), _demos(), T)
+    state = learner.init(jax.random.PRNGKey(0))
+    batch = jax.jit(learner.collect)(state, jax.random.PRNGKey(1))
+    np.testing.assert_allclose(np.split(np.asarray(batch.dist_params), 2, -1)[1], 0.5)
+    learner, _ = gail_learner(env, replace(base, policy_std_bounds=(0.3, 0.3)), _demos(), T)
+    state = learner.init(jax.random.PRNGKey(0))
+    batch = jax.jit(learner.collect)(state, jax.random.PRNGKey(1))
+    new, m = jax.jit(learner.update)(state, batch, jax.random.PRNGKey(2))
+    np.testing.assert_allclose(float(m["policy_std"]), 0.3, rtol=1e-6)
+    old_p, new_p = state.policy.policy["params"], new.policy.policy["params"]
+    np.testing.assert_array_equal(
+        old_p["std_logparam"]["log_value"], new_p["std_logparam"]["log_value"]
+    )
+    moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), old_p["MLP_0"], new_p["MLP_0"])
+    assert any(jax.tree.leaves(moved)) and 0.0 < float(m["kl"]) <= 1.5 * base.max_kl
 
 
 def test_discriminator_learns_to_separate(setup):
