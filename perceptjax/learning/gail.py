@@ -145,7 +145,8 @@ class GailConfig:
       policy_init_std: σ at initialisation under ``"gaussian"`` (log σ = log of it).
       policy_std_bounds: ``()`` (none, the spec's) or ``(lo, hi)``, 0 < lo <= hi: under
         ``"gaussian"``, σ is clamped into [lo, hi] wherever the policy is evaluated
-        (sampling, likelihoods, KL); ``lo == hi`` fixes σ. A departure, for the E1
+        (sampling, likelihoods, KL); ``lo == hi`` fixes σ. The clamp passes no gradient
+        outside [lo, hi], so a bound σ reaches is kept. A departure, for the E1
         ablations: an unbounded learned σ collapses, and with an entropy bonus grows
         without limit, because clipped actions do not feel it.
     """
