@@ -34,6 +34,7 @@ learner:
   policy_distribution: tanh_normal  # π_θ: tanh_normal (brax's PPO policy) or gaussian (the
   policy_init_std: 1.0              # spec's: state-independent log σ, σ₀ here; actions clipped)
   policy_std_bounds: []             # gaussian only: [lo, hi] clamps σ (lo = hi fixes it) [departure]
+  disc_grad_penalty: 0.0            # γ of an R1 penalty on D's input gradient (0: the method)
 expert:
   kind: ppo
   timesteps: 3000000

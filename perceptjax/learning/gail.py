@@ -149,6 +149,10 @@ class GailConfig:
         outside [lo, hi], so a bound σ reaches is kept. A departure, for the E1
         ablations: an unbounded learned σ collapses, and with an entropy bonus grows
         without limit, because clipped actions do not feel it.
+      disc_grad_penalty: γ of an R1 gradient penalty (Mescheder et al. 2018) added to
+        D's loss, γ/2 E_πE ‖∇_x f_w(x)‖² on the noised, standardised expert inputs (0:
+        none, the method; an E1 ablation, since D outruns the generator). ``d_loss`` logs
+        the cross-entropy without it.
     """
 
     intention: str = "categorical"
@@ -190,6 +194,7 @@ class GailConfig:
     policy_distribution: str = key_neutral("tanh_normal")
     policy_init_std: Positive = key_neutral(1.0)
     policy_std_bounds: tuple[Positive, ...] = key_neutral(())
+    disc_grad_penalty: NonNegative = key_neutral(0.0)
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -228,6 +233,8 @@ class GailConfig:
                 "`policy_std_bounds` applies to `policy_distribution='gaussian'` only; got "
                 f"{self.policy_distribution!r}."
             )
+        if not float(self.disc_grad_penalty) >= 0.0:
+            raise ValueError(f"`disc_grad_penalty` must be >= 0; got {self.disc_grad_penalty}.")
         if not float(self.predictor_noise) >= 0.0:
             raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
         return self
@@ -639,9 +646,15 @@ def gail_learner(
     def disc_loss(params, gen, exp, key, sigma):
         k_g, k_e = jax.random.split(key)
         f_g = disc_net.apply(params, gen + sigma * jax.random.normal(k_g, gen.shape))[..., 0]
-        f_e = disc_net.apply(params, exp + sigma * jax.random.normal(k_e, exp.shape))[..., 0]
+        x_e = exp + sigma * jax.random.normal(k_e, exp.shape)
+        f_e = disc_net.apply(params, x_e)[..., 0]
         # −E_πE log D − E_π log(1 − D)
-        return -jnp.mean(jax.nn.log_sigmoid(f_e)) - jnp.mean(jax.nn.log_sigmoid(-f_g))
+        loss = -jnp.mean(jax.nn.log_sigmoid(f_e)) - jnp.mean(jax.nn.log_sigmoid(-f_g))
+        if float(cfg.disc_grad_penalty) > 0.0:  # R1: γ/2 E_πE ‖∇_x f_w‖² (standardised x)
+            grad_x = jax.vmap(jax.grad(lambda x: disc_net.apply(params, x)[0]))(x_e)
+            r1 = 0.5 * jnp.mean(jnp.sum(jnp.square(grad_x), axis=-1))
+            return loss + float(cfg.disc_grad_penalty) * r1, loss
+        return loss, loss
 
     def pred_loss(params, x, code):
         return -jnp.mean(intention_log_prob(cfg.intention, pred_net.apply(params, x), code))
@@ -814,7 +827,9 @@ def gail_learner(
             k_g, k_e, k_n = jax.random.split(k, 3)
             g = gen[jax.random.choice(k_g, B * T, (m,), replace=False)]
             e = expert_train[jax.random.randint(k_e, (m,), 0, n_train)]
-            loss, grads = jax.value_and_grad(disc_loss)(params, g, e, k_n, state.noise)
+            (_, loss), grads = jax.value_and_grad(disc_loss, has_aux=True)(
+                params, g, e, k_n, state.noise
+            )
             upd, opt = disc_opt.update(grads, opt, params)
             return (optax.apply_updates(params, upd), opt), loss
 

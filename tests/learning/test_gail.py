@@ -207,6 +207,30 @@ def test_discriminator_learns_to_separate(setup):
     assert float(m["d_loss"]) < 0.5 * 2 * np.log(2)
 
 
+def test_gradient_penalty_flattens_the_discriminator(setup):
+    """``disc_grad_penalty`` (R1): on the same separable batches, D's input gradient at the
+    expert pairs ends smaller than without the penalty, and D still beats chance."""
+    env, _, _, _, _, _, batch = setup
+    gen = batch._replace(action=jnp.full_like(batch.action, -0.5))
+    norms = []
+    for gamma in (0.0, 10.0):
+        learner, model = gail_learner(env, replace(CFG, disc_grad_penalty=gamma), _demos(), T)
+        state, update = learner.init(jax.random.PRNGKey(0)), jax.jit(learner.update)
+        for i in range(4):
+            state, m = update(state, gen, jax.random.PRNGKey(10 + i))
+        assert np.isfinite(float(m["d_loss"])) and float(m["d_acc_generator"]) > 0.6
+        obs, act = batch.obs[0, :, :4], jnp.full((T, 2), 0.5)
+
+        def logit(s, a, model=model, disc=state.disc):
+            return model.disc_logit(disc, s, a)
+
+        g = jax.vmap(jax.grad(logit, argnums=1))(obs, act)
+        norms.append(float(jnp.mean(jnp.linalg.norm(g, axis=-1))))
+    assert norms[1] < 0.5 * norms[0], norms
+    with pytest.raises(ValueError, match="disc_grad_penalty"):
+        replace(CFG, disc_grad_penalty=-1.0).validate()
+
+
 def test_predictor_learns_the_intention(setup):
     """Generator actions that encode the intention: p_ψ's held-out accuracy reaches 1 and
     its loss falls far under log K."""
