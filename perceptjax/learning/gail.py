@@ -145,8 +145,9 @@ class GailConfig:
       policy_init_std: σ at initialisation under ``"gaussian"`` (log σ = log of it).
       policy_std_bounds: ``()`` (none, the spec's) or ``(lo, hi)``, 0 < lo <= hi: under
         ``"gaussian"``, σ is clamped into [lo, hi] wherever the policy is evaluated
-        (sampling, likelihoods, KL); ``lo == hi`` fixes σ. The clamp passes no gradient
-        outside [lo, hi], so a bound σ reaches is kept. A departure, for the E1
+        (sampling, likelihoods, KL); ``lo == hi`` fixes σ. ``policy_init_std`` must lie
+        in [lo, hi]. The clamp passes no gradient outside [lo, hi], so a bound σ reaches
+        is kept. A departure, for the E1
         ablations: an unbounded learned σ collapses, and with an entropy bonus grows
         without limit, because clipped actions do not feel it.
       disc_grad_penalty: γ of an R1 gradient penalty (Mescheder et al. 2018) added to
@@ -227,6 +228,16 @@ class GailConfig:
         if bounds and not (len(bounds) == 2 and 0.0 < bounds[0] <= bounds[1]):
             raise ValueError(
                 f"`policy_std_bounds` must be () or (lo, hi) with 0 < lo <= hi; got {bounds}."
+            )
+        if bounds and not bounds[0] <= float(self.policy_init_std) <= bounds[1]:
+            raise ValueError(
+                f"`policy_init_std` must lie in `policy_std_bounds` {bounds}; got "
+                f"{self.policy_init_std}."
+            )
+        if self.policy_distribution != "gaussian" and float(self.policy_init_std) != 1.0:
+            raise ValueError(
+                "`policy_init_std` applies to `policy_distribution='gaussian'` only; got "
+                f"{self.policy_init_std} with {self.policy_distribution!r}."
             )
         if bounds and self.policy_distribution != "gaussian":
             raise ValueError(
@@ -355,10 +366,15 @@ def policy_choice(cfg: GailConfig) -> str:
     """π_θ's parameterisation of ``cfg`` in words, as an experiment's results record it
     (spec §4: a Gaussian mean with a state-independent log-std parameter)."""
     if cfg.policy_distribution == "gaussian":
-        return (
+        text = (
             f"Gaussian: MLP mean and a state-independent log σ (σ₀ = {cfg.policy_init_std:g}), "
             "actions clipped to [-1, 1], as the spec has it"
         )
+        if cfg.policy_std_bounds:
+            lo, hi = (float(b) for b in cfg.policy_std_bounds)
+            bound = f"σ fixed at {lo:g}" if lo == hi else f"σ clamped to [{lo:g}, {hi:g}]"
+            text += f"; {bound} [departure]"
+        return text
     return (
         "brax's tanh_normal PPO policy: the MLP outputs the mean and a softplus scale "
         "(state-dependent; the spec's log σ is state-independent) [departure]"
@@ -386,12 +402,14 @@ class GailModel(NamedTuple):
     """The networks as pure functions.
 
     - ``policy(state, obs [..., d_s + d_c], key, deterministic) -> (action, extras)``
-      (brax's PPO policy: extras ``log_prob``, ``raw_action``, ``distribution_params``);
+      (brax's inference function: extras ``log_prob``, ``raw_action`` and
+      ``distribution_params`` [..., 2 d_a], under ``"gaussian"`` loc and σ concatenated
+      where brax has a tuple; a deterministic call returns no extras);
     - ``disc_logit(params, s [..., d_s], a [..., d_a]) -> f_w [...]``;
     - ``log_p(params, s, a, code [..., d_c]) -> log p_ψ(i | s, a) [...]``;
     - ``predict(params, s, a) -> output`` (logits [..., K] or (mean, raw log σ) [..., 2]);
     - ``reward(state, s, a, code) -> r [...]`` (7.9) with the state's D_w and p_ψ;
-    - ``networks``: brax's PPONetworks.
+    - ``networks``: brax's PPONetworks (σ bounded under ``policy_std_bounds``).
     """
 
     policy: Any
@@ -449,6 +467,8 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
 
         def bounded_apply(*args):
             loc, scale = base.apply(*args)
+            if lo == hi:  # a fixed σ: no gradient reaches the log σ parameter
+                return loc, jnp.full_like(scale, lo)
             return loc, jnp.clip(scale, lo, hi)
 
         networks = networks.replace(

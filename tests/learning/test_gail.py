@@ -174,12 +174,23 @@ def test_gaussian_policy_state_independent_log_std(setup):
 
 
 def test_gaussian_policy_std_bounds(setup):
-    """``policy_std_bounds=(lo, hi)``: the sampling σ is clamped (σ₀ = 2 into [0.3, 0.5]);
-    with lo = hi the TRPO step leaves σ where it is and still moves the mean."""
+    """``policy_std_bounds=(lo, hi)``: a σ outside the range is clamped into it (log σ set
+    to log 2 samples with σ = 0.5 in [0.3, 0.5]); with lo = hi the TRPO step leaves σ
+    where it is and still moves the mean; a σ₀ outside the bounds is rejected."""
     env, *_ = setup
-    base = replace(CFG, policy_distribution="gaussian", policy_init_std=2.0, generator="trpo")
+    base = replace(CFG, policy_distribution="gaussian", policy_init_std=0.3, generator="trpo")
     learner, _ = gail_learner(env, replace(base, policy_std_bounds=(0.3, 0.5)), _demos(), T)
     state = learner.init(jax.random.PRNGKey(0))
+    policy = state.policy.policy
+    std = policy["params"]["std_logparam"]
+    wide = {
+        **policy,
+        "params": {
+            **policy["params"],
+            "std_logparam": {"log_value": jnp.full_like(std["log_value"], np.log(2.0))},
+        },
+    }
+    state = state._replace(policy=state.policy.replace(policy=wide))
     batch = jax.jit(learner.collect)(state, jax.random.PRNGKey(1))
     np.testing.assert_allclose(np.split(np.asarray(batch.dist_params), 2, -1)[1], 0.5)
     learner, _ = gail_learner(env, replace(base, policy_std_bounds=(0.3, 0.3)), _demos(), T)
@@ -193,6 +204,29 @@ def test_gaussian_policy_std_bounds(setup):
     )
     moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), old_p["MLP_0"], new_p["MLP_0"])
     assert any(jax.tree.leaves(moved)) and 0.0 < float(m["kl"]) <= 1.5 * base.max_kl
+    assert "σ fixed at 0.3 [departure]" in policy_choice(
+        replace(base, policy_std_bounds=(0.3, 0.3))
+    )
+    with pytest.raises(ValueError, match="policy_init_std"):
+        replace(base, policy_init_std=1.0, policy_std_bounds=(0.3, 0.5)).validate()
+    with pytest.raises(ValueError, match="policy_init_std"):
+        replace(CFG, policy_init_std=0.5).validate()  # tanh_normal has no σ₀
+
+
+def test_gaussian_policy_under_ppo(setup):
+    """The Gaussian policy through brax's PPO loss: the stored [.., 2 d_a] parameters are
+    split back into (loc, σ), so the loss's KL to the sampling policy is finite and
+    positive after the epochs, and the reported σ is the policy's."""
+    env, *_, batch = setup
+    cfg = replace(CFG, policy_distribution="gaussian", policy_init_std=0.5)
+    learner, _ = gail_learner(env, cfg, _demos(), horizon=T)
+    state = learner.init(jax.random.PRNGKey(0))
+    batch = jax.jit(learner.collect)(state, jax.random.PRNGKey(1))
+    new, m = jax.jit(learner.update)(state, batch, jax.random.PRNGKey(2))
+    for k, v in m.items():
+        assert np.shape(v) == () and np.isfinite(v), k
+    assert float(m["kl"]) > 0.0
+    assert float(m["policy_std"]) == pytest.approx(0.5, rel=0.2)
 
 
 def test_discriminator_learns_to_separate(setup):
