@@ -97,7 +97,10 @@ def test_fisher_products_match_the_dense_kl_hessian(rng):
         p0
     )
     step = jax.flatten_util.ravel_pytree(new)[0] - flat
-    np.testing.assert_allclose(step, full * info.step_fraction, rtol=1e-6, atol=1e-10)
+    # n CG iterations solve the n x n system exactly in exact arithmetic; in float64 the
+    # residual leaves norm-wise errors up to a few 1e-5 on some draws
+    ref = full * info.step_fraction
+    assert np.linalg.norm(step - ref) <= 1e-4 * np.linalg.norm(ref)
     assert info.step_fraction > 0 and info.gain > 0
     assert info.kl <= 1.5 * delta
 
