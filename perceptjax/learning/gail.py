@@ -776,13 +776,15 @@ def gail_learner(
         returns, adv = returns.T, adv.T  # [B, T]
         adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
 
-        def surrogate(p):
-            logits = policy_apply(normalizer, p, obs)
+        def surrogate_at(logits):
             ratio = jnp.exp(dist.log_prob(logits, raw) - old_log_prob)
             out = jnp.mean(ratio * adv)
             if float(cfg.lambda_h) > 0.0:
                 out = out + float(cfg.lambda_h) * jnp.mean(dist.entropy(logits, k_ent))
             return out
+
+        def surrogate(p):
+            return surrogate_at(policy_apply(normalizer, p, obs))
 
         def mean_kl(p):
             new = dist.create_dist(policy_apply(normalizer, p, obs))
@@ -809,13 +811,14 @@ def gail_learner(
         value, opt, losses = minibatch_epochs(
             v_step, state.policy.value, state.policy_opt, (obs, returns), k_vf
         )
-        scale = dist.create_dist(policy_apply(normalizer, policy, obs)).scale
+        new_logits = policy_apply(normalizer, policy, obs)  # one pass for both metrics
+        scale = dist.create_dist(new_logits).scale
         params = ppo_losses.PPONetworkParams(policy=policy, value=value)
         return (
             params,
             opt,
             {
-                "policy_loss": -(surrogate(policy)),
+                "policy_loss": -surrogate_at(new_logits),
                 "v_loss": jnp.mean(losses),
                 "kl": info.kl,
                 "policy_std": jnp.mean(scale),

@@ -24,6 +24,8 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+from perceptjax.learning.embedding_dists import gaussian_kl as embedding_kl
+
 __all__ = ["TrpoInfo", "conjugate_gradient", "gaussian_kl", "trpo_step"]
 
 
@@ -66,10 +68,9 @@ def conjugate_gradient(
 def gaussian_kl(loc_p, scale_p, loc_q, scale_q) -> jax.Array:
     """``KL(N(loc_p, diag scale_p²) ‖ N(loc_q, diag scale_q²))`` over the last axis:
     inputs ``[..., d]``, output ``[...]``. Invariant under a shared bijection of the
-    action (a tanh squashing leaves it unchanged)."""
-    var_p, var_q = jnp.square(scale_p), jnp.square(scale_q)
-    per_dim = jnp.log(scale_q / scale_p) + (var_p + jnp.square(loc_p - loc_q)) / (2 * var_q)
-    return jnp.sum(per_dim - 0.5, axis=-1)
+    action (a tanh squashing leaves it unchanged). The scale form of
+    :func:`perceptjax.learning.embedding_dists.gaussian_kl`."""
+    return embedding_kl(loc_p, jnp.log(scale_p), loc_q, jnp.log(scale_q))
 
 
 class TrpoInfo(NamedTuple):
