@@ -53,7 +53,7 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
-from perceptjax.core.checks import Count, Fraction, NonNegative, Positive, check_shape
+from perceptjax.core.checks import Count, Fraction, NonNegative, NonNegInt, Positive, check_shape
 from perceptjax.core.learner import Learner
 from perceptjax.envs.intention import INTENTION_KINDS, IntentionWrapper, check_intention
 from perceptjax.io.config import key_neutral
@@ -61,6 +61,7 @@ from perceptjax.learning.networks import MLP
 from perceptjax.learning.trpo import gaussian_kl, trpo_step
 
 __all__ = [
+    "DISC_CONDITIONINGS",
     "GENERATORS",
     "POLICY_DISTRIBUTIONS",
     "REWARD_FORMS",
@@ -72,6 +73,7 @@ __all__ = [
     "gail_learner",
     "gail_model",
     "gail_reward",
+    "discriminator_choice",
     "generator_update_choice",
     "policy_choice",
     "intention_log_prob",
@@ -81,6 +83,7 @@ __all__ = [
 REWARD_FORMS = ("log", "positive")
 GENERATORS = ("ppo", "trpo")
 POLICY_DISTRIBUTIONS = ("tanh_normal", "gaussian")
+DISC_CONDITIONINGS = ("none", "label")
 _LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
 
 
@@ -154,6 +157,20 @@ class GailConfig:
         D's loss, γ/2 E_πE ‖∇_x f_w(x)‖² on the noised, standardised expert inputs (0:
         none, the method; an E1 ablation, since D outruns the generator). ``d_loss`` logs
         the cross-entropy without it.
+      disc_conditioning: ``"none"`` (the method: D_w(s, a) sees no intention) or
+        ``"label"``: an oracle diagnostic, conditional GAIL with the skill labels the
+        method is never given. D_w(s, a, i) sees the code (appended to its standardised
+        input); the generator's pairs carry their episode's code, the expert pairs the
+        one-hot of their hidden skill label (``demos.label`` in [0, K), categorical only).
+        Intention i is then asked to imitate skill i, and whether the generator can learn
+        several target-specific skills from an adversarial reward is separated from
+        whether the latent intention finds the skills on its own. Not the method.
+      bc_steps: Adam steps (rate ``lr_policy``, minibatches of ``disc_batch`` pairs) of
+        behaviour cloning at ``init``: the policy's log-likelihood of the expert actions,
+        each pair given a code drawn from the intention prior, since the pairs carry no
+        intention; the observation normaliser starts from the demonstrations' statistics
+        (0: none, the method; a departure, an E1 option). Under ``"tanh_normal"`` the
+        likelihood is of atanh of the action clipped to ±(1 − 1e-3).
     """
 
     intention: str = "categorical"
@@ -196,6 +213,8 @@ class GailConfig:
     policy_init_std: Positive = key_neutral(1.0)
     policy_std_bounds: tuple[Positive, ...] = key_neutral(())
     disc_grad_penalty: NonNegative = key_neutral(0.0)
+    disc_conditioning: str = key_neutral("none")
+    bc_steps: NonNegInt = key_neutral(0)
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -248,6 +267,18 @@ class GailConfig:
             raise ValueError(f"`disc_grad_penalty` must be >= 0; got {self.disc_grad_penalty}.")
         if not float(self.predictor_noise) >= 0.0:
             raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
+        if self.disc_conditioning not in DISC_CONDITIONINGS:
+            raise ValueError(
+                f"`disc_conditioning` must be one of {DISC_CONDITIONINGS}; "
+                f"got {self.disc_conditioning!r}."
+            )
+        if self.disc_conditioning == "label" and self.intention != "categorical":
+            raise ValueError(
+                "`disc_conditioning='label'` needs a categorical intention (one code per skill "
+                f"label); got {self.intention!r}."
+            )
+        if int(self.bc_steps) < 0:
+            raise ValueError(f"`bc_steps` must be >= 0; got {self.bc_steps}.")
         return self
 
     @property
@@ -381,6 +412,27 @@ def policy_choice(cfg: GailConfig) -> str:
     )
 
 
+def discriminator_choice(cfg: GailConfig) -> str:
+    """D_w's input and π_θ's start of ``cfg`` in words, as an experiment's results record
+    them (the method: D_w(s, a), π_θ from its random initialisation)."""
+    parts = []
+    if cfg.disc_conditioning == "label":
+        parts.append(
+            "D_w(s, a, i) conditioned on the hidden skill labels (oracle conditional GAIL, "
+            "a diagnostic) [departure]"
+        )
+    else:
+        parts.append("D_w(s, a), no intention, as the spec has it")
+    if int(cfg.bc_steps):
+        parts.append(
+            f"π_θ started by {int(cfg.bc_steps)} behaviour-cloning steps (codes from the "
+            "prior, no labels) [departure]"
+        )
+    if float(cfg.disc_grad_penalty):
+        parts.append(f"R1 penalty γ = {float(cfg.disc_grad_penalty):g} [departure]")
+    return "; ".join(parts)
+
+
 def noise_schedule(cfg: GailConfig, iteration, noise, held_out_accuracy) -> jax.Array:
     """σ_n for the next iteration: ``σ₀ max(0, 1 − k / (noise_anneal · iterations))`` at
     iteration ``k + 1`` (constant σ₀ when ``noise_anneal`` = 0), or, adaptive, ``noise``
@@ -405,7 +457,8 @@ class GailModel(NamedTuple):
       (brax's inference function: extras ``log_prob``, ``raw_action`` and
       ``distribution_params`` [..., 2 d_a], under ``"gaussian"`` loc and σ concatenated
       where brax has a tuple; a deterministic call returns no extras);
-    - ``disc_logit(params, s [..., d_s], a [..., d_a]) -> f_w [...]``;
+    - ``disc_logit(params, s [..., d_s], a [..., d_a], code=None) -> f_w [...]`` (``code``
+      [..., d_c] required under ``disc_conditioning="label"``);
     - ``log_p(params, s, a, code [..., d_c]) -> log p_ψ(i | s, a) [...]``;
     - ``predict(params, s, a) -> output`` (logits [..., K] or (mean, raw log σ) [..., 2]);
     - ``reward(state, s, a, code) -> r [...]`` (7.9) with the state's D_w and p_ψ;
@@ -483,8 +536,13 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
     def standardize(s, a):
         return (jnp.concatenate([s, a], axis=-1) - mean.astype(s.dtype)) / std.astype(s.dtype)
 
-    def disc_logit(params, s, a):
-        return disc_net.apply(params, standardize(s, a))[..., 0]
+    def disc_logit(params, s, a, code=None):
+        x = standardize(s, a)
+        if cfg.disc_conditioning == "label":
+            if code is None:
+                raise ValueError("`code` is required: D_w is conditioned on the intention.")
+            x = jnp.concatenate([x, code.astype(x.dtype)], axis=-1)
+        return disc_net.apply(params, x)[..., 0]
 
     def predict(params, s, a):
         return pred_net.apply(params, standardize(s, a))
@@ -508,7 +566,7 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
 
     def reward(state, s, a, code):
         return gail_reward(
-            disc_logit(state.disc, s, a),
+            disc_logit(state.disc, s, a, code),
             log_p(state.predictor, s, a, code),
             float(cfg.lambda_i),
             cfg.reward_form,
@@ -590,6 +648,15 @@ def gail_learner(
     if T < 1:
         raise ValueError(f"`horizon` must be >= 1; got {horizon!r}.")
     demos = _check_demos(env, demos)
+    labelled = cfg.disc_conditioning == "label"
+    if labelled:
+        labels = np.asarray(demos.label)
+        if labels.min() < 0 or labels.max() >= cfg.code_size:
+            raise ValueError(
+                "`demos.label` must lie in [0, num_intentions) under "
+                f"`disc_conditioning='label'`; got labels in [{labels.min()}, {labels.max()}] "
+                f"with num_intentions {cfg.code_size}."
+            )
     model, disc_net, pred_net, (mean, std) = _build(env, cfg, demos)
 
     def standardized(x):  # [..., d_s + d_a]
@@ -605,15 +672,65 @@ def gail_learner(
     n_hold = int(round(float(cfg.holdout) * n))
     hold_idx, train_idx = jnp.asarray(perm[:n_hold]), jnp.asarray(perm[n_hold:])
     expert = standardized(jnp.concatenate([demos.obs, demos.action], axis=-1))
-    expert_train = expert[train_idx]
+    # the codes D sees with the expert pairs (label conditioning only: their skill labels)
+    expert_code = jax.nn.one_hot(demos.label, d_c) if labelled else jnp.zeros((n, 0))
+    expert_train, code_train = expert[train_idx], expert_code[train_idx]
     expert_hold = expert[hold_idx] if n_hold else expert_train[:1]
+    code_hold = expert_code[hold_idx] if n_hold else code_train[:1]
     n_train = expert_train.shape[0]
 
+    def d_apply(params, x, c):
+        """f_w on standardised pairs x [..., d_s + d_a] (and codes c under labels)."""
+        return disc_net.apply(params, jnp.concatenate([x, c], axis=-1) if labelled else x)[..., 0]
+
+    dist = networks.parametric_action_distribution
+    policy_apply = networks.policy_network.apply
+    value_apply = networks.value_network.apply
     ppo_opt = optax.chain(
         optax.clip_by_global_norm(float(cfg.max_grad_norm)), optax.adam(float(cfg.lr_policy))
     )
     disc_opt = optax.adam(float(cfg.lr_disc))
     pred_opt = optax.adam(float(cfg.lr_predictor))
+
+    def prior_codes(key, count):
+        """``count`` intention codes [count, d_c] from the prior (uniform)."""
+        if cfg.intention == "categorical":
+            return jax.nn.one_hot(jax.random.randint(key, (count,), 0, d_c), d_c)
+        return jax.random.uniform(key, (count, 1), minval=-1.0, maxval=1.0)
+
+    def behaviour_cloning(policy, key):
+        """``bc_steps`` Adam steps on −log π_θ(a_E | s_E, i), i from the prior; returns the
+        policy parameters and the normaliser started from the demonstrations."""
+        k_norm, k_steps = jax.random.split(key)
+        obs_all = jnp.concatenate([demos.obs, prior_codes(k_norm, n)], axis=-1)
+        normalizer = running_statistics.update(
+            running_statistics.init_state(
+                specs.Array((env.observation_size,), jnp.dtype("float32"))
+            ),
+            obs_all,
+        )
+        if cfg.policy_distribution == "gaussian":
+            raw_all = demos.action
+        else:  # brax's tanh_normal likelihood is of the pre-tanh sample
+            raw_all = jnp.arctanh(jnp.clip(demos.action, -1.0 + 1e-3, 1.0 - 1e-3))
+        m = min(int(cfg.disc_batch), n)
+
+        def loss(p, idx, codes):
+            obs = jnp.concatenate([demos.obs[idx], codes], axis=-1)
+            return -jnp.mean(dist.log_prob(policy_apply(normalizer, p, obs), raw_all[idx]))
+
+        def step(carry, k):
+            p, o = carry
+            k_i, k_c = jax.random.split(k)
+            idx = jax.random.randint(k_i, (m,), 0, n)
+            value, grads = jax.value_and_grad(loss)(p, idx, prior_codes(k_c, m))
+            upd, o = ppo_opt.update(grads, o, p)
+            return (optax.apply_updates(p, upd), o), value
+
+        (policy, _), _ = jax.lax.scan(
+            step, (policy, ppo_opt.init(policy)), jax.random.split(k_steps, int(cfg.bc_steps))
+        )
+        return policy, normalizer
 
     def init(key):
         k_pol, k_val, k_d, k_p = jax.random.split(key, 4)
@@ -623,9 +740,11 @@ def gail_learner(
         normalizer = running_statistics.init_state(
             specs.Array((env.observation_size,), jnp.dtype("float32"))
         )
-        x = jnp.zeros((1, d_s + d_a))
-        disc = disc_net.init(k_d, x)
-        pred = pred_net.init(k_p, x)
+        if int(cfg.bc_steps):
+            policy, normalizer = behaviour_cloning(params.policy, jax.random.fold_in(k_pol, 1))
+            params = params.replace(policy=policy)
+        disc = disc_net.init(k_d, jnp.zeros((1, d_s + d_a + (d_c if labelled else 0))))
+        pred = pred_net.init(k_p, jnp.zeros((1, d_s + d_a)))
         return GailState(
             policy=params,
             # PPO: Adam over policy and value; TRPO: over the value function only
@@ -663,15 +782,16 @@ def gail_learner(
         _, out = jax.lax.scan(step, env_state, jax.random.split(k_act, T))
         return GailBatch(*(jnp.swapaxes(x, 0, 1) for x in out))  # [B, T, ...]
 
-    def disc_loss(params, gen, exp, key, sigma):
+    def disc_loss(params, gen, exp, key, sigma, c_gen, c_exp):
+        # instance noise on the standardised pairs (not on the codes of label conditioning)
         k_g, k_e = jax.random.split(key)
-        f_g = disc_net.apply(params, gen + sigma * jax.random.normal(k_g, gen.shape))[..., 0]
+        f_g = d_apply(params, gen + sigma * jax.random.normal(k_g, gen.shape), c_gen)
         x_e = exp + sigma * jax.random.normal(k_e, exp.shape)
-        f_e = disc_net.apply(params, x_e)[..., 0]
+        f_e = d_apply(params, x_e, c_exp)
         # −E_πE log D − E_π log(1 − D)
         loss = -jnp.mean(jax.nn.log_sigmoid(f_e)) - jnp.mean(jax.nn.log_sigmoid(-f_g))
         if float(cfg.disc_grad_penalty) > 0.0:  # R1: γ/2 E_πE ‖∇_x f_w‖² (standardised x)
-            grad_x = jax.vmap(jax.grad(lambda x: disc_net.apply(params, x)[0]))(x_e)
+            grad_x = jax.vmap(jax.grad(lambda x, c: d_apply(params, x, c)))(x_e, c_exp)
             r1 = 0.5 * jnp.mean(jnp.sum(jnp.square(grad_x), axis=-1))
             return loss + float(cfg.disc_grad_penalty) * r1, loss
         return loss, loss
@@ -691,10 +811,6 @@ def gail_learner(
         if cfg.policy_distribution == "gaussian":
             return tuple(jnp.split(stored, 2, axis=-1))
         return stored
-
-    dist = networks.parametric_action_distribution
-    policy_apply = networks.policy_network.apply
-    value_apply = networks.value_network.apply
 
     def minibatch_epochs(step_fn, params, opt, data, key):
         """``epochs`` passes over ``data`` (leaves [B, …]) in ``minibatches`` shuffled
@@ -838,8 +954,9 @@ def gail_learner(
         exp_hold = expert_hold
 
         # held-out diagnostics, before D and p_ψ see this batch
-        acc_e = jnp.mean(disc_net.apply(state.disc, exp_hold)[..., 0] > 0)
-        acc_g = jnp.mean(disc_net.apply(state.disc, gen)[..., 0] < 0)
+        c_gen = code if labelled else code[:, :0]
+        acc_e = jnp.mean(d_apply(state.disc, exp_hold, code_hold) > 0)
+        acc_g = jnp.mean(d_apply(state.disc, gen, c_gen) < 0)
         pred_acc = pred_accuracy(pred_net.apply(state.predictor, gen), code)
 
         # 2. discriminator
@@ -848,10 +965,10 @@ def gail_learner(
         def d_step(carry, k):
             params, opt = carry
             k_g, k_e, k_n = jax.random.split(k, 3)
-            g = gen[jax.random.choice(k_g, B * T, (m,), replace=False)]
-            e = expert_train[jax.random.randint(k_e, (m,), 0, n_train)]
+            i_g = jax.random.choice(k_g, B * T, (m,), replace=False)
+            i_e = jax.random.randint(k_e, (m,), 0, n_train)
             (_, loss), grads = jax.value_and_grad(disc_loss, has_aux=True)(
-                params, g, e, k_n, state.noise
+                params, gen[i_g], expert_train[i_e], k_n, state.noise, c_gen[i_g], code_train[i_e]
             )
             upd, opt = disc_opt.update(grads, opt, params)
             return (optax.apply_updates(params, upd), opt), loss
@@ -879,7 +996,7 @@ def gail_learner(
         )
 
         # 4. rewards from the updated networks, no noise
-        f = disc_net.apply(disc, gen)[..., 0]
+        f = d_apply(disc, gen, c_gen)
         log_p = intention_log_prob(cfg.intention, pred_net.apply(pred, gen), code)
         reward = gail_reward(f, log_p, float(cfg.lambda_i), cfg.reward_form, cfg.num_modes)
         reward = reward.reshape(B, T) + float(cfg.env_reward_weight) * batch.env_reward
@@ -939,4 +1056,7 @@ def gail_learner(
         }
         return new, metrics
 
-    return Learner(init, _allow_promotion(update), _allow_promotion(collect)), model
+    return (
+        Learner(_allow_promotion(init), _allow_promotion(update), _allow_promotion(collect)),
+        model,
+    )

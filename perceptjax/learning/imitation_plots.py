@@ -1,5 +1,7 @@
 """Plots of the chapter-7 reacher study (Fig. 7.3, 7.4 and the E8 diagnostics)."""
 
+import argparse
+import glob
 import math
 import os
 
@@ -7,7 +9,7 @@ import numpy as np
 
 from perceptjax.io.plots import save_figure
 
-__all__ = ["plot_all"]
+__all__ = ["compare_training_distances", "plot_all", "training_distances"]
 
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
@@ -158,3 +160,69 @@ def plot_diagnostics(path: str, items, log_k: float) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def training_distances(run_dir: str) -> dict[str, np.ndarray]:
+    """Per training unit of a reacher run folder (``checkpoints/train_*/history.npz``),
+    the training batches' mean final distance to the nearest target, per intention bin
+    and iteration: ``{unit name: [iterations, M]}``."""
+    out = {}
+    for f in sorted(glob.glob(os.path.join(run_dir, "checkpoints", "train_*", "history.npz"))):
+        with np.load(f) as h:
+            if "distance_matrix" not in h:
+                continue
+            out[os.path.basename(os.path.dirname(f))] = np.asarray(h["distance_matrix"]).min(-1)
+    return out
+
+
+def compare_training_distances(path: str, runs: dict[str, str], smooth: int = 20) -> None:
+    """One line per training unit of each run folder in ``runs`` ({label: folder}), the
+    nearest-target distance of the training batches (mean over intentions, running mean
+    over ``smooth`` iterations), one colour per label, log scale, saved to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for c, (label, folder) in enumerate(runs.items()):
+        units = training_distances(folder)
+        if not units:
+            raise ValueError(f"`runs[{label!r}]`: no training history under {folder!r}.")
+        for j, d in enumerate(units.values()):
+            y = d.mean(-1)
+            k = max(1, min(int(smooth), len(y)))
+            y = np.convolve(y, np.ones(k) / k, mode="valid")
+            ax.plot(
+                np.arange(len(y)) + k - 1,
+                y,
+                color=_cmap(c, len(runs)),
+                lw=1,
+                label=label if j == 0 else None,
+            )
+    ax.set_yscale("log")
+    ax.axhline(0.02, color="k", ls=":", lw=1, label="2 cm")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("training final distance to nearest target [m]")
+    ax.legend(fontsize=7)
+    save_figure(fig, path, dpi=110)
+
+
+def main(argv=None) -> None:
+    """``python -m perceptjax.learning.imitation_plots OUT.png LABEL=RUN_DIR ...``"""
+    parser = argparse.ArgumentParser(description=compare_training_distances.__doc__)
+    parser.add_argument("out", help="PNG to write")
+    parser.add_argument("runs", nargs="+", help="LABEL=RUN_DIR (reacher run folders)")
+    parser.add_argument("--smooth", type=int, default=20)
+    args = parser.parse_args(argv)
+    runs = {}
+    for item in args.runs:
+        label, sep, folder = item.partition("=")
+        if not sep or not label or not folder:
+            parser.error(f"`runs`: expected LABEL=RUN_DIR; got {item!r}")
+        runs[label] = folder
+    compare_training_distances(args.out, runs, args.smooth)
+
+
+if __name__ == "__main__":
+    main()

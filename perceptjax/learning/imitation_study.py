@@ -8,6 +8,9 @@ Runs (each per seed; :data:`RUNS` maps a name to its task and learner settings):
   intentions with the cost, categorical GAIL;
 - ``e3_one``: 1 target, categorical K = 2, a quarter of the expert pairs kept: two
   distinguishable paths to the same target.
+- ``e1_single``: E1's 2-target task with skill 0's demonstrations only (plain GAIL), a
+  reference: the precision one skill reaches on the same env with the same learner
+  (both intentions should end at target 0).
 
 The units: the expert (trained once, shared by every run and seed), the demonstrations of
 each task (once per task), and each (seed, run)'s training (checkpointed every
@@ -31,6 +34,7 @@ from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning.gail import (
     Demonstrations,
     GailConfig,
+    discriminator_choice,
     gail_learner,
     generator_update_choice,
     policy_choice,
@@ -69,7 +73,10 @@ RUNS = {
     "e2_cont": (4, "continuous", 1, 1.0, 1.0),
     "e2_gail": (4, "categorical", 4, 0.0, 1.0),
     "e3_one": (1, "categorical", 2, 1.0, 0.25),
+    "e1_single": (2, "categorical", 2, 0.0, 1.0),
 }
+# runs that learn from one skill's demonstrations only (the pairs of that label)
+SINGLE_SKILL = {"e1_single": 0}
 
 
 @dataclass(frozen=True)
@@ -264,8 +271,11 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     lcfg = cfg.run_config(run)
     base = MultiReacher(num_targets=targets, horizon=int(cfg.horizon))
     env = IntentionWrapper(base, lcfg.intention, lcfg.num_intentions)
+    keep = slice(None)
+    if run in SINGLE_SKILL:
+        keep = np.asarray(demos["label"]) == SINGLE_SKILL[run]
     demos = Demonstrations(
-        jnp.asarray(demos["obs"]), jnp.asarray(demos["action"]), jnp.asarray(demos["label"])
+        *(jnp.asarray(np.asarray(demos[k])[keep]) for k in ("obs", "action", "label"))
     )
     learner, model = gail_learner(env, lcfg, demos, int(cfg.horizon), holdout_seed=seed)
     n_bins = lcfg.num_intentions if lcfg.intention == "categorical" else 4
@@ -432,7 +442,17 @@ def _intention_stats(ev: dict, radius: float) -> dict:
     hist = np.stack([[np.mean(ok[m] & (nearest[m] == k)) for k in range(K)] for m in range(M)])
     modal = hist.argmax(-1)
     same = np.mean(np.all(nearest == nearest[:1], axis=0)) if M > 1 else 1.0
+    extra = {}
+    if K > 1 and "tips" in ev:  # mode averaging: ending nearer the targets' centroid
+        tip = np.asarray(ev["tips"])[:, :, -1]  # [M, E, 2]
+        centroid = np.asarray(ev["targets"]).mean(1)  # [E, 2]
+        to_centroid = np.linalg.norm(tip - centroid[None], axis=-1)  # [M, E]
+        extra = {
+            "centroid_distance": to_centroid.mean(-1),  # [M]
+            "nearer_centroid": np.mean(to_centroid < d.min(-1), axis=-1),  # [M]
+        }
     return {
+        **extra,
         "success": ok.mean(-1),  # [M]
         "slot_share": hist,  # [M, K]
         "modal_target": modal,  # [M]
@@ -568,6 +588,7 @@ def choices(cfg: ImitationStudyConfig) -> dict:
     return {
         "generator_update": generator_update_choice(cfg.learner),
         "policy": policy_choice(cfg.learner),
+        "discriminator": discriminator_choice(cfg.learner),
         "experts": (
             f"{cfg.expert.kind}: one single-target reaching policy run on each target slot"
         ),

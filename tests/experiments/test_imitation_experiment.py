@@ -30,18 +30,27 @@ TINY = [
 
 
 @pytest.mark.parametrize(
-    "name", ["imitation/imitation", "imitation/imitation_paper", "imitation/imitation_e1"]
+    "name",
+    [
+        "imitation/imitation",
+        "imitation/imitation_paper",
+        "imitation/imitation_e1",
+        "imitation/imitation_e1_spec",
+        "imitation/imitation_e1_oracle",
+    ],
 )
 def test_shipped_configs_parse(name, shipped_config):
     cfg = parse_config(shipped_config(name), ImitationStudyConfig)
     cfg.validate()
     if name.endswith("paper"):
-        assert set(cfg.runs) == set(RUNS) and cfg.seeds == (0, 1, 2)
+        # every run of the spec; the one-skill reference is not one
+        assert set(cfg.runs) == set(RUNS) - set(study.SINGLE_SKILL) and cfg.seeds == (0, 1, 2)
         assert cfg.iterations == 3000
     for run in cfg.runs:
         lcfg = cfg.run_config(run)
         assert lcfg.iterations == cfg.iterations
-        assert (lcfg.lambda_i == 0) == run.endswith("gail")
+        assert (lcfg.lambda_i == 0) == (run.endswith("gail") or run in study.SINGLE_SKILL)
+        assert lcfg.disc_conditioning == ("label" if name.endswith("oracle") else "none")
 
 
 def test_bad_run_and_expert(shipped_config):
@@ -72,6 +81,39 @@ def test_intention_statistics_on_known_outcomes():
     d2[:, :, 0] = 0.01
     st2 = study._intention_stats({"final_distance": d2}, 0.02)
     assert st2["same_target_share"] == 1.0 and list(st2["modal_target"]) == [0, 0]
+
+
+def test_centroid_statistics_flag_an_averaged_skill():
+    """Targets at (±0.1, 0): a fingertip that ends at the midpoint is nearer the centroid
+    than either target (mode averaging); one that ends on a target is not."""
+    E, T = 4, 3
+    targets = np.broadcast_to(np.array([[0.1, 0.0], [-0.1, 0.0]]), (E, 2, 2))
+    tips = np.zeros((2, E, T + 1, 2))
+    tips[1, :, -1] = [0.1, 0.01]  # intention 1 on target 0; intention 0 at the midpoint
+    d = np.linalg.norm(tips[:, :, -1, None] - targets[None], axis=-1)  # [M, E, K]
+    st = study._intention_stats({"final_distance": d, "tips": tips, "targets": targets}, 0.02)
+    np.testing.assert_allclose(st["nearer_centroid"], [1.0, 0.0])
+    np.testing.assert_allclose(st["centroid_distance"], [0.0, np.hypot(0.1, 0.01)])
+    np.testing.assert_allclose(st["success"], [0.0, 1.0])
+
+
+def test_single_skill_run_learns_from_one_label_only(monkeypatch):
+    """``e1_single``: the 2-target run's learner is given the pairs of skill 0 only."""
+    seen = {}
+
+    def fake_learner(env, cfg, demos, horizon, holdout_seed=0):
+        seen["labels"] = np.unique(np.asarray(demos.label))
+        seen["n"] = len(demos.obs)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(study, "gail_learner", fake_learner)
+    labels = np.arange(10) % 2
+    demos = {"obs": np.zeros((10, 14)), "action": np.zeros((10, 2)), "label": labels}
+    cfg = ImitationStudyConfig()
+    for run, expect in (("e1_single", ([0], 5)), ("e1_gail", ([0, 1], 10))):
+        with pytest.raises(RuntimeError, match="stop"):
+            study.run_unit(cfg, 0, run, None, demos)
+        assert list(seen["labels"]) == expect[0] and seen["n"] == expect[1]
 
 
 def test_path_classifier_separates_distinct_paths_only():

@@ -1,0 +1,43 @@
+"""The run-comparison plot of the chapter-7 reacher study: it reads the training histories
+of run folders and reduces them to the nearest-target distance."""
+
+import os
+
+import numpy as np
+import pytest
+
+from perceptjax.learning.imitation_plots import (
+    compare_training_distances,
+    main,
+    training_distances,
+)
+
+
+def _run(folder, unit, matrix):
+    path = os.path.join(folder, "checkpoints", unit)
+    os.makedirs(path)
+    np.savez(os.path.join(path, "history.npz"), distance_matrix=matrix, d_acc=np.zeros(3))
+
+
+def test_training_distances_is_the_nearest_target(tmp_path):
+    dm = np.array([[[0.3, 0.1], [0.2, 0.4]], [[0.05, 0.5], [0.6, 0.01]]])  # [it, M, K]
+    _run(str(tmp_path), "train_e1_info_s0_x", dm)
+    os.makedirs(tmp_path / "checkpoints" / "units")  # not a training unit
+    out = training_distances(str(tmp_path))
+    assert list(out) == ["train_e1_info_s0_x"]
+    np.testing.assert_allclose(out["train_e1_info_s0_x"], [[0.1, 0.2], [0.05, 0.01]])
+
+
+def test_compare_writes_a_png_and_names_an_empty_folder(tmp_path):
+    a, b = str(tmp_path / "a"), str(tmp_path / "b")
+    r = np.random.default_rng(0)
+    _run(a, "train_e1_gail_s0_x", r.uniform(0.01, 0.2, (50, 2, 2)))
+    _run(b, "train_e1_single_s0_x", r.uniform(0.01, 0.2, (50, 2, 2)))
+    out = str(tmp_path / "cmp.png")
+    main([out, f"latent={a}", f"one skill={b}", "--smooth", "5"])
+    with open(out, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="`runs\\['empty'\\]`"):
+        compare_training_distances(out, {"empty": str(tmp_path / "none")})
+    with pytest.raises(SystemExit):
+        main([out, "no-label"])
