@@ -123,8 +123,8 @@ for part in "${parts[@]}"; do
     walker)
       # ch. 7 Walker-2D imitation at configs/imitation/imitation_walker_gpu.yaml: three brax
       # PPO experts, their demonstrations, the intention-cost and GAIL runs (the committed
-      # run folder holds the three experts, the demonstrations and 280 of the 300 iterations
-      # of the intention-cost run; the GAIL run is next)
+      # run folder holds the three experts, the demonstrations, the finished and evaluated
+      # intention-cost run and 50 of the GAIL run's 300 iterations; about 27 GPU minutes left)
       resume_run walker "${WALKER_TIMEOUT:-520}" experiments/imitation_locomotion.py \
         imitation_walker_gpu demo_cache="" compilation_cache=false
       ;;

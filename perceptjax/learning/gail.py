@@ -73,8 +73,8 @@ __all__ = [
     "gail_learner",
     "gail_model",
     "gail_reward",
-    "discriminator_choice",
     "generator_update_choice",
+    "learner_choice",
     "policy_choice",
     "intention_log_prob",
     "noise_schedule",
@@ -166,11 +166,12 @@ class GailConfig:
         several target-specific skills from an adversarial reward is separated from
         whether the latent intention finds the skills on its own. Not the method.
       bc_steps: Adam steps (rate ``lr_policy``, minibatches of ``disc_batch`` pairs) of
-        behaviour cloning at ``init``: the policy's log-likelihood of the expert actions,
-        each pair given a code drawn from the intention prior, since the pairs carry no
-        intention; the observation normaliser starts from the demonstrations' statistics
-        (0: none, the method; a departure, an E1 option). Under ``"tanh_normal"`` the
-        likelihood is of atanh of the action clipped to ±(1 − 1e-3).
+        behaviour cloning at ``init``, each pair given a code drawn from the intention
+        prior, since the pairs carry no intention; the observation normaliser starts from
+        the demonstrations' statistics (0: none, the method; a departure, an E1 option).
+        Under ``"gaussian"`` the loss is the log-likelihood of the expert actions (mean
+        and σ); under ``"tanh_normal"`` least squares between the mean action tanh(loc)
+        and the expert's, the scale left at its start.
     """
 
     intention: str = "categorical"
@@ -412,9 +413,10 @@ def policy_choice(cfg: GailConfig) -> str:
     )
 
 
-def discriminator_choice(cfg: GailConfig) -> str:
-    """D_w's input and π_θ's start of ``cfg`` in words, as an experiment's results record
-    them (the method: D_w(s, a), π_θ from its random initialisation)."""
+def learner_choice(cfg: GailConfig) -> str:
+    """D_w's input, π_θ's start and any penalty on D of ``cfg`` in words, as an
+    experiment's results record them (the method: D_w(s, a), π_θ from its random
+    initialisation, no penalty)."""
     parts = []
     if cfg.disc_conditioning == "label":
         parts.append(
@@ -699,8 +701,16 @@ def gail_learner(
         return jax.random.uniform(key, (count, 1), minval=-1.0, maxval=1.0)
 
     def behaviour_cloning(policy, key):
-        """``bc_steps`` Adam steps on −log π_θ(a_E | s_E, i), i from the prior; returns the
-        policy parameters and the normaliser started from the demonstrations."""
+        """``bc_steps`` Adam steps (PPO's optimiser, a fresh state) cloning a_E from
+        (s_E, i), i from the prior; returns the policy parameters and the normaliser
+        started from the demonstrations.
+
+        ``"gaussian"``: −log π_θ(a_E | s_E, i); σ is one vector for all states, so the
+        mean's gradient is a least-squares one. ``"tanh_normal"``: least squares between
+        tanh(loc) and a_E; the state-dependent scale is left to GAIL. (A likelihood
+        weights each state by 1/σ²(s): with deterministic expert actions σ collapses
+        first where the mean fits, and those states then take every step of the shared
+        layers; measured, a second code's action stayed near 0 for an expert at 0.9.)"""
         k_norm, k_steps = jax.random.split(key)
         obs_all = jnp.concatenate([demos.obs, prior_codes(k_norm, n)], axis=-1)
         normalizer = running_statistics.update(
@@ -709,15 +719,15 @@ def gail_learner(
             ),
             obs_all,
         )
-        if cfg.policy_distribution == "gaussian":
-            raw_all = demos.action
-        else:  # brax's tanh_normal likelihood is of the pre-tanh sample
-            raw_all = jnp.arctanh(jnp.clip(demos.action, -1.0 + 1e-3, 1.0 - 1e-3))
         m = min(int(cfg.disc_batch), n)
 
         def loss(p, idx, codes):
             obs = jnp.concatenate([demos.obs[idx], codes], axis=-1)
-            return -jnp.mean(dist.log_prob(policy_apply(normalizer, p, obs), raw_all[idx]))
+            params = policy_apply(normalizer, p, obs)
+            if cfg.policy_distribution == "gaussian":
+                return -jnp.mean(dist.log_prob(params, demos.action[idx]))
+            loc = jnp.split(params, 2, axis=-1)[0]
+            return jnp.mean(jnp.sum(jnp.square(jnp.tanh(loc) - demos.action[idx]), axis=-1))
 
         def step(carry, k):
             p, o = carry

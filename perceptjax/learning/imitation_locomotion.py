@@ -37,9 +37,9 @@ from perceptjax.learning.baselines import ensure_brax_compat
 from perceptjax.learning.gail import (
     Demonstrations,
     GailConfig,
-    discriminator_choice,
     gail_learner,
     generator_update_choice,
+    learner_choice,
     policy_choice,
 )
 from perceptjax.learning.imitation_experts import BestEvaluation
@@ -623,7 +623,7 @@ def choices(cfg: LocomotionImitationConfig) -> dict:
     return {
         "generator_update": generator_update_choice(cfg.learner),
         "policy": policy_choice(cfg.learner),
-        "discriminator": discriminator_choice(cfg.learner),
+        "learner": learner_choice(cfg.learner),
         "experts": (
             "brax PPO per skill on brax's env"
             + (" with its early termination" if cfg.expert.terminate else " at a fixed horizon")

@@ -164,14 +164,21 @@ def plot_diagnostics(path: str, items, log_k: float) -> None:
 
 def training_distances(run_dir: str) -> dict[str, np.ndarray]:
     """Per training unit of a reacher run folder (``checkpoints/train_*/history.npz``),
-    the training batches' mean final distance to the nearest target, per intention bin
-    and iteration: ``{unit name: [iterations, M]}``."""
+    the training batches' final distance to the target nearest each episode's fingertip,
+    averaged per intention bin, per iteration: ``{unit name: [iterations, M]}``.
+
+    Histories written before ``nearest_distance`` was logged hold only the per-target
+    means (``distance_matrix``); for those the minimum over targets of the means is
+    returned, which reads half the targets' separation for an intention that ends on a
+    different target in each episode."""
     out = {}
     for f in sorted(glob.glob(os.path.join(run_dir, "checkpoints", "train_*", "history.npz"))):
         with np.load(f) as h:
-            if "distance_matrix" not in h:
-                continue
-            out[os.path.basename(os.path.dirname(f))] = np.asarray(h["distance_matrix"]).min(-1)
+            name = os.path.basename(os.path.dirname(f))
+            if "nearest_distance" in h:
+                out[name] = np.asarray(h["nearest_distance"])
+            elif "distance_matrix" in h:
+                out[name] = np.asarray(h["distance_matrix"]).min(-1)
     return out
 
 

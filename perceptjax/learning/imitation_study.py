@@ -34,9 +34,9 @@ from perceptjax.io.experiment import Experiment, unit_key
 from perceptjax.learning.gail import (
     Demonstrations,
     GailConfig,
-    discriminator_choice,
     gail_learner,
     generator_update_choice,
+    learner_choice,
     policy_choice,
 )
 from perceptjax.learning.imitation_experts import (
@@ -265,6 +265,24 @@ def _batch_distances(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
     return jnp.where(count > 0, onehot.T @ dist / jnp.maximum(count, 1), jnp.nan)
 
 
+def _batch_nearest(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
+    """Mean over each intention bin's episodes of the final distance to the target nearest
+    that episode's fingertip [n_bins] (NaN for an empty bin). Unlike the minimum over
+    targets of :func:`_batch_distances`, an intention that ends on a different target in
+    each episode scores 0 here, not half the targets' separation."""
+    K = env.env.num_targets
+    lo, hi = env.env.layout["tip_minus_targets"]
+    rel = batch.next_obs[:, -1, lo:hi].reshape(-1, K, 2)
+    nearest = jnp.linalg.norm(rel, axis=-1).min(-1)  # [B]
+    onehot = jax.nn.one_hot(_intention_bins(batch.code[:, 0], env.kind, n_bins), n_bins)
+    count = onehot.sum(0)
+    return jnp.where(count > 0, onehot.T @ nearest / jnp.maximum(count, 1), jnp.nan)
+
+
+# the history's per-bin distance arrays (NaN where an iteration's batch left a bin empty)
+_DISTANCES = ("distance_matrix", "nearest_distance")
+
+
 def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, demos) -> dict:
     """Trains one (seed, run) and evaluates it (arrays only, so it checkpoints)."""
     targets, _ = cfg.task(run)
@@ -284,7 +302,11 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     def step(state, key):
         batch = learner.collect(state, key)
         state, metrics = learner.update(state, batch, key)
-        return state, {**metrics, "distance_matrix": _batch_distances(batch, env, n_bins)}
+        return state, {
+            **metrics,
+            "distance_matrix": _batch_distances(batch, env, n_bins),
+            "nearest_distance": _batch_nearest(batch, env, n_bins),
+        }
 
     def describe(it, rec):
         return (
@@ -293,7 +315,7 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
         )
 
     def check(it, metrics):
-        bad = [k for k, v in metrics.items() if k != "distance_matrix" and not np.isfinite(v)]
+        bad = [k for k, v in metrics.items() if k not in _DISTANCES and not np.isfinite(v)]
         if bad:
             raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
 
@@ -310,7 +332,7 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     if state is None:
         raise RuntimeError(f"{run} seed {seed}: the folder holds a longer run; use a new folder.")
     ev = evaluate(env, model, state, cfg.eval, jax.random.PRNGKey(20_000 + seed))
-    if lcfg.intention == "categorical":
+    if lcfg.intention == "categorical" and run not in SINGLE_SKILL:  # (one label: trivial)
         ev["purity"] = np.asarray(segmentation_purity(model, state, demos))
     return {"history": hist, **ev}
 
@@ -447,10 +469,22 @@ def _intention_stats(ev: dict, radius: float) -> dict:
         tip = np.asarray(ev["tips"])[:, :, -1]  # [M, E, 2]
         centroid = np.asarray(ev["targets"]).mean(1)  # [E, 2]
         to_centroid = np.linalg.norm(tip - centroid[None], axis=-1)  # [M, E]
+        tg = np.asarray(ev["targets"])  # [E, K, 2]
+        start = np.asarray(ev["tips"])[:, :, 0]  # [M, E, 2]
+        start_target = np.linalg.norm(start[:, :, None] - tg[None], axis=-1).argmin(-1)
+        near = d.min(-1) < 0.05  # [M, E]: ended within 5 cm of a target
+        at_start = (nearest == start_target) & near
         extra = {
             "centroid_distance": to_centroid.mean(-1),  # [M]
             "nearer_centroid": np.mean(to_centroid < d.min(-1), axis=-1),  # [M]
+            # of the episodes ending within 5 cm of a target: the share at the target that
+            # was nearest the fingertip's start (about 1/K when the start does not choose)
+            "start_nearest_share": at_start.sum(-1) / np.maximum(near.sum(-1), 1),  # [M]
         }
+        if K == 2:  # where a tip halfway between the targets would be from the nearer one
+            extra["half_separation"] = float(
+                0.5 * np.linalg.norm(tg[:, 0] - tg[:, 1], axis=-1).mean()
+            )
     return {
         **extra,
         "success": ok.mean(-1),  # [M]
@@ -540,8 +574,9 @@ def checks(cfg: ImitationStudyConfig, summary: dict) -> dict:
             for row in _rows(cfg, summary, "e3_one")
         ]
         out["E3_two_paths"] = {"per_seed": per, "pass": bool(per and all(per))}
-    info = [r for r in cfg.runs if RUNS[r][3] > 0 and RUNS[r][1] == "categorical"]
-    gail = [r for r in cfg.runs if RUNS[r][3] == 0]
+    gated = [r for r in cfg.runs if r not in SINGLE_SKILL]  # the reference has no gate
+    info = [r for r in gated if RUNS[r][3] > 0 and RUNS[r][1] == "categorical"]
+    gail = [r for r in gated if RUNS[r][3] == 0]
     if info:
         per = [
             row["pred_loss_end"] < 0.5 * row["log_k"]
@@ -556,7 +591,7 @@ def checks(cfg: ImitationStudyConfig, summary: dict) -> dict:
             for row in _rows(cfg, summary, r)
         ]
         out["E8_gail_pred_loss_near_logK"] = {"per_run": per, "pass": bool(all(per))}
-    rows = [row for r in cfg.runs for row in _rows(cfg, summary, r)]
+    rows = [row for r in gated for row in _rows(cfg, summary, r)]
     if rows:
         per = [row["d_acc_below_095"] >= 0.5 for row in rows]
         out["E8_d_acc_below_095_most_of_training"] = {"per_run": per, "pass": bool(all(per))}
@@ -588,7 +623,7 @@ def choices(cfg: ImitationStudyConfig) -> dict:
     return {
         "generator_update": generator_update_choice(cfg.learner),
         "policy": policy_choice(cfg.learner),
-        "discriminator": discriminator_choice(cfg.learner),
+        "learner": learner_choice(cfg.learner),
         "experts": (
             f"{cfg.expert.kind}: one single-target reaching policy run on each target slot"
         ),

@@ -93,8 +93,37 @@ def test_centroid_statistics_flag_an_averaged_skill():
     d = np.linalg.norm(tips[:, :, -1, None] - targets[None], axis=-1)  # [M, E, K]
     st = study._intention_stats({"final_distance": d, "tips": tips, "targets": targets}, 0.02)
     np.testing.assert_allclose(st["nearer_centroid"], [1.0, 0.0])
+    assert st["half_separation"] == pytest.approx(0.1)
     np.testing.assert_allclose(st["centroid_distance"], [0.0, np.hypot(0.1, 0.01)])
     np.testing.assert_allclose(st["success"], [0.0, 1.0])
+
+
+def test_batch_nearest_scores_each_episode_at_its_own_nearest_target():
+    """Intention 0 ends on target 0 in one episode and on target 1 in the other: its
+    per-episode nearest distance is 0, while the per-target means give half the
+    separation (the old training curve)."""
+    from types import SimpleNamespace
+
+    import jax.numpy as jnp
+
+    from perceptjax.envs.intention import IntentionWrapper
+    from perceptjax.envs.multi_reacher import MultiReacher
+
+    env = IntentionWrapper(MultiReacher(num_targets=2, horizon=3), "categorical", 2)
+    lo, hi = env.env.layout["tip_minus_targets"]
+    obs = np.zeros((3, 3, env.observation_size), np.float32)
+    # tip − target_k at the last step: episodes 0 and 1 (intention 0) end on target 0 and
+    # on target 1, 0.2 m from the other; episode 2 (intention 1) ends 0.05 m from both
+    obs[0, -1, lo:hi] = [0.0, 0.0, 0.2, 0.0]
+    obs[1, -1, lo:hi] = [0.2, 0.0, 0.0, 0.0]
+    obs[2, -1, lo:hi] = [0.05, 0.0, 0.0, 0.05]
+    code = np.zeros((3, 3, 2), np.float32)
+    code[:2, :, 0], code[2, :, 1] = 1.0, 1.0
+    batch = SimpleNamespace(next_obs=jnp.asarray(obs), code=jnp.asarray(code))
+    np.testing.assert_allclose(study._batch_nearest(batch, env, 2), [0.0, 0.05], atol=1e-7)
+    np.testing.assert_allclose(
+        np.asarray(study._batch_distances(batch, env, 2)).min(-1), [0.1, 0.05], atol=1e-7
+    )
 
 
 def test_single_skill_run_learns_from_one_label_only(monkeypatch):

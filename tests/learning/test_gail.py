@@ -16,11 +16,11 @@ from perceptjax.io.experiment import Experiment
 from perceptjax.learning.gail import (
     Demonstrations,
     GailConfig,
-    discriminator_choice,
     gail_learner,
     gail_model,
     gail_reward,
     generator_update_choice,
+    learner_choice,
     noise_schedule,
     policy_choice,
 )
@@ -43,10 +43,10 @@ CFG = GailConfig(
 )
 
 
-def _demos(n=400, seed=0, obs=4, act=2):
+def _demos(n=400, seed=0, obs=4, act=2, value=0.5):
     r = np.random.default_rng(seed)
     return Demonstrations(
-        r.normal(size=(n, obs)) * 0.01, np.full((n, act), 0.5), np.zeros(n, np.int32)
+        r.normal(size=(n, obs)) * 0.01, np.full((n, act), value), np.zeros(n, np.int32)
     )
 
 
@@ -277,51 +277,45 @@ def _two_skill_demos(n=400, seed=0):
 def test_label_conditioned_discriminator_scores_the_code(setup):
     """``disc_conditioning="label"`` (oracle conditional GAIL): with expert skill 0 at +0.5
     and skill 1 at −0.5, generator pairs all at +0.5 earn a higher reward in the episodes
-    whose code is 0 than in those whose code is 1. Without conditioning (λ_I = 0) the
-    reward of the same (s, a) does not depend on the code."""
+    whose code is 0 than in those whose code is 1, and all at −0.5 the reverse (which an
+    expert code other than the pair's own label would not give), with instance noise on."""
     env, _, _, _, _, _, batch = setup
-    gen = batch._replace(action=jnp.full_like(batch.action, 0.5))
     code0 = np.asarray(batch.code[:, 0, 0]) == 1.0
     assert 0 < code0.sum() < B
-    s, a = gen.obs[..., :4], gen.action
-    for cond in ("label", "none"):
-        cfg = replace(CFG, lambda_i=0.0, noise_std=0.0, disc_conditioning=cond)
-        learner, model = gail_learner(env, cfg, _two_skill_demos(), T)
-        state, update = learner.init(jax.random.PRNGKey(0)), jax.jit(learner.update)
+    cfg = replace(CFG, lambda_i=0.0, noise_std=0.2, disc_conditioning="label")
+    learner, model = gail_learner(env, cfg, _two_skill_demos(), T)
+    update = jax.jit(learner.update)
+    for value, favoured in ((0.5, code0), (-0.5, ~code0)):
+        gen = batch._replace(action=jnp.full_like(batch.action, value))
+        state = learner.init(jax.random.PRNGKey(0))
         for i in range(10):
             state, m = update(state, gen, jax.random.PRNGKey(10 + i))
-        r = np.asarray(model.reward(state, s, a, gen.code)).mean(axis=1)  # [B]
-        if cond == "label":
-            assert r[code0].mean() > r[~code0].mean() + 0.5, r
-        else:
-            flipped = gen.code[..., ::-1]
-            np.testing.assert_allclose(
-                np.asarray(model.reward(state, s, a, flipped)).mean(axis=1), r, rtol=1e-6
-            )
-    assert "oracle" in discriminator_choice(replace(CFG, disc_conditioning="label"))
-    assert "[departure]" not in discriminator_choice(CFG)
+        r = np.asarray(model.reward(state, gen.obs[..., :4], gen.action, gen.code)).mean(1)
+        assert r[favoured].mean() > r[~favoured].mean() + 0.5, (value, r)
+    assert "oracle" in learner_choice(replace(CFG, disc_conditioning="label"))
+    assert "[departure]" not in learner_choice(CFG)
 
 
 def test_behaviour_cloning_start(setup):
     """``bc_steps``: the start fits the expert actions (deterministic action near the
-    experts' +0.5, where the random start is not) and the normaliser starts from the
+    experts' 0.9 for both codes, where the random start is not) and the normaliser starts from the
     demonstrations' states; with two skills of opposite actions and no labels, the
     cloned policy cannot use the code: both intentions act alike, near the average 0."""
     env, *_ = setup
     obs = jnp.concatenate([jnp.zeros((2, 4)), jnp.eye(2)], axis=-1)  # codes 0 and 1
-    demos = _demos()
+    demos = _demos(value=0.9)
     for dist in ("tanh_normal", "gaussian"):
         cfg = replace(CFG, bc_steps=300, lr_policy=3e-3, policy_distribution=dist)
         learner, model = gail_learner(env, cfg, demos, T)
         state = jax.jit(learner.init)(jax.random.PRNGKey(0))
         act, _ = model.policy(state, obs, jax.random.PRNGKey(1), deterministic=True)
-        np.testing.assert_allclose(np.asarray(act), 0.5, atol=0.05)
+        np.testing.assert_allclose(np.asarray(act), 0.9, atol=0.05)
         np.testing.assert_allclose(
             np.asarray(state.normalizer.mean[:4]), np.asarray(demos.obs).mean(0), atol=1e-5
         )
     learner, model = gail_learner(env, CFG, demos, T)
     act, _ = model.policy(learner.init(jax.random.PRNGKey(0)), obs, None, deterministic=True)
-    assert float(jnp.max(jnp.abs(act - 0.5))) > 0.1  # the random start is not there already
+    assert float(jnp.max(jnp.abs(act - 0.9))) > 0.1  # the random start is not there already
     learner, model = gail_learner(
         env, replace(CFG, bc_steps=300, lr_policy=3e-3), _two_skill_demos(), T
     )
@@ -329,7 +323,7 @@ def test_behaviour_cloning_start(setup):
         jax.jit(learner.init)(jax.random.PRNGKey(0)), obs, None, deterministic=True
     )
     assert float(jnp.max(jnp.abs(act[0] - act[1]))) < 0.1 and float(jnp.max(jnp.abs(act))) < 0.15
-    assert "behaviour-cloning" in discriminator_choice(replace(CFG, bc_steps=5))
+    assert "behaviour-cloning" in learner_choice(replace(CFG, bc_steps=5))
 
 
 def test_predictor_learns_the_intention(setup):

@@ -13,19 +13,25 @@ from perceptjax.learning.imitation_plots import (
 )
 
 
-def _run(folder, unit, matrix):
+def _run(folder, unit, matrix, nearest=None):
     path = os.path.join(folder, "checkpoints", unit)
     os.makedirs(path)
-    np.savez(os.path.join(path, "history.npz"), distance_matrix=matrix, d_acc=np.zeros(3))
+    extra = {} if nearest is None else {"nearest_distance": nearest}
+    np.savez(os.path.join(path, "history.npz"), distance_matrix=matrix, d_acc=np.zeros(3), **extra)
 
 
-def test_training_distances_is_the_nearest_target(tmp_path):
+def test_training_distances_prefers_the_per_episode_nearest_target(tmp_path):
     dm = np.array([[[0.3, 0.1], [0.2, 0.4]], [[0.05, 0.5], [0.6, 0.01]]])  # [it, M, K]
-    _run(str(tmp_path), "train_e1_info_s0_x", dm)
-    os.makedirs(tmp_path / "checkpoints" / "units")  # not a training unit
-    out = training_distances(str(tmp_path))
+    _run(str(tmp_path / "old"), "train_e1_info_s0_x", dm)
+    os.makedirs(tmp_path / "old" / "checkpoints" / "units")  # not a training unit
+    out = training_distances(str(tmp_path / "old"))
     assert list(out) == ["train_e1_info_s0_x"]
     np.testing.assert_allclose(out["train_e1_info_s0_x"], [[0.1, 0.2], [0.05, 0.01]])
+    nearest = np.array([[0.02, 0.03], [0.01, 0.04]])
+    _run(str(tmp_path / "new"), "train_e1_info_s0_x", dm, nearest)
+    np.testing.assert_allclose(
+        training_distances(str(tmp_path / "new"))["train_e1_info_s0_x"], nearest
+    )
 
 
 def test_compare_writes_a_png_and_names_an_empty_folder(tmp_path):
