@@ -538,13 +538,17 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
     def standardize(s, a):
         return (jnp.concatenate([s, a], axis=-1) - mean.astype(s.dtype)) / std.astype(s.dtype)
 
-    def disc_logit(params, s, a, code=None):
-        x = standardize(s, a)
+    def d_apply(params, x, code):
+        """f_w on standardised pairs x [..., d_s + d_a], with the codes [..., d_c] under
+        label conditioning (ignored otherwise)."""
         if cfg.disc_conditioning == "label":
-            if code is None:
-                raise ValueError("`code` is required: D_w is conditioned on the intention.")
             x = jnp.concatenate([x, code.astype(x.dtype)], axis=-1)
         return disc_net.apply(params, x)[..., 0]
+
+    def disc_logit(params, s, a, code=None):
+        if cfg.disc_conditioning == "label" and code is None:
+            raise ValueError("`code` is required: D_w is conditioned on the intention.")
+        return d_apply(params, standardize(s, a), code)
 
     def predict(params, s, a):
         return pred_net.apply(params, standardize(s, a))
@@ -576,7 +580,7 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
         )
 
     fns = [_allow_promotion(f) for f in (policy, disc_logit, log_p, predict, reward)]
-    return GailModel(*fns, networks), disc_net, pred_net, (mean, std)
+    return GailModel(*fns, networks), d_apply, disc_net, pred_net, (mean, std)
 
 
 def gail_model(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations) -> GailModel:
@@ -659,7 +663,7 @@ def gail_learner(
                 f"`disc_conditioning='label'`; got labels in [{labels.min()}, {labels.max()}] "
                 f"with num_intentions {cfg.code_size}."
             )
-    model, disc_net, pred_net, (mean, std) = _build(env, cfg, demos)
+    model, d_apply, disc_net, pred_net, (mean, std) = _build(env, cfg, demos)
 
     def standardized(x):  # [..., d_s + d_a]
         shape = (1,) * (x.ndim - 1) + mean.shape
@@ -681,10 +685,6 @@ def gail_learner(
     code_hold = expert_code[hold_idx] if n_hold else code_train[:1]
     n_train = expert_train.shape[0]
 
-    def d_apply(params, x, c):
-        """f_w on standardised pairs x [..., d_s + d_a] (and codes c under labels)."""
-        return disc_net.apply(params, jnp.concatenate([x, c], axis=-1) if labelled else x)[..., 0]
-
     dist = networks.parametric_action_distribution
     policy_apply = networks.policy_network.apply
     value_apply = networks.value_network.apply
@@ -700,10 +700,10 @@ def gail_learner(
             return jax.nn.one_hot(jax.random.randint(key, (count,), 0, d_c), d_c)
         return jax.random.uniform(key, (count, 1), minval=-1.0, maxval=1.0)
 
-    def behaviour_cloning(policy, key):
+    def behaviour_cloning(policy, normalizer, key):
         """``bc_steps`` Adam steps (PPO's optimiser, a fresh state) cloning a_E from
         (s_E, i), i from the prior; returns the policy parameters and the normaliser
-        started from the demonstrations.
+        (``normalizer``, a fresh state) started from the demonstrations.
 
         ``"gaussian"``: −log π_θ(a_E | s_E, i); σ is one vector for all states, so the
         mean's gradient is a least-squares one. ``"tanh_normal"``: least squares between
@@ -713,12 +713,7 @@ def gail_learner(
         layers; measured, a second code's action stayed near 0 for an expert at 0.9.)"""
         k_norm, k_steps = jax.random.split(key)
         obs_all = jnp.concatenate([demos.obs, prior_codes(k_norm, n)], axis=-1)
-        normalizer = running_statistics.update(
-            running_statistics.init_state(
-                specs.Array((env.observation_size,), jnp.dtype("float32"))
-            ),
-            obs_all,
-        )
+        normalizer = running_statistics.update(normalizer, obs_all)
         m = min(int(cfg.disc_batch), n)
 
         def loss(p, idx, codes):
@@ -751,7 +746,9 @@ def gail_learner(
             specs.Array((env.observation_size,), jnp.dtype("float32"))
         )
         if int(cfg.bc_steps):
-            policy, normalizer = behaviour_cloning(params.policy, jax.random.fold_in(k_pol, 1))
+            policy, normalizer = behaviour_cloning(
+                params.policy, normalizer, jax.random.fold_in(k_pol, 1)
+            )
             params = params.replace(policy=policy)
         disc = disc_net.init(k_d, jnp.zeros((1, d_s + d_a + (d_c if labelled else 0))))
         pred = pred_net.init(k_p, jnp.zeros((1, d_s + d_a)))

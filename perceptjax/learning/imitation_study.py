@@ -253,16 +253,24 @@ def _intention_bins(code: jax.Array, kind: str, n: int) -> jax.Array:
     return jnp.clip(((code[..., 0] + 1.0) / 2.0 * n).astype(jnp.int32), 0, n - 1)
 
 
-def _batch_distances(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
-    """Mean final distance [n_bins, K] from each intention bin's episodes to each target."""
+def _final_distances(batch, env: IntentionWrapper) -> jax.Array:
+    """Each episode's final fingertip distance to every target [B, K]."""
     K = env.env.num_targets
     lo, hi = env.env.layout["tip_minus_targets"]
-    rel = batch.next_obs[:, -1, lo:hi].reshape(-1, K, 2)
-    dist = jnp.linalg.norm(rel, axis=-1)  # [B, K]
-    bins = _intention_bins(batch.code[:, 0], env.kind, n_bins)
-    onehot = jax.nn.one_hot(bins, n_bins)  # [B, n]
-    count = onehot.sum(0)[:, None]
-    return jnp.where(count > 0, onehot.T @ dist / jnp.maximum(count, 1), jnp.nan)
+    return jnp.linalg.norm(batch.next_obs[:, -1, lo:hi].reshape(-1, K, 2), axis=-1)
+
+
+def _bin_means(values: jax.Array, batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
+    """Mean of per-episode ``values`` [B, ...] over each intention bin's episodes
+    [n_bins, ...] (NaN for an empty bin)."""
+    onehot = jax.nn.one_hot(_intention_bins(batch.code[:, 0], env.kind, n_bins), n_bins)
+    count = onehot.sum(0).reshape((n_bins,) + (1,) * (values.ndim - 1))
+    return jnp.where(count > 0, jnp.tensordot(onehot.T, values, 1) / jnp.maximum(count, 1), jnp.nan)
+
+
+def _batch_distances(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
+    """Mean final distance [n_bins, K] from each intention bin's episodes to each target."""
+    return _bin_means(_final_distances(batch, env), batch, env, n_bins)
 
 
 def _batch_nearest(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
@@ -270,13 +278,7 @@ def _batch_nearest(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
     that episode's fingertip [n_bins] (NaN for an empty bin). Unlike the minimum over
     targets of :func:`_batch_distances`, an intention that ends on a different target in
     each episode scores 0 here, not half the targets' separation."""
-    K = env.env.num_targets
-    lo, hi = env.env.layout["tip_minus_targets"]
-    rel = batch.next_obs[:, -1, lo:hi].reshape(-1, K, 2)
-    nearest = jnp.linalg.norm(rel, axis=-1).min(-1)  # [B]
-    onehot = jax.nn.one_hot(_intention_bins(batch.code[:, 0], env.kind, n_bins), n_bins)
-    count = onehot.sum(0)
-    return jnp.where(count > 0, onehot.T @ nearest / jnp.maximum(count, 1), jnp.nan)
+    return _bin_means(_final_distances(batch, env).min(-1), batch, env, n_bins)
 
 
 # the history's per-bin distance arrays (NaN where an iteration's batch left a bin empty)
@@ -302,10 +304,11 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     def step(state, key):
         batch = learner.collect(state, key)
         state, metrics = learner.update(state, batch, key)
+        dist = _final_distances(batch, env)  # [B, K], once for both records
         return state, {
             **metrics,
-            "distance_matrix": _batch_distances(batch, env, n_bins),
-            "nearest_distance": _batch_nearest(batch, env, n_bins),
+            "distance_matrix": _bin_means(dist, batch, env, n_bins),
+            "nearest_distance": _bin_means(dist.min(-1), batch, env, n_bins),
         }
 
     def describe(it, rec):
@@ -459,24 +462,22 @@ def path_classifier_accuracy(tips: np.ndarray, targets: np.ndarray, seed: int = 
 def _intention_stats(ev: dict, radius: float) -> dict:
     d = np.asarray(ev["final_distance"])  # [M, E, K]
     M, E, K = d.shape
-    nearest = d.argmin(-1)  # [M, E]
-    ok = d.min(-1) < radius  # [M, E]
+    nearest, closest = d.argmin(-1), d.min(-1)  # [M, E]
+    ok = closest < radius  # [M, E]
     hist = np.stack([[np.mean(ok[m] & (nearest[m] == k)) for k in range(K)] for m in range(M)])
     modal = hist.argmax(-1)
     same = np.mean(np.all(nearest == nearest[:1], axis=0)) if M > 1 else 1.0
     extra = {}
     if K > 1 and "tips" in ev:  # mode averaging: ending nearer the targets' centroid
-        tip = np.asarray(ev["tips"])[:, :, -1]  # [M, E, 2]
-        centroid = np.asarray(ev["targets"]).mean(1)  # [E, 2]
-        to_centroid = np.linalg.norm(tip - centroid[None], axis=-1)  # [M, E]
-        tg = np.asarray(ev["targets"])  # [E, K, 2]
-        start = np.asarray(ev["tips"])[:, :, 0]  # [M, E, 2]
+        tips, tg = np.asarray(ev["tips"]), np.asarray(ev["targets"])  # [M, E, T+1, 2], [E, K, 2]
+        to_centroid = np.linalg.norm(tips[:, :, -1] - tg.mean(1)[None], axis=-1)  # [M, E]
+        start = tips[:, :, 0]  # [M, E, 2]
         start_target = np.linalg.norm(start[:, :, None] - tg[None], axis=-1).argmin(-1)
-        near = d.min(-1) < 0.05  # [M, E]: ended within 5 cm of a target
+        near = closest < 0.05  # [M, E]: ended within 5 cm of a target
         at_start = (nearest == start_target) & near
         extra = {
             "centroid_distance": to_centroid.mean(-1),  # [M]
-            "nearer_centroid": np.mean(to_centroid < d.min(-1), axis=-1),  # [M]
+            "nearer_centroid": np.mean(to_centroid < closest, axis=-1),  # [M]
             # of the episodes ending within 5 cm of a target: the share at the target that
             # was nearest the fingertip's start (about 1/K when the start does not choose)
             "start_nearest_share": at_start.sum(-1) / np.maximum(near.sum(-1), 1),  # [M]
@@ -492,7 +493,7 @@ def _intention_stats(ev: dict, radius: float) -> dict:
         "modal_target": modal,  # [M]
         "consistency": hist[np.arange(M), modal],  # [M]
         "same_target_share": float(same),
-        "mean_final_distance": d.min(-1).mean(-1),  # [M]
+        "mean_final_distance": closest.mean(-1),  # [M]
     }
 
 
