@@ -10,6 +10,7 @@ Usage::
     python experiments/imitation.py                                 # default (minutes on CPU)
     python experiments/imitation.py --config-name imitation_paper   # 3 seeds, 3000 iterations
     python experiments/imitation.py 'runs=[e3_one]' learner.lambda_i=3
+    python experiments/imitation.py --config-name imitation_e1_labelstart   # fixed-point test
 
 Writes ``results.json`` (with the E1–E3 / E6 / E8 checks), ``table.txt``, PNG plots and
 ``checkpoints/`` (orbax: the expert, the demonstrations, the learner state every
@@ -31,14 +32,27 @@ def run(cfg: study.ImitationStudyConfig, outdir: str) -> dict:
     cfg.validate()
     units = [(s, r) for s in cfg.seeds for r in cfg.runs]
     tasks = sorted({cfg.task(r) for r in cfg.runs})
-    total = 1 + len(tasks) + len(units) * (1 + int(cfg.iterations))
+    # a *_labelstart run first trains (or restores) the labelled run it starts from
+    starts = sum(r in study.LABEL_START for _, r in units)
+    total = (
+        1
+        + len(tasks)
+        + len(units) * (1 + int(cfg.iterations))
+        + starts * int(cfg.label_start_iterations)
+    )
     exp = Experiment(outdir, "imitation", total=total, progress=cfg.progress)
     expert = study.expert_unit(cfg, exp)
     demos = {t: study.demos_unit(cfg, exp, expert, *t) for t in tasks}
     results = {
         (s, r): exp.unit(
             unit_key(
-                f"run_{r}_s{s}", cfg.run_config(r), cfg.horizon, cfg.expert, cfg.eval, *cfg.task(r)
+                f"run_{r}_s{s}",
+                cfg.run_config(r),
+                cfg.horizon,
+                cfg.expert,
+                cfg.eval,
+                *cfg.task(r),
+                *cfg.start_settings(r),
             ),
             lambda s=s, r=r: study.run_unit(cfg, s, r, exp, demos[cfg.task(r)]),
             name=f"{r} seed {s}",

@@ -11,6 +11,14 @@ Runs (each per seed; :data:`RUNS` maps a name to its task and learner settings):
 - ``e1_single``: E1's 2-target task with skill 0's demonstrations only (plain GAIL), a
   reference: the precision one skill reaches on the same env with the same learner
   (both intentions should end at target 0).
+- ``e1_info_labelstart`` / ``e1_gail_labelstart``: a fixed-point test of E1. Each starts
+  from the labelled diagnostic (conditional GAIL: D_w(s, a, i) sees the hidden skill
+  labels, λ_I = 0; config ``imitation_e1_oracle``) after ``label_start_iterations``
+  iterations, where intention i goes to target i, and goes on for ``iterations`` with the
+  method (D_w(s, a) without labels; with and without the intention cost). π, V, the
+  observation normaliser and p_ψ carry over, D_w starts afresh; the starting point is
+  evaluated on the same test episodes (``start``). Whether the map i → target i survives
+  tells a solution the method's objective keeps from one its optimisation does not find.
 
 The units: the expert (trained once, shared by every run and seed), the demonstrations of
 each task (once per task), and each (seed, run)'s training (checkpointed every
@@ -47,9 +55,13 @@ from perceptjax.learning.imitation_experts import (
 )
 
 __all__ = [
+    "LABEL_START",
     "RUNS",
+    "SINGLE_SKILL",
+    "UNGATED",
     "EvalConfig",
     "ImitationStudyConfig",
+    "carry_over",
     "checks",
     "choices",
     "e8_signals",
@@ -74,9 +86,15 @@ RUNS = {
     "e2_gail": (4, "categorical", 4, 0.0, 1.0),
     "e3_one": (1, "categorical", 2, 1.0, 0.25),
     "e1_single": (2, "categorical", 2, 0.0, 1.0),
+    "e1_info_labelstart": (2, "categorical", 2, 1.0, 1.0),
+    "e1_gail_labelstart": (2, "categorical", 2, 0.0, 1.0),
 }
 # runs that learn from one skill's demonstrations only (the pairs of that label)
 SINGLE_SKILL = {"e1_single": 0}
+# runs that start from the labelled diagnostic's state (see the module docstring)
+LABEL_START = ("e1_info_labelstart", "e1_gail_labelstart")
+# out of the spec's gates: the one-skill reference and the fixed-point tests
+UNGATED = (*SINGLE_SKILL, *LABEL_START)
 
 
 @dataclass(frozen=True)
@@ -110,6 +128,9 @@ class ImitationStudyConfig:
       expert: :class:`ExpertConfig` (``subsample`` is set per run).
       eval: :class:`EvalConfig`.
       checkpoint_every: iterations between saves of the learner state.
+      label_start_iterations: iterations of the labelled diagnostic that the
+        ``*_labelstart`` runs start from (its training unit is the one
+        ``imitation_e1_oracle`` trains at that many iterations, shared in one folder).
       demo_cache: folder (``~`` expanded) where the expert and the demonstrations are also
         stored, keyed by their settings, and reused by later runs in other folders; empty:
         only the run folder.
@@ -123,6 +144,7 @@ class ImitationStudyConfig:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint_every: Count = 25
+    label_start_iterations: Count = 1000
     demo_cache: str = ""
     compilation_cache: bool = True
     progress: bool = True
@@ -136,6 +158,14 @@ class ImitationStudyConfig:
         self.expert.validate()
         for r in self.runs:
             self.run_config(r).validate()
+        if any(r in LABEL_START for r in self.runs):
+            if self.learner.disc_conditioning != "none":
+                raise ValueError(
+                    "`learner.disc_conditioning` must be 'none' with the *_labelstart runs "
+                    "(they start from the labelled run and go on with the method); "
+                    f"got {self.learner.disc_conditioning!r}."
+                )
+            self.label_start_config().validate()
 
     def run_config(self, run: str) -> GailConfig:
         _, kind, k, lam, _ = RUNS[run]
@@ -146,6 +176,22 @@ class ImitationStudyConfig:
             lambda_i=float(self.learner.lambda_i) if lam > 0 else 0.0,  # GAIL runs: 0
             iterations=int(self.iterations),
         )
+
+    def label_start_config(self) -> GailConfig:
+        """The labelled diagnostic that the ``*_labelstart`` runs start from: E1's plain
+        GAIL run with D_w(s, a, i) given the skill labels, ``label_start_iterations`` long
+        (the same learner as ``e1_gail`` under ``imitation_e1_oracle``)."""
+        return replace(
+            self.run_config("e1_gail"),
+            disc_conditioning="label",
+            iterations=int(self.label_start_iterations),
+        )
+
+    def start_settings(self, run: str) -> tuple:
+        """What a run's start adds to its checkpoint keys: nothing for a fresh start."""
+        if run in LABEL_START:
+            return ("label_start", self.label_start_config())
+        return ()
 
     def task(self, run: str) -> tuple[int, float]:
         """(targets, demonstration subsample) of ``run``."""
@@ -285,18 +331,9 @@ def _batch_nearest(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
 _DISTANCES = ("distance_matrix", "nearest_distance")
 
 
-def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, demos) -> dict:
-    """Trains one (seed, run) and evaluates it (arrays only, so it checkpoints)."""
-    targets, _ = cfg.task(run)
-    lcfg = cfg.run_config(run)
-    base = MultiReacher(num_targets=targets, horizon=int(cfg.horizon))
-    env = IntentionWrapper(base, lcfg.intention, lcfg.num_intentions)
-    keep = slice(None)
-    if run in SINGLE_SKILL:
-        keep = np.asarray(demos["label"]) == SINGLE_SKILL[run]
-    demos = Demonstrations(
-        *(jnp.asarray(np.asarray(demos[k])[keep]) for k in ("obs", "action", "label"))
-    )
+def _train(cfg, exp, name: str, seed: int, lcfg: GailConfig, env, demos, key, start=None):
+    """Trains ``lcfg`` on ``demos`` under unit ``name``; ``start(fresh_state)`` replaces
+    the learner's initial state. Returns ``(model, initial state, state, history)``."""
     learner, model = gail_learner(env, lcfg, demos, int(cfg.horizon), holdout_seed=seed)
     n_bins = lcfg.num_intentions if lcfg.intention == "categorical" else 4
 
@@ -320,23 +357,85 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     def check(it, metrics):
         bad = [k for k, v in metrics.items() if k not in _DISTANCES and not np.isfinite(v)]
         if bad:
-            raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
+            raise FloatingPointError(f"{name}: non-finite {bad} at iteration {it}.")
 
+    init = learner.init(jax.random.PRNGKey(seed))
+    if start is not None:
+        init = start(init)
     state, hist = exp.train(
-        unit_key(f"train_{run}_s{seed}", lcfg, cfg.horizon, cfg.expert, *cfg.task(run)),
+        name,
         step,
-        learner.init(jax.random.PRNGKey(seed)),
-        jax.random.PRNGKey(10_000 + seed),
-        int(cfg.iterations),
+        init,
+        key,
+        int(lcfg.iterations),
         check=check,
         describe=describe,
         checkpoint_every=int(cfg.checkpoint_every),
     )
     if state is None:
-        raise RuntimeError(f"{run} seed {seed}: the folder holds a longer run; use a new folder.")
-    ev = evaluate(env, model, state, cfg.eval, jax.random.PRNGKey(20_000 + seed))
+        raise RuntimeError(f"{name}: the folder holds a longer run; use a new folder.")
+    return model, init, state, hist
+
+
+def carry_over(fresh, trained):
+    """The state a ``*_labelstart`` run starts from: ``trained``'s π, V (and their
+    optimiser), observation normaliser and p_ψ (and its optimiser), with ``fresh``'s
+    D_w(s, a), instance noise and iteration counter (the labelled D_w(s, a, i) has another
+    input)."""
+    return fresh._replace(
+        policy=trained.policy,
+        policy_opt=trained.policy_opt,
+        normalizer=trained.normalizer,
+        predictor=trained.predictor,
+        predictor_opt=trained.predictor_opt,
+    )
+
+
+def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, demos) -> dict:
+    """Trains one (seed, run) and evaluates it (arrays only, so it checkpoints)."""
+    targets, _ = cfg.task(run)
+    lcfg = cfg.run_config(run)
+    base = MultiReacher(num_targets=targets, horizon=int(cfg.horizon))
+    env = IntentionWrapper(base, lcfg.intention, lcfg.num_intentions)
+    keep = slice(None)
+    if run in SINGLE_SKILL:
+        keep = np.asarray(demos["label"]) == SINGLE_SKILL[run]
+    demos = Demonstrations(
+        *(jnp.asarray(np.asarray(demos[k])[keep]) for k in ("obs", "action", "label"))
+    )
+    settings = (cfg.horizon, cfg.expert, *cfg.task(run))
+    start = None
+    if run in LABEL_START:  # the labelled diagnostic's unit (shared with imitation_e1_oracle)
+        scfg = cfg.label_start_config()
+        _, _, labelled, _ = _train(
+            cfg,
+            exp,
+            unit_key(f"train_e1_gail_s{seed}", scfg, *settings),
+            seed,
+            scfg,
+            env,
+            demos,
+            jax.random.PRNGKey(10_000 + seed),
+        )
+        start = lambda fresh: carry_over(fresh, labelled)  # noqa: E731
+    model, init, state, hist = _train(
+        cfg,
+        exp,
+        unit_key(f"train_{run}_s{seed}", lcfg, *settings, *cfg.start_settings(run)),
+        seed,
+        lcfg,
+        env,
+        demos,
+        jax.random.PRNGKey((30_000 if start else 10_000) + seed),
+        start,
+    )
+    eval_key = jax.random.PRNGKey(20_000 + seed)
+    ev = evaluate(env, model, state, cfg.eval, eval_key)
     if lcfg.intention == "categorical" and run not in SINGLE_SKILL:  # (one label: trivial)
         ev["purity"] = np.asarray(segmentation_purity(model, state, demos))
+    if start is not None:  # the starting point, on the same test episodes
+        ev0 = evaluate(env, model, init, cfg.eval, eval_key)
+        ev["start"] = {k: ev0[k] for k in ("final_distance", "tips", "targets")}
     return {"history": hist, **ev}
 
 
@@ -528,6 +627,20 @@ def summarize(cfg: ImitationStudyConfig, results: dict) -> dict:
         }
         if "purity" in res:
             row["purity"] = float(np.asarray(res["purity"]))
+        if "start" in res:  # a *_labelstart run's starting point
+            s0 = _intention_stats(res["start"], r)
+            row["start"] = {
+                k: np.asarray(s0[k]).tolist()
+                for k in (
+                    "success",
+                    "slot_share",
+                    "modal_target",
+                    "consistency",
+                    "same_target_share",
+                    "mean_final_distance",
+                    "nearer_centroid",
+                )
+            }
         if run == "e3_one":
             row["path_classifier"] = path_classifier_accuracy(
                 np.asarray(res["tips"]), np.asarray(res["targets"]), seed
@@ -575,7 +688,7 @@ def checks(cfg: ImitationStudyConfig, summary: dict) -> dict:
             for row in _rows(cfg, summary, "e3_one")
         ]
         out["E3_two_paths"] = {"per_seed": per, "pass": bool(per and all(per))}
-    gated = [r for r in cfg.runs if r not in SINGLE_SKILL]  # the reference has no gate
+    gated = [r for r in cfg.runs if r not in UNGATED]  # the reference runs have no gate
     info = [r for r in gated if RUNS[r][3] > 0 and RUNS[r][1] == "categorical"]
     gail = [r for r in gated if RUNS[r][3] == 0]
     if info:
@@ -601,7 +714,7 @@ def checks(cfg: ImitationStudyConfig, summary: dict) -> dict:
 
 def table(summary: dict) -> str:
     lines = [
-        f"{'run/seed':<16} {'success':<22} {'target':<12} {'consistency':<22} "
+        f"{'run/seed':<22} {'success':<22} {'target':<12} {'consistency':<22} "
         f"{'same':>5} {'pred loss':>9} {'log K':>6} {'D acc':>6} {'purity':>6} {'paths':>6}"
     ]
     nan = float("nan")
@@ -611,7 +724,7 @@ def table(summary: dict) -> str:
             return " ".join(f"{x:.2f}" for x in v)
 
         lines.append(
-            f"{name:<16} {fmt(row['success']):<22} {' '.join(map(str, row['modal_target'])):<12} "
+            f"{name:<22} {fmt(row['success']):<22} {' '.join(map(str, row['modal_target'])):<12} "
             f"{fmt(row['consistency']):<22} {row['same_target_share']:>5.2f} "
             f"{row['pred_loss_end']:>9.3f} {row['log_k']:>6.3f} {row['d_acc_end']:>6.2f} "
             f"{row.get('purity', nan):>6.2f} {row.get('path_classifier', nan):>6.2f}"

@@ -37,19 +37,20 @@ TINY = [
         "imitation/imitation_e1",
         "imitation/imitation_e1_spec",
         "imitation/imitation_e1_oracle",
+        "imitation/imitation_e1_labelstart",
     ],
 )
 def test_shipped_configs_parse(name, shipped_config):
     cfg = parse_config(shipped_config(name), ImitationStudyConfig)
     cfg.validate()
     if name.endswith("paper"):
-        # every run of the spec; the one-skill reference is not one
-        assert set(cfg.runs) == set(RUNS) - set(study.SINGLE_SKILL) and cfg.seeds == (0, 1, 2)
+        # every run of the spec; the reference runs (one skill, labelled start) are not
+        assert set(cfg.runs) == set(RUNS) - set(study.UNGATED) and cfg.seeds == (0, 1, 2)
         assert cfg.iterations == 3000
     for run in cfg.runs:
         lcfg = cfg.run_config(run)
         assert lcfg.iterations == cfg.iterations
-        assert (lcfg.lambda_i == 0) == (run.endswith("gail") or run in study.SINGLE_SKILL)
+        assert (lcfg.lambda_i == 0) == ("gail" in run or run in study.SINGLE_SKILL)
         assert lcfg.disc_conditioning == ("label" if name.endswith("oracle") else "none")
 
 
@@ -143,6 +144,78 @@ def test_single_skill_run_learns_from_one_label_only(monkeypatch):
         with pytest.raises(RuntimeError, match="stop"):
             study.run_unit(cfg, 0, run, None, demos)
         assert list(seen["labels"]) == expect[0] and seen["n"] == expect[1]
+
+
+def test_label_start_trains_from_the_oracle_runs_unit(shipped_config):
+    """The ``*_labelstart`` runs start from the very training unit that
+    ``imitation_e1_oracle`` trains (same checkpoint key, so one folder trains it once);
+    their own keys carry that start, and the method after it sees no labels."""
+    from perceptjax.io.experiment import unit_key
+
+    ls = parse_config(shipped_config("imitation/imitation_e1_labelstart"), ImitationStudyConfig)
+    oracle = parse_config(shipped_config("imitation/imitation_e1_oracle"), ImitationStudyConfig)
+    ls.validate()
+    scfg = ls.label_start_config()
+    assert scfg.disc_conditioning == "label" and scfg.lambda_i == 0
+    assert scfg.iterations == ls.label_start_iterations == oracle.iterations == 1000
+
+    def key(cfg, lcfg):
+        return unit_key("train_e1_gail_s0", lcfg, cfg.horizon, cfg.expert, *cfg.task("e1_gail"))
+
+    assert key(ls, scfg) == key(oracle, oracle.run_config("e1_gail"))
+    other = parse_config(
+        shipped_config("imitation/imitation_e1_labelstart", ["label_start_iterations=500"]),
+        ImitationStudyConfig,
+    )
+    assert key(other, other.label_start_config()) != key(ls, scfg)
+    assert ls.start_settings("e1_info") == ()
+    assert ls.start_settings("e1_info_labelstart") != other.start_settings("e1_info_labelstart")
+    for run in study.LABEL_START:
+        assert ls.run_config(run).disc_conditioning == "none"
+    with pytest.raises(ValueError, match="disc_conditioning"):
+        parse_config(
+            shipped_config(
+                "imitation/imitation_e1_labelstart", ["learner.disc_conditioning=label"]
+            ),
+            ImitationStudyConfig,
+        ).validate()
+
+
+def test_label_start_run_goes_on_from_the_labelled_state(monkeypatch):
+    """``run_unit`` of a ``*_labelstart`` run: the labelled run is trained first (under
+    the oracle's unit name, with labels and λ_I = 0), the method's run starts from its
+    final state through ``carry_over``, and the start is evaluated on the same test
+    episodes as the end."""
+    calls, evals = [], []
+
+    def fake_train(cfg, exp, name, seed, lcfg, env, demos, key, start=None):
+        calls.append((name, lcfg, start))
+        trained = f"state after {name}"
+        init = start("fresh") if start else "fresh"
+        return "model", init, trained, {"pred_loss": np.zeros(2)}
+
+    def fake_eval(env, model, state, ecfg, key):
+        evals.append((state, np.asarray(key).tolist()))
+        return {"final_distance": np.zeros((2, 1, 2)), "tips": 0, "targets": 0}
+
+    monkeypatch.setattr(study, "_train", fake_train)
+    monkeypatch.setattr(study, "carry_over", lambda fresh, trained: ("carried", fresh, trained))
+    monkeypatch.setattr(study, "evaluate", fake_eval)
+    monkeypatch.setattr(study, "segmentation_purity", lambda *a: 0.5)
+    labels = np.arange(10) % 2
+    demos = {"obs": np.zeros((10, 14)), "action": np.zeros((10, 2)), "label": labels}
+    cfg = ImitationStudyConfig(label_start_iterations=7, iterations=3)
+    res = study.run_unit(cfg, 0, "e1_info_labelstart", None, demos)
+    (n1, c1, s1), (n2, c2, s2) = calls
+    assert n1.startswith("train_e1_gail_s0_") and s1 is None
+    assert (c1.disc_conditioning, c1.lambda_i, c1.iterations) == ("label", 0.0, 7)
+    assert n2.startswith("train_e1_info_labelstart_s0_") and s2 is not None
+    assert (c2.disc_conditioning, c2.lambda_i, c2.iterations) == ("none", 1.0, 3)
+    start = ("carried", "fresh", f"state after {n1}")
+    assert [e[0] for e in evals] == [f"state after {n2}", start]
+    assert evals[0][1] == evals[1][1]  # the same test episodes
+    assert set(res["start"]) == {"final_distance", "tips", "targets"}
+    assert len(calls) == 2 and "start" not in study.run_unit(cfg, 0, "e1_info", None, demos)
 
 
 def test_path_classifier_separates_distinct_paths_only():

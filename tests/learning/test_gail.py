@@ -296,6 +296,43 @@ def test_label_conditioned_discriminator_scores_the_code(setup):
     assert "[departure]" not in learner_choice(CFG)
 
 
+def test_carry_over_starts_the_method_from_a_labelled_run(setup):
+    """``imitation_study.carry_over``: the method's learner starts from a labelled run's
+    π, V, normaliser and p_ψ (it acts as the labelled run's policy does), with its own
+    fresh D_w(s, a) in place of the labelled D_w(s, a, i), and its jitted update takes the
+    result as it is."""
+    from perceptjax.learning.imitation_study import carry_over
+
+    env, learner, model, _, _, update, batch = setup
+    lab, lab_model = gail_learner(env, replace(CFG, disc_conditioning="label"), _demos(), T)
+    trained = lab.init(jax.random.PRNGKey(3))
+    bump = lambda t: jax.tree.map(lambda x: x + 0.5, t)  # noqa: E731
+    trained = trained._replace(
+        policy=bump(trained.policy),
+        normalizer=trained.normalizer.replace(mean=trained.normalizer.mean + 0.1),
+        predictor=bump(trained.predictor),
+        iteration=jnp.asarray(1000, jnp.int32),
+    )
+    fresh = learner.init(jax.random.PRNGKey(0))
+    carried = carry_over(fresh, trained)
+    for part in ("policy", "policy_opt", "normalizer", "predictor", "predictor_opt"):
+        chex.assert_trees_all_equal(getattr(carried, part), getattr(trained, part))
+    for part in ("disc", "disc_opt", "noise", "iteration"):
+        chex.assert_trees_all_equal(getattr(carried, part), getattr(fresh, part))
+    d_in = lambda s: jax.tree.leaves(s.disc)[1].shape[0]  # noqa: E731  (first kernel rows)
+    assert d_in(carried) == 4 + 2 and d_in(trained) == 4 + 2 + 2
+    obs = batch.obs[:, 0]
+    a, _ = model.policy(carried, obs, jax.random.PRNGKey(0), deterministic=True)
+    a_lab, _ = lab_model.policy(trained, obs, jax.random.PRNGKey(0), deterministic=True)
+    np.testing.assert_allclose(a, a_lab, atol=1e-6)
+    assert not np.allclose(a, model.policy(fresh, obs, jax.random.PRNGKey(0), True)[0])
+    shapes = lambda t: jax.tree.map(lambda x: (np.shape(x), jnp.result_type(x)), t)  # noqa: E731
+    assert shapes(carried) == shapes(fresh)  # the method's compiled update applies as is
+    new, metrics = update(carried, batch, jax.random.PRNGKey(4))
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in metrics.values())
+    assert int(new.iteration) == 1
+
+
 def test_behaviour_cloning_start(setup):
     """``bc_steps``: the start fits the expert actions (deterministic action near the
     experts' 0.9 for both codes, where the random start is not) and the normaliser starts from the

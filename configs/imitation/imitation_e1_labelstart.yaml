@@ -1,0 +1,11 @@
+# A fixed-point test of chapter 7's E1, not the method: start from the labelled diagnostic
+# (imitation_e1_oracle: conditional GAIL, D_w(s, a, i) given the hidden skill labels) after
+# 1000 iterations, where intention i goes to target i, and go on for 1000 iterations with
+# the method (D_w(s, a), no labels), with and without the intention cost. π, V, the
+# normaliser and p_ψ carry over, D_w starts afresh. The spec's generator, 3 seeds:
+# python experiments/imitation.py --config-name imitation_e1_labelstart
+defaults:
+  - imitation_e1_spec
+  - _self_
+runs: [e1_info_labelstart, e1_gail_labelstart]
+label_start_iterations: 1000
