@@ -9,7 +9,7 @@ import numpy as np
 
 from perceptjax.io.plots import save_figure
 
-__all__ = ["compare_training_distances", "plot_all", "training_distances"]
+__all__ = ["compare_training_distances", "plot_all", "plot_label_start", "training_distances"]
 
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
@@ -41,6 +41,8 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from perceptjax.learning import imitation_study as study_runs
 
     seed = cfg.seeds[0]
     runs = [r for r in cfg.runs if (seed, r) in results]
@@ -114,6 +116,9 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
         files.append(save_figure(fig, os.path.join(outdir, "e3_heatmaps.png")))
         plt.close(fig)
 
+    if any(r in study_runs.LABEL_START for r in runs):
+        files.append(plot_label_start(os.path.join(outdir, "label_start.png"), outdir, cfg))
+
     # E8: predictor loss against log K, held-out D accuracy, instance noise
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
     for i, run in enumerate(runs):
@@ -135,6 +140,59 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
     files.append(save_figure(fig, os.path.join(outdir, "diagnostics.png")))
     plt.close(fig)
     return [os.path.basename(f) for f in files]
+
+
+def _history(run_dir: str, key: str) -> dict[str, np.ndarray]:
+    f = os.path.join(run_dir, "checkpoints", key, "history.npz")
+    if not os.path.exists(f):
+        raise ValueError(f"`run_dir`: no training history {key!r} under {run_dir!r}.")
+    with np.load(f) as h:
+        return {k: np.asarray(h[k]) for k in h.files}
+
+
+def plot_label_start(path: str, run_dir: str, cfg) -> str:
+    """The map of the ``*_labelstart`` runs over training, per seed of ``cfg``: the
+    training batches' mean final distance of intention i to target i (the labelled run's
+    assignment; solid) and to the other target (dashed), averaged over i, through the
+    labelled run (grey, iterations before ``label_start_iterations``) and on with the
+    method (one colour per run). Histories are read from ``run_dir``'s checkpoints."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from perceptjax.learning import imitation_study as study_runs
+
+    def own_other(dm):  # [I, 2, 2] -> ([I], [I])
+        own = 0.5 * (dm[:, 0, 0] + dm[:, 1, 1])
+        return own, 0.5 * (dm[:, 0, 1] + dm[:, 1, 0])
+
+    runs = [r for r in cfg.runs if r in study_runs.LABEL_START]
+    n0 = int(cfg.label_start_iterations)
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for j, seed in enumerate(cfg.seeds):
+        own, other = own_other(
+            _history(run_dir, study_runs.label_start_key(cfg, seed))["distance_matrix"]
+        )
+        it = np.arange(len(own))
+        ax.plot(it, own, color="0.5", lw=0.8, label="labelled run" if j == 0 else None)
+        ax.plot(it, other, color="0.5", lw=0.8, ls="--")
+        for c, run in enumerate(runs):
+            dm = _history(run_dir, study_runs.train_key(cfg, run, seed))["distance_matrix"]
+            own, other = own_other(dm)
+            it = n0 + np.arange(len(own))
+            col = _cmap(c, len(runs))
+            ax.plot(it, own, color=col, lw=0.8, label=run if j == 0 else None)
+            ax.plot(it, other, color=col, lw=0.8, ls="--")
+    ax.axvline(n0, color="k", lw=0.8)
+    ax.axhline(float(cfg.eval.success_radius), color="k", ls=":", lw=0.8)
+    ax.set_yscale("log")
+    ax.set_xlabel("iteration (labelled run, then the method)", fontsize=8)
+    ax.set_ylabel("final distance, i → target i (solid) / other (dashed) [m]", fontsize=7)
+    ax.legend(fontsize=7)
+    out = save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def plot_diagnostics(path: str, items, log_k: float) -> None:

@@ -73,8 +73,10 @@ __all__ = [
     "segmentation_purity",
     "shared_unit",
     "summarize",
+    "label_start_key",
     "table",
     "target_aligned",
+    "train_key",
 ]
 
 # name -> (targets, intention, K, λ_I > 0 (learner.lambda_i) or 0 (GAIL), demo subsample)
@@ -331,6 +333,30 @@ def _batch_nearest(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
 _DISTANCES = ("distance_matrix", "nearest_distance")
 
 
+def train_key(cfg: ImitationStudyConfig, run: str, seed: int) -> str:
+    """The checkpoint key of (``run``, ``seed``)'s training unit (``checkpoints/<key>``)."""
+    return unit_key(
+        f"train_{run}_s{seed}",
+        cfg.run_config(run),
+        cfg.horizon,
+        cfg.expert,
+        *cfg.task(run),
+        *cfg.start_settings(run),
+    )
+
+
+def label_start_key(cfg: ImitationStudyConfig, seed: int) -> str:
+    """The key of the labelled training unit that seed ``seed``'s ``*_labelstart`` runs
+    start from: the key ``imitation_e1_oracle``'s ``e1_gail`` run trains under."""
+    return unit_key(
+        f"train_e1_gail_s{seed}",
+        cfg.label_start_config(),
+        cfg.horizon,
+        cfg.expert,
+        *cfg.task("e1_gail"),
+    )
+
+
 def _train(cfg, exp, name: str, seed: int, lcfg: GailConfig, env, demos, key, start=None):
     """Trains ``lcfg`` on ``demos`` under unit ``name``; ``start(fresh_state)`` replaces
     the learner's initial state. Returns ``(model, initial state, state, history)``."""
@@ -403,14 +429,13 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     demos = Demonstrations(
         *(jnp.asarray(np.asarray(demos[k])[keep]) for k in ("obs", "action", "label"))
     )
-    settings = (cfg.horizon, cfg.expert, *cfg.task(run))
     start = None
     if run in LABEL_START:  # the labelled diagnostic's unit (shared with imitation_e1_oracle)
         scfg = cfg.label_start_config()
         _, _, labelled, _ = _train(
             cfg,
             exp,
-            unit_key(f"train_e1_gail_s{seed}", scfg, *settings),
+            label_start_key(cfg, seed),
             seed,
             scfg,
             env,
@@ -421,7 +446,7 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     model, init, state, hist = _train(
         cfg,
         exp,
-        unit_key(f"train_{run}_s{seed}", lcfg, *settings, *cfg.start_settings(run)),
+        train_key(cfg, run, seed),
         seed,
         lcfg,
         env,

@@ -47,3 +47,26 @@ def test_compare_writes_a_png_and_names_an_empty_folder(tmp_path):
         compare_training_distances(out, {"empty": str(tmp_path / "none")})
     with pytest.raises(SystemExit):
         main([out, "no-label"])
+
+
+def test_label_start_plot_reads_the_labelled_and_the_method_units(tmp_path):
+    """The ``*_labelstart`` figure reads each seed's labelled unit (the oracle's key) and
+    the method's unit after it; a folder holding another run's unit of the same name
+    prefix is refused, naming the folder."""
+    from perceptjax.learning import imitation_study as study
+    from perceptjax.learning.imitation_plots import plot_label_start
+
+    cfg = study.ImitationStudyConfig(
+        seeds=(0, 1), runs=("e1_info_labelstart",), label_start_iterations=5, iterations=4
+    )
+    r = np.random.default_rng(0)
+    folder, decoy = str(tmp_path / "run"), str(tmp_path / "decoy")
+    for s in cfg.seeds:
+        _run(folder, study.label_start_key(cfg, s), r.uniform(0.01, 0.2, (5, 2, 2)))
+        _run(folder, study.train_key(cfg, "e1_info_labelstart", s), r.uniform(0.01, 0.2, (4, 2, 2)))
+        _run(decoy, f"train_e1_gail_s{s}_0000000000", r.uniform(0.01, 0.2, (5, 2, 2)))
+    out = plot_label_start(str(tmp_path / "ls.png"), folder, cfg)
+    with open(out, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="decoy"):
+        plot_label_start(str(tmp_path / "x.png"), decoy, cfg)
