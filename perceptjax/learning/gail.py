@@ -62,6 +62,7 @@ from perceptjax.learning.trpo import gaussian_kl, trpo_step
 
 __all__ = [
     "DISC_CONDITIONINGS",
+    "PREDICTOR_INPUTS",
     "GENERATORS",
     "POLICY_DISTRIBUTIONS",
     "REWARD_FORMS",
@@ -84,6 +85,7 @@ REWARD_FORMS = ("log", "positive")
 GENERATORS = ("ppo", "trpo")
 POLICY_DISTRIBUTIONS = ("tanh_normal", "gaussian")
 DISC_CONDITIONINGS = ("none", "label")
+PREDICTOR_INPUTS = ("state_action", "state")
 _LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
 
 
@@ -134,6 +136,12 @@ class GailConfig:
         than about σ_p in (s, a) cannot be told apart, so the intention term keeps asking
         for larger behavioural differences instead of being satisfied by any small one
         (an option for the stall of ch. 7's E1, not the dissertation's method).
+      predictor_input: what p_ψ sees: ``"state_action"`` (the method, spec §4:
+        p_ψ(i | s, a)) or ``"state"``: p_ψ(i | s), the states of the standardised pairs
+        only (as skill-discovery methods discriminate skills, e.g. DIAYN's q(z | s)). The
+        policy sees its code, so intentions that act slightly differently are told apart
+        from single actions at once; from states alone they must go to different places.
+        A departure, an option for E1.
       generator: the policy update, ``"ppo"`` (the substitute, default) or ``"trpo"``
         (the dissertation's; spec §5: use ``gamma`` 0.995 and ``gae_lambda`` 0.97 with it).
       max_kl, cg_iterations, cg_damping: TRPO's trust region δ on the mean
@@ -215,6 +223,7 @@ class GailConfig:
     policy_std_bounds: tuple[Positive, ...] = key_neutral(())
     disc_grad_penalty: NonNegative = key_neutral(0.0)
     disc_conditioning: str = key_neutral("none")
+    predictor_input: str = key_neutral("state_action")
     bc_steps: NonNegInt = key_neutral(0)
 
     def validate(self) -> "GailConfig":
@@ -268,6 +277,11 @@ class GailConfig:
             raise ValueError(f"`disc_grad_penalty` must be >= 0; got {self.disc_grad_penalty}.")
         if not float(self.predictor_noise) >= 0.0:
             raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
+        if self.predictor_input not in PREDICTOR_INPUTS:
+            raise ValueError(
+                f"`predictor_input` must be one of {PREDICTOR_INPUTS}; "
+                f"got {self.predictor_input!r}."
+            )
         if self.disc_conditioning not in DISC_CONDITIONINGS:
             raise ValueError(
                 f"`disc_conditioning` must be one of {DISC_CONDITIONINGS}; "
@@ -414,9 +428,9 @@ def policy_choice(cfg: GailConfig) -> str:
 
 
 def learner_choice(cfg: GailConfig) -> str:
-    """D_w's input, π_θ's start and any penalty on D of ``cfg`` in words, as an
-    experiment's results record them (the method: D_w(s, a), π_θ from its random
-    initialisation, no penalty)."""
+    """D_w's and p_ψ's inputs, π_θ's start and any penalty on D of ``cfg`` in words, as
+    an experiment's results record them (the method: D_w(s, a), p_ψ(i | s, a), π_θ from
+    its random initialisation, no penalty)."""
     parts = []
     if cfg.disc_conditioning == "label":
         parts.append(
@@ -432,6 +446,8 @@ def learner_choice(cfg: GailConfig) -> str:
         )
     if float(cfg.disc_grad_penalty):
         parts.append(f"R1 penalty γ = {float(cfg.disc_grad_penalty):g} [departure]")
+    if cfg.predictor_input == "state":
+        parts.append("p_ψ(i | s), states only [departure]")
     return "; ".join(parts)
 
 
@@ -550,8 +566,17 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
             raise ValueError("`code` is required: D_w is conditioned on the intention.")
         return d_apply(params, standardize(s, a), code)
 
+    d_s = int(env.base_size)
+
+    def p_apply(params, x):
+        """p_ψ's output on standardised pairs x [..., d_s + d_a] (their states [..., d_s]
+        only under ``predictor_input="state"``)."""
+        if cfg.predictor_input == "state":
+            x = x[..., :d_s]
+        return pred_net.apply(params, x)
+
     def predict(params, s, a):
-        return pred_net.apply(params, standardize(s, a))
+        return p_apply(params, standardize(s, a))
 
     def log_p(params, s, a, code):
         return intention_log_prob(cfg.intention, predict(params, s, a), code)
@@ -580,7 +605,7 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
         )
 
     fns = [_allow_promotion(f) for f in (policy, disc_logit, log_p, predict, reward)]
-    return GailModel(*fns, networks), d_apply, disc_net, pred_net, (mean, std)
+    return GailModel(*fns, networks), d_apply, p_apply, disc_net, pred_net, (mean, std)
 
 
 def gail_model(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations) -> GailModel:
@@ -663,7 +688,7 @@ def gail_learner(
                 f"`disc_conditioning='label'`; got labels in [{labels.min()}, {labels.max()}] "
                 f"with num_intentions {cfg.code_size}."
             )
-    model, d_apply, disc_net, pred_net, (mean, std) = _build(env, cfg, demos)
+    model, d_apply, p_apply, disc_net, pred_net, (mean, std) = _build(env, cfg, demos)
 
     def standardized(x):  # [..., d_s + d_a]
         shape = (1,) * (x.ndim - 1) + mean.shape
@@ -751,7 +776,8 @@ def gail_learner(
             )
             params = params.replace(policy=policy)
         disc = disc_net.init(k_d, jnp.zeros((1, d_s + d_a + (d_c if labelled else 0))))
-        pred = pred_net.init(k_p, jnp.zeros((1, d_s + d_a)))
+        pred_in = d_s if cfg.predictor_input == "state" else d_s + d_a
+        pred = pred_net.init(k_p, jnp.zeros((1, pred_in)))
         return GailState(
             policy=params,
             # PPO: Adam over policy and value; TRPO: over the value function only
@@ -804,7 +830,7 @@ def gail_learner(
         return loss, loss
 
     def pred_loss(params, x, code):
-        return -jnp.mean(intention_log_prob(cfg.intention, pred_net.apply(params, x), code))
+        return -jnp.mean(intention_log_prob(cfg.intention, p_apply(params, x), code))
 
     def pred_accuracy(output, code):
         if cfg.intention == "categorical":
@@ -964,7 +990,7 @@ def gail_learner(
         c_gen = code if labelled else code[:, :0]
         acc_e = jnp.mean(d_apply(state.disc, exp_hold, code_hold) > 0)
         acc_g = jnp.mean(d_apply(state.disc, gen, c_gen) < 0)
-        pred_acc = pred_accuracy(pred_net.apply(state.predictor, gen), code)
+        pred_acc = pred_accuracy(p_apply(state.predictor, gen), code)
 
         # 2. discriminator
         m = min(int(cfg.disc_batch), B * T)
@@ -1004,7 +1030,7 @@ def gail_learner(
 
         # 4. rewards from the updated networks, no noise
         f = d_apply(disc, gen, c_gen)
-        log_p = intention_log_prob(cfg.intention, pred_net.apply(pred, gen), code)
+        log_p = intention_log_prob(cfg.intention, p_apply(pred, gen), code)
         reward = gail_reward(f, log_p, float(cfg.lambda_i), cfg.reward_form, cfg.num_modes)
         reward = reward.reshape(B, T) + float(cfg.env_reward_weight) * batch.env_reward
         ppo_reward = reward

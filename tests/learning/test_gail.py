@@ -333,6 +333,48 @@ def test_carry_over_starts_the_method_from_a_labelled_run(setup):
     assert int(new.iteration) == 1
 
 
+def test_state_predictor_sees_where_intentions_go_not_how_they_act(setup):
+    """``predictor_input="state"``: p_ψ(i | s). Intentions that act differently (±0.5)
+    from the same states are told apart by p_ψ(i | s, a) but not by p_ψ(i | s) (its loss
+    stays near log 2); intentions at different states with the same action are told
+    apart by both."""
+    env, _, _, _, _, update, batch = setup
+    code0 = np.asarray(batch.code[:, :1, :1]) == 1.0  # [B, 1, 1]
+    same_obs = jnp.broadcast_to(batch.obs[:1], batch.obs.shape)  # every episode: episode 0's
+    acts = batch._replace(
+        obs=same_obs,
+        next_obs=jnp.broadcast_to(batch.next_obs[:1], batch.obs.shape),
+        action=jnp.where(code0, 0.5, -0.5) * jnp.ones_like(batch.action),
+    )
+    places = acts._replace(
+        obs=same_obs + jnp.where(code0, 0.3, -0.3) * (jnp.arange(4 + 2) < 4)[None, None],
+        action=jnp.zeros_like(batch.action),
+    )
+    state_cfg = replace(CFG, predictor_input="state")
+    learner_s, model_s = gail_learner(env, state_cfg, _demos(), T)
+    update_s = jax.jit(learner_s.update)
+
+    def pred_loss(upd, init, gen):
+        state = init(jax.random.PRNGKey(0))
+        for i in range(10):
+            state, m = upd(state, gen, jax.random.PRNGKey(10 + i))
+        return float(m["pred_loss"])
+
+    init_sa = gail_learner(env, CFG, _demos(), T)[0].init
+    assert pred_loss(update, init_sa, acts) < 0.1
+    assert pred_loss(update_s, learner_s.init, acts) > 0.6  # log 2 = 0.693
+    assert pred_loss(update_s, learner_s.init, places) < 0.1
+    state = learner_s.init(jax.random.PRNGKey(0))
+    assert jax.tree.leaves(state.predictor)[1].shape[0] == 4  # p_ψ's input: the state
+    s, a = places.obs[..., :4], places.action
+    np.testing.assert_allclose(  # the action does not enter p_ψ(i | s)
+        model_s.predict(state.predictor, s, a), model_s.predict(state.predictor, s, a + 1.0)
+    )
+    assert "p_ψ(i | s)" in learner_choice(state_cfg) and "p_ψ" not in learner_choice(CFG)
+    with pytest.raises(ValueError, match="`predictor_input` must be one of"):
+        replace(CFG, predictor_input="action").validate()
+
+
 def test_behaviour_cloning_start(setup):
     """``bc_steps``: the start fits the expert actions (deterministic action near the
     experts' 0.9 for both codes, where the random start is not) and the normaliser starts from the
