@@ -38,6 +38,7 @@ learner:
   disc_conditioning: none           # none (the method) or label: D(s, a, i) with the hidden skill
                                     # labels, oracle conditional GAIL (a diagnostic) [departure]
   bc_steps: 0                       # behaviour-cloning steps at init, codes from the prior [departure]
+  predictor_input: state_action     # state_action (the method: p(i | s, a)) or state: p(i | s) [departure]
 expert:
   kind: ppo
   timesteps: 3000000

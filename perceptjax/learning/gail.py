@@ -477,7 +477,8 @@ class GailModel(NamedTuple):
       where brax has a tuple; a deterministic call returns no extras);
     - ``disc_logit(params, s [..., d_s], a [..., d_a], code=None) -> f_w [...]`` (``code``
       [..., d_c] required under ``disc_conditioning="label"``);
-    - ``log_p(params, s, a, code [..., d_c]) -> log p_ψ(i | s, a) [...]``;
+    - ``log_p(params, s, a, code [..., d_c]) -> log p_ψ(i | s, a) [...]`` (``a`` unused
+      under ``predictor_input="state"``: p_ψ(i | s));
     - ``predict(params, s, a) -> output`` (logits [..., K] or (mean, raw log σ) [..., 2]);
     - ``reward(state, s, a, code) -> r [...]`` (7.9) with the state's D_w and p_ψ;
     - ``networks``: brax's PPONetworks (σ bounded under ``policy_std_bounds``).

@@ -16,8 +16,11 @@ Runs (each per seed; :data:`RUNS` maps a name to its task and learner settings):
   labels, λ_I = 0; config ``imitation_e1_oracle``) after ``label_start_iterations``
   iterations, where intention i goes to target i, and goes on for ``iterations`` with the
   method (D_w(s, a) without labels; with and without the intention cost). π, V, the
-  observation normaliser and p_ψ carry over, D_w starts afresh; the starting point is
-  evaluated on the same test episodes (``start``). Whether the map i → target i survives
+  observation normaliser and p_ψ carry over; D_w starts afresh, and with it the
+  iteration counter, so the instance noise starts again at σ₀ and anneals over the
+  method's ``iterations``. The starting point is evaluated on the same test episodes
+  (``start``). The labelled run is trained in the run folder unless
+  ``label_start_from`` names a folder that holds it. Whether the map i → target i survives
   tells a solution the method's objective keeps from one its optimisation does not find.
 
 The units: the expert (trained once, shared by every run and seed), the demonstrations of
@@ -64,16 +67,17 @@ __all__ = [
     "carry_over",
     "checks",
     "choices",
+    "copy_training_unit",
     "e8_signals",
     "evaluate",
     "expert_summary",
     "finite_check",
+    "label_start_key",
     "path_classifier_accuracy",
     "run_unit",
     "segmentation_purity",
     "shared_unit",
     "summarize",
-    "label_start_key",
     "table",
     "target_aligned",
     "train_key",
@@ -133,6 +137,10 @@ class ImitationStudyConfig:
       label_start_iterations: iterations of the labelled diagnostic that the
         ``*_labelstart`` runs start from (its training unit is the one
         ``imitation_e1_oracle`` trains at that many iterations, shared in one folder).
+      label_start_from: a run folder (``~`` expanded) whose checkpoints hold that
+        labelled unit, e.g. an ``imitation_e1_oracle`` run with the same settings; it is
+        copied into this run's checkpoints instead of being trained again (empty: train
+        it here, or restore it from this folder).
       demo_cache: folder (``~`` expanded) where the expert and the demonstrations are also
         stored, keyed by their settings, and reused by later runs in other folders; empty:
         only the run folder.
@@ -147,6 +155,7 @@ class ImitationStudyConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint_every: Count = 25
     label_start_iterations: Count = 1000
+    label_start_from: str = ""
     demo_cache: str = ""
     compilation_cache: bool = True
     progress: bool = True
@@ -357,6 +366,24 @@ def label_start_key(cfg: ImitationStudyConfig, seed: int) -> str:
     )
 
 
+def copy_training_unit(run_dir: str, ckpt_dir: str, key: str) -> None:
+    """Copies the training unit ``key`` (its orbax checkpoints and history) from the run
+    folder ``run_dir`` into the checkpoint folder ``ckpt_dir``, unless it is there
+    already; raises ``ValueError`` naming ``label_start_from`` if ``run_dir`` lacks it."""
+    import shutil
+
+    src = os.path.join(run_dir, "checkpoints", key)
+    if not os.path.isdir(src):
+        raise ValueError(
+            f"`label_start_from`: {run_dir!r} holds no training unit {key!r} (a labelled "
+            "run with these settings, e.g. imitation_e1_oracle's e1_gail at "
+            "`label_start_iterations` iterations)."
+        )
+    dst = os.path.join(ckpt_dir, key)
+    if not os.path.exists(dst):
+        shutil.copytree(src, dst)
+
+
 def _train(cfg, exp, name: str, seed: int, lcfg: GailConfig, env, demos, key, start=None):
     """Trains ``lcfg`` on ``demos`` under unit ``name``; ``start(fresh_state)`` replaces
     the learner's initial state. Returns ``(model, initial state, state, history)``."""
@@ -432,10 +459,13 @@ def run_unit(cfg: ImitationStudyConfig, seed: int, run: str, exp: Experiment, de
     start = None
     if run in LABEL_START:  # the labelled diagnostic's unit (shared with imitation_e1_oracle)
         scfg = cfg.label_start_config()
+        key = label_start_key(cfg, seed)
+        if cfg.label_start_from:
+            copy_training_unit(os.path.expanduser(cfg.label_start_from), exp.ckpt_dir, key)
         _, _, labelled, _ = _train(
             cfg,
             exp,
-            label_start_key(cfg, seed),
+            key,
             seed,
             scfg,
             env,
@@ -779,6 +809,17 @@ def choices(cfg: ImitationStudyConfig) -> dict:
             "adaptive"
             if cfg.learner.noise_adaptive
             else f"σ₀={cfg.learner.noise_std} annealed to 0 at {cfg.learner.noise_anneal:.0%}"
+        ),
+        **(
+            {
+                "label_start": (
+                    f"the *_labelstart runs: the labelled run's π, V, normaliser and p_ψ "
+                    f"after {int(cfg.label_start_iterations)} iterations; a fresh D_w(s, a) "
+                    "and iteration counter, the instance noise annealed again from σ₀"
+                )
+            }
+            if any(r in LABEL_START for r in cfg.runs)
+            else {}
         ),
         "elbow": "unlimited (brax reacher: ±3 rad) [departure]",
         "success_radius_m": float(cfg.eval.success_radius),

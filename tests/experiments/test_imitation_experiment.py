@@ -159,15 +159,20 @@ def test_label_start_trains_from_the_oracle_runs_unit(shipped_config):
     assert scfg.disc_conditioning == "label" and scfg.lambda_i == 0
     assert scfg.iterations == ls.label_start_iterations == oracle.iterations == 1000
 
-    def key(cfg, lcfg):
-        return unit_key("train_e1_gail_s0", lcfg, cfg.horizon, cfg.expert, *cfg.task("e1_gail"))
-
-    assert key(ls, scfg) == key(oracle, oracle.run_config("e1_gail"))
+    spec = parse_config(shipped_config("imitation/imitation_e1_spec"), ImitationStudyConfig)
+    for seed in (0, 2):
+        key = study.label_start_key(ls, seed)
+        assert key == study.train_key(oracle, "e1_gail", seed)
+        assert key != study.train_key(spec, "e1_gail", seed)  # plain GAIL: no labels
+    # the key as run_unit built it before the helpers (stored runs restore)
+    assert study.train_key(spec, "e1_gail", 1) == unit_key(
+        "train_e1_gail_s1", spec.run_config("e1_gail"), spec.horizon, spec.expert, 2, 1.0
+    )
     other = parse_config(
         shipped_config("imitation/imitation_e1_labelstart", ["label_start_iterations=500"]),
         ImitationStudyConfig,
     )
-    assert key(other, other.label_start_config()) != key(ls, scfg)
+    assert study.label_start_key(other, 0) != study.label_start_key(ls, 0)
     assert ls.start_settings("e1_info") == ()
     assert ls.start_settings("e1_info_labelstart") != other.start_settings("e1_info_labelstart")
     for run in study.LABEL_START:
@@ -189,7 +194,7 @@ def test_label_start_run_goes_on_from_the_labelled_state(monkeypatch):
     calls, evals = [], []
 
     def fake_train(cfg, exp, name, seed, lcfg, env, demos, key, start=None):
-        calls.append((name, lcfg, start))
+        calls.append((name, lcfg, start, np.asarray(key).tolist()))
         trained = f"state after {name}"
         init = start("fresh") if start else "fresh"
         return "model", init, trained, {"pred_loss": np.zeros(2)}
@@ -206,8 +211,13 @@ def test_label_start_run_goes_on_from_the_labelled_state(monkeypatch):
     demos = {"obs": np.zeros((10, 14)), "action": np.zeros((10, 2)), "label": labels}
     cfg = ImitationStudyConfig(label_start_iterations=7, iterations=3)
     res = study.run_unit(cfg, 0, "e1_info_labelstart", None, demos)
-    (n1, c1, s1), (n2, c2, s2) = calls
-    assert n1.startswith("train_e1_gail_s0_") and s1 is None
+    (n1, c1, s1, k1), (n2, c2, s2, k2) = calls
+    assert n1 == study.label_start_key(cfg, 0) and s1 is None
+    assert n2 == study.train_key(cfg, "e1_info_labelstart", 0)
+    import jax
+
+    # the labelled phase draws the oracle run's stream; the method's phase another one
+    assert k1 == np.asarray(jax.random.PRNGKey(10_000)).tolist() and k2 != k1
     assert (c1.disc_conditioning, c1.lambda_i, c1.iterations) == ("label", 0.0, 7)
     assert n2.startswith("train_e1_info_labelstart_s0_") and s2 is not None
     assert (c2.disc_conditioning, c2.lambda_i, c2.iterations) == ("none", 1.0, 3)
@@ -216,6 +226,62 @@ def test_label_start_run_goes_on_from_the_labelled_state(monkeypatch):
     assert evals[0][1] == evals[1][1]  # the same test episodes
     assert set(res["start"]) == {"final_distance", "tips", "targets"}
     assert len(calls) == 2 and "start" not in study.run_unit(cfg, 0, "e1_info", None, demos)
+
+
+def test_label_start_from_copies_the_labelled_unit(tmp_path, monkeypatch):
+    """``label_start_from``: the labelled unit is copied from another run folder into
+    this run's checkpoints (and not trained again from scratch there); a folder without
+    it is refused, naming the key."""
+    from types import SimpleNamespace
+
+    cfg = ImitationStudyConfig(
+        label_start_iterations=7, iterations=3, label_start_from=str(tmp_path / "oracle")
+    )
+    key = study.label_start_key(cfg, 0)
+    src = tmp_path / "oracle" / "checkpoints" / key
+    src.mkdir(parents=True)
+    (src / "history.npz").write_bytes(b"stored")
+    exp = SimpleNamespace(ckpt_dir=str(tmp_path / "run" / "checkpoints"))
+    seen = []
+
+    def fake_train(cfg, exp, name, *a, **k):
+        seen.append((name, (tmp_path / "run" / "checkpoints" / name / "history.npz").exists()))
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(study, "_train", fake_train)
+    demos = {"obs": np.zeros((4, 14)), "action": np.zeros((4, 2)), "label": np.arange(4) % 2}
+    with pytest.raises(RuntimeError, match="stop"):
+        study.run_unit(cfg, 0, "e1_gail_labelstart", exp, demos)
+    assert seen == [(key, True)]
+    bad = ImitationStudyConfig(label_start_from=str(tmp_path / "run" / "nothing"))
+    with pytest.raises(ValueError, match="`label_start_from`.*train_e1_gail_s1_"):
+        study.run_unit(bad, 1, "e1_gail_labelstart", exp, demos)
+
+
+def test_summary_reads_the_start_of_a_label_start_run():
+    """A ``*_labelstart`` result's ``start`` is summarised like its end: here the start
+    holds the map i → target i and the end has lost it to one target."""
+    E = 4
+    start = np.full((2, E, 2), 0.1)
+    start[0, :, 0], start[1, :, 1] = 0.01, 0.01
+    end = np.full((2, E, 2), 0.1)
+    end[:, :, 0] = 0.01
+    tips = np.zeros((2, E, 3, 2))
+    targets = np.broadcast_to(np.array([[0.1, 0.0], [-0.1, 0.0]]), (E, 2, 2))
+    hist = {k: np.zeros(5) for k in ("pred_loss", "d_acc", "seconds")}
+    res = {"history": hist, "final_distance": end, "tips": tips, "targets": targets}
+    res["start"] = {"final_distance": start, "tips": tips, "targets": targets}
+    cfg = ImitationStudyConfig(runs=("e1_info_labelstart",))
+    row = study.summarize(cfg, {(0, "e1_info_labelstart"): res})["e1_info_labelstart/s0"]
+    assert row["start"]["modal_target"] == [0, 1] and row["start"]["same_target_share"] == 0
+    assert row["modal_target"] == [0, 0] and row["same_target_share"] == 1
+    np.testing.assert_allclose(row["start"]["slot_share"], np.eye(2))
+    without = {k: v for k, v in res.items() if k != "start"}
+    assert (
+        "start"
+        not in study.summarize(cfg, {(0, "e1_info_labelstart"): without})["e1_info_labelstart/s0"]
+    )
+    assert study.checks(cfg, {"e1_info_labelstart/s0": row}) == {}  # out of the gates
 
 
 def test_path_classifier_separates_distinct_paths_only():

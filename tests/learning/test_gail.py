@@ -307,10 +307,13 @@ def test_carry_over_starts_the_method_from_a_labelled_run(setup):
     lab, lab_model = gail_learner(env, replace(CFG, disc_conditioning="label"), _demos(), T)
     trained = lab.init(jax.random.PRNGKey(3))
     bump = lambda t: jax.tree.map(lambda x: x + 0.5, t)  # noqa: E731
-    trained = trained._replace(
+    trained = trained._replace(  # every part unlike a fresh state's
         policy=bump(trained.policy),
+        policy_opt=bump(trained.policy_opt),
         normalizer=trained.normalizer.replace(mean=trained.normalizer.mean + 0.1),
         predictor=bump(trained.predictor),
+        predictor_opt=bump(trained.predictor_opt),
+        noise=jnp.asarray(0.0, jnp.float32),
         iteration=jnp.asarray(1000, jnp.int32),
     )
     fresh = learner.init(jax.random.PRNGKey(0))
