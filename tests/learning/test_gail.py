@@ -306,7 +306,7 @@ def test_carry_over_starts_the_method_from_a_labelled_run(setup):
     env, learner, model, _, _, update, batch = setup
     lab, lab_model = gail_learner(env, replace(CFG, disc_conditioning="label"), _demos(), T)
     trained = lab.init(jax.random.PRNGKey(3))
-    bump = lambda t: jax.tree.map(lambda x: x + 0.5, t)  # noqa: E731
+    bump = lambda t: jax.tree.map(lambda x: x + jnp.ones((), jnp.result_type(x)), t)  # noqa: E731
     trained = trained._replace(  # every part unlike a fresh state's
         policy=bump(trained.policy),
         policy_opt=bump(trained.policy_opt),
