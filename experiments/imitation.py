@@ -21,7 +21,6 @@ resumes) into the Hydra run folder.
 import jax
 
 from perceptjax.io import Experiment, configure_jax, experiment_main, to_dict
-from perceptjax.io.experiment import unit_key
 from perceptjax.learning import imitation_plots as plots
 from perceptjax.learning import imitation_study as study
 
@@ -45,15 +44,7 @@ def run(cfg: study.ImitationStudyConfig, outdir: str) -> dict:
     demos = {t: study.demos_unit(cfg, exp, expert, *t) for t in tasks}
     results = {
         (s, r): exp.unit(
-            unit_key(
-                f"run_{r}_s{s}",
-                cfg.run_config(r),
-                cfg.horizon,
-                cfg.expert,
-                cfg.eval,
-                *cfg.task(r),
-                *cfg.start_settings(r),
-            ),
+            study.run_key(cfg, r, s),
             lambda s=s, r=r: study.run_unit(cfg, s, r, exp, demos[cfg.task(r)]),
             name=f"{r} seed {s}",
         )

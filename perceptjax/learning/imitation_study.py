@@ -74,6 +74,7 @@ __all__ = [
     "finite_check",
     "label_start_key",
     "path_classifier_accuracy",
+    "run_key",
     "run_unit",
     "segmentation_purity",
     "shared_unit",
@@ -342,13 +343,26 @@ def _batch_nearest(batch, env: IntentionWrapper, n_bins: int) -> jax.Array:
 _DISTANCES = ("distance_matrix", "nearest_distance")
 
 
+def _settings(cfg: ImitationStudyConfig, run: str, lcfg: GailConfig | None = None) -> tuple:
+    """What a run's units depend on: its learner (default ``cfg.run_config(run)``), the
+    horizon, the expert, its task and its start."""
+    lcfg = cfg.run_config(run) if lcfg is None else lcfg
+    return (lcfg, cfg.horizon, cfg.expert, *cfg.task(run), *cfg.start_settings(run))
+
+
 def train_key(cfg: ImitationStudyConfig, run: str, seed: int) -> str:
     """The checkpoint key of (``run``, ``seed``)'s training unit (``checkpoints/<key>``)."""
+    return unit_key(f"train_{run}_s{seed}", *_settings(cfg, run))
+
+
+def run_key(cfg: ImitationStudyConfig, run: str, seed: int) -> str:
+    """The key of (``run``, ``seed``)'s finished unit (training and evaluation)."""
     return unit_key(
-        f"train_{run}_s{seed}",
+        f"run_{run}_s{seed}",
         cfg.run_config(run),
         cfg.horizon,
         cfg.expert,
+        cfg.eval,
         *cfg.task(run),
         *cfg.start_settings(run),
     )
@@ -357,13 +371,7 @@ def train_key(cfg: ImitationStudyConfig, run: str, seed: int) -> str:
 def label_start_key(cfg: ImitationStudyConfig, seed: int) -> str:
     """The key of the labelled training unit that seed ``seed``'s ``*_labelstart`` runs
     start from: the key ``imitation_e1_oracle``'s ``e1_gail`` run trains under."""
-    return unit_key(
-        f"train_e1_gail_s{seed}",
-        cfg.label_start_config(),
-        cfg.horizon,
-        cfg.expert,
-        *cfg.task("e1_gail"),
-    )
+    return unit_key(f"train_e1_gail_s{seed}", *_settings(cfg, "e1_gail", cfg.label_start_config()))
 
 
 def copy_training_unit(run_dir: str, ckpt_dir: str, key: str) -> None:
@@ -407,11 +415,6 @@ def _train(cfg, exp, name: str, seed: int, lcfg: GailConfig, env, demos, key, st
             f"log D {float(rec['mean_log_d']):.2f}"
         )
 
-    def check(it, metrics):
-        bad = [k for k, v in metrics.items() if k not in _DISTANCES and not np.isfinite(v)]
-        if bad:
-            raise FloatingPointError(f"{name}: non-finite {bad} at iteration {it}.")
-
     init = learner.init(jax.random.PRNGKey(seed))
     if start is not None:
         init = start(init)
@@ -421,7 +424,7 @@ def _train(cfg, exp, name: str, seed: int, lcfg: GailConfig, env, demos, key, st
         init,
         key,
         int(lcfg.iterations),
-        check=check,
+        check=finite_check(name, seed, skip=_DISTANCES),
         describe=describe,
         checkpoint_every=int(cfg.checkpoint_every),
     )
@@ -544,12 +547,13 @@ def evaluate(env: IntentionWrapper, model, state, cfg: EvalConfig, key: jax.Arra
     }
 
 
-def finite_check(run: str, seed: int):
+def finite_check(run: str, seed: int, skip: tuple[str, ...] = ()):
     """``check(iteration, metrics)`` for ``Experiment.train``: raises ``FloatingPointError``
-    naming the run, the seed and every non-finite metric."""
+    naming the run, the seed and every non-finite metric but those in ``skip`` (records
+    that may hold NaN by design)."""
 
     def check(it, metrics):
-        bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
+        bad = [k for k, v in metrics.items() if k not in skip and not np.all(np.isfinite(v))]
         if bad:
             raise FloatingPointError(f"{run} seed {seed}: non-finite {bad} at iteration {it}.")
 
@@ -789,7 +793,7 @@ def table(summary: dict) -> str:
 
 def choices(cfg: ImitationStudyConfig) -> dict:
     """The spec's open choices as this run makes them (written into results.json)."""
-    return {
+    out = {
         "generator_update": generator_update_choice(cfg.learner),
         "policy": policy_choice(cfg.learner),
         "learner": learner_choice(cfg.learner),
@@ -810,18 +814,14 @@ def choices(cfg: ImitationStudyConfig) -> dict:
             if cfg.learner.noise_adaptive
             else f"σ₀={cfg.learner.noise_std} annealed to 0 at {cfg.learner.noise_anneal:.0%}"
         ),
-        **(
-            {
-                "label_start": (
-                    f"the *_labelstart runs: the labelled run's π, V, normaliser and p_ψ "
-                    f"after {int(cfg.label_start_iterations)} iterations; a fresh D_w(s, a) "
-                    "and iteration counter, the instance noise annealed again from σ₀"
-                )
-            }
-            if any(r in LABEL_START for r in cfg.runs)
-            else {}
-        ),
         "elbow": "unlimited (brax reacher: ±3 rad) [departure]",
         "success_radius_m": float(cfg.eval.success_radius),
         "e3_paths": "logistic regression, 5-fold CV, on target-aligned fingertip paths",
     }
+    if any(r in LABEL_START for r in cfg.runs):
+        out["label_start"] = (
+            "the *_labelstart runs: the labelled run's π, V, normaliser and p_ψ after "
+            f"{int(cfg.label_start_iterations)} iterations; a fresh D_w(s, a) and iteration "
+            "counter, the instance noise annealed again from σ₀"
+        )
+    return out
