@@ -123,8 +123,8 @@ for part in "${parts[@]}"; do
     walker)
       # ch. 7 Walker-2D imitation at configs/imitation/imitation_walker_gpu.yaml: three brax
       # PPO experts, their demonstrations, the intention-cost and GAIL runs (the committed
-      # run folder holds the three experts, the demonstrations, the finished and evaluated
-      # intention-cost run and 190 of the GAIL run's 300 iterations; about 12 GPU minutes left)
+      # run folder holds all of them, finished and evaluated: a call restores them; another
+      # seed or budget trains in a new hydra.run.dir)
       resume_run walker "${WALKER_TIMEOUT:-520}" experiments/imitation_locomotion.py \
         imitation_walker_gpu demo_cache="" compilation_cache=false
       ;;
