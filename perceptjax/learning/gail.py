@@ -142,6 +142,18 @@ class GailConfig:
         policy sees its code, so intentions that act slightly differently are told apart
         from single actions at once; from states alone they must go to different places.
         A departure, an option for E1.
+      predictor_labels: share (in [0, 1]) of the training expert pairs whose hidden skill
+        label (``demos.label``) p_ψ is also trained on, categorical only: semi-supervised
+        InfoGAN (Spurr et al. 2017) on the intention predictor. Each p_ψ step adds
+        ``predictor_label_weight`` × the cross-entropy of a minibatch of labelled expert
+        pairs (their label as the code) to the cross-entropy of the generator's triples;
+        D_w still sees no intention and the labels enter the rewards only through p_ψ.
+        Code i then means "acts like skill i", which breaks the symmetry between the
+        intentions that the method leaves to chance (0: none, the method; a departure, an
+        option for E1). The labelled pairs are the first share of the shuffled training
+        pairs, so they are spread over the demonstrations' episodes.
+      predictor_label_weight: weight of the labelled pairs' cross-entropy (read only when
+        ``predictor_labels`` > 0).
       generator: the policy update, ``"ppo"`` (the substitute, default) or ``"trpo"``
         (the dissertation's; spec §5: use ``gamma`` 0.995 and ``gae_lambda`` 0.97 with it).
       max_kl, cg_iterations, cg_damping: TRPO's trust region δ on the mean
@@ -224,6 +236,8 @@ class GailConfig:
     disc_grad_penalty: NonNegative = key_neutral(0.0)
     disc_conditioning: str = key_neutral("none")
     predictor_input: str = key_neutral("state_action")
+    predictor_labels: Fraction = key_neutral(0.0)
+    predictor_label_weight: NonNegative = key_neutral(1.0)
     bc_steps: NonNegInt = key_neutral(0)
 
     def validate(self) -> "GailConfig":
@@ -281,6 +295,19 @@ class GailConfig:
             raise ValueError(
                 f"`predictor_input` must be one of {PREDICTOR_INPUTS}; "
                 f"got {self.predictor_input!r}."
+            )
+        if not 0.0 <= float(self.predictor_labels) <= 1.0:
+            raise ValueError(
+                f"`predictor_labels` must be a share in [0, 1]; got {self.predictor_labels}."
+            )
+        if float(self.predictor_labels) > 0.0 and self.intention != "categorical":
+            raise ValueError(
+                "`predictor_labels` > 0 needs a categorical intention (one code per skill "
+                f"label); got {self.intention!r}."
+            )
+        if not float(self.predictor_label_weight) >= 0.0:
+            raise ValueError(
+                f"`predictor_label_weight` must be >= 0; got {self.predictor_label_weight}."
             )
         if self.disc_conditioning not in DISC_CONDITIONINGS:
             raise ValueError(
@@ -448,6 +475,12 @@ def learner_choice(cfg: GailConfig) -> str:
         parts.append(f"R1 penalty γ = {float(cfg.disc_grad_penalty):g} [departure]")
     if cfg.predictor_input == "state":
         parts.append("p_ψ(i | s), states only [departure]")
+    if float(cfg.predictor_labels):
+        parts.append(
+            f"p_ψ also trained on the skill labels of {float(cfg.predictor_labels):.3g} of "
+            f"the expert pairs (weight {float(cfg.predictor_label_weight):g}; "
+            "semi-supervised) [departure]"
+        )
     return "; ".join(parts)
 
 
@@ -660,13 +693,16 @@ def gail_learner(
       key) -> (state, metrics)`` with metrics (scalars): ``d_loss``, ``d_acc_expert`` and
       ``d_acc_generator`` (held out: expert pairs D never trains on, and this batch's
       pairs before D trains on them), ``d_acc``, ``pred_loss`` (p_ψ's training loss, on
-      the noisy inputs when ``predictor_noise`` > 0), ``pred_acc`` (this batch's clean
+      the noisy inputs when ``predictor_noise`` > 0; the generator triples' part under
+      ``predictor_labels``), ``pred_acc`` (this batch's clean
       triples before p_ψ trains on them; accuracy: argmax = i, or |μ − i| < 0.2),
       ``noise``, ``mean_log_d``, ``mean_log_p`` (clean: what the rewards read),
       ``reward``, ``env_return``, the generator update's ``policy_loss``, ``v_loss``,
       ``kl``, ``policy_std`` (and under TRPO ``trpo_step_fraction``, the accepted share
       of the full step, 0 when the line search kept the old policy, and ``trpo_gain``,
-      the surrogate's improvement).
+      the surrogate's improvement; under ``predictor_labels`` > 0 ``pred_label_loss``,
+      the labelled expert pairs' part, and ``pred_label_acc``, p_ψ's accuracy on the
+      held-out expert pairs' labels).
     """
     cfg = cfg.validate()
     if not isinstance(env, IntentionWrapper):
@@ -681,13 +717,15 @@ def gail_learner(
         raise ValueError(f"`horizon` must be >= 1; got {horizon!r}.")
     demos = _check_demos(env, demos)
     labelled = cfg.disc_conditioning == "label"
-    if labelled:
+    semi = float(cfg.predictor_labels) > 0.0  # p_ψ also trains on labelled expert pairs
+    if labelled or semi:
         labels = np.asarray(demos.label)
         if labels.min() < 0 or labels.max() >= cfg.code_size:
+            option = "disc_conditioning='label'" if labelled else "predictor_labels > 0"
             raise ValueError(
-                "`demos.label` must lie in [0, num_intentions) under "
-                f"`disc_conditioning='label'`; got labels in [{labels.min()}, {labels.max()}] "
-                f"with num_intentions {cfg.code_size}."
+                f"`demos.label` must lie in [0, num_intentions) under `{option}`; got "
+                f"labels in [{labels.min()}, {labels.max()}] with num_intentions "
+                f"{cfg.code_size}."
             )
     model, d_apply, p_apply, disc_net, pred_net, (mean, std) = _build(env, cfg, demos)
 
@@ -710,6 +748,18 @@ def gail_learner(
     expert_hold = expert[hold_idx] if n_hold else expert_train[:1]
     code_hold = expert_code[hold_idx] if n_hold else code_train[:1]
     n_train = expert_train.shape[0]
+    # semi-supervised p_ψ: the first share of the (shuffled) training pairs, with labels
+    n_lab = int(round(float(cfg.predictor_labels) * n_train))
+    if semi and n_lab < 1:
+        raise ValueError(
+            f"`predictor_labels` {cfg.predictor_labels} labels no pair of the {n_train} "
+            "training expert pairs; use a larger share (or 0 for none)."
+        )
+    expert_lab = expert_train[:n_lab]
+    code_lab = jax.nn.one_hot(demos.label[train_idx][:n_lab], d_c)
+    label_hold = jax.nn.one_hot(
+        demos.label[hold_idx] if n_hold else demos.label[train_idx][:1], d_c
+    )
 
     dist = networks.parametric_action_distribution
     policy_apply = networks.policy_network.apply
@@ -832,6 +882,15 @@ def gail_learner(
 
     def pred_loss(params, x, code):
         return -jnp.mean(intention_log_prob(cfg.intention, p_apply(params, x), code))
+
+    def pred_objective(params, x, code, x_lab, c_lab):
+        """p_ψ's loss: the generator triples' cross-entropy, plus under ``predictor_labels``
+        the weighted one of labelled expert pairs; aux: (generator part, labelled part)."""
+        gen_loss = pred_loss(params, x, code)
+        if not semi:
+            return gen_loss, (gen_loss, jnp.zeros(()))
+        lab_loss = pred_loss(params, x_lab, c_lab)
+        return gen_loss + float(cfg.predictor_label_weight) * lab_loss, (gen_loss, lab_loss)
 
     def pred_accuracy(output, code):
         if cfg.intention == "categorical":
@@ -1011,19 +1070,30 @@ def gail_learner(
             d_step, (state.disc, state.disc_opt), jax.random.split(k_d, int(cfg.disc_steps))
         )
 
-        # 3. intention predictor (instance noise σ_p, default none)
+        # 3. intention predictor (instance noise σ_p, default none; labelled expert pairs
+        # under predictor_labels)
         def p_step(carry, k):
             params, opt = carry
             idx = jax.random.choice(k, B * T, (m,), replace=False)
             x = gen[idx]
+            x_lab, c_lab = expert_lab[:0], code_lab[:0]
+            if semi:  # (none: the earlier key stream)
+                i_l = jax.random.randint(jax.random.fold_in(k, 2), (m,), 0, n_lab)
+                x_lab, c_lab = expert_lab[i_l], code_lab[i_l]
             if float(cfg.predictor_noise) > 0.0:  # (σ_p = 0 keeps the earlier key stream)
                 k_n = jax.random.fold_in(k, 1)
                 x = x + float(cfg.predictor_noise) * jax.random.normal(k_n, x.shape, x.dtype)
-            loss, grads = jax.value_and_grad(pred_loss)(params, x, code[idx])
+                if semi:
+                    k_l = jax.random.fold_in(k, 3)
+                    noise = jax.random.normal(k_l, x_lab.shape, x_lab.dtype)
+                    x_lab = x_lab + float(cfg.predictor_noise) * noise
+            (_, losses), grads = jax.value_and_grad(pred_objective, has_aux=True)(
+                params, x, code[idx], x_lab, c_lab
+            )
             upd, opt = pred_opt.update(grads, opt, params)
-            return (optax.apply_updates(params, upd), opt), loss
+            return (optax.apply_updates(params, upd), opt), losses
 
-        (pred, p_opt), p_losses = jax.lax.scan(
+        (pred, p_opt), (p_losses, p_label_losses) = jax.lax.scan(
             p_step,
             (state.predictor, state.predictor_opt),
             jax.random.split(k_p, int(cfg.predictor_steps)),
@@ -1088,6 +1158,11 @@ def gail_learner(
             "env_return": jnp.mean(jnp.sum(batch.env_reward, axis=1)),
             **gen_metrics,
         }
+        if semi:  # p_ψ against the held-out expert pairs' labels (before this update)
+            metrics["pred_label_loss"] = p_label_losses[-1]
+            metrics["pred_label_acc"] = pred_accuracy(
+                p_apply(state.predictor, exp_hold), label_hold
+            )
         return new, metrics
 
     return (

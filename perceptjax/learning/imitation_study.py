@@ -410,10 +410,13 @@ def _train(cfg, exp, name: str, seed: int, lcfg: GailConfig, env, demos, key, st
         }
 
     def describe(it, rec):
-        return (
+        line = (
             f"D acc {float(rec['d_acc']):.2f}, pred loss {float(rec['pred_loss']):.3f}, "
             f"log D {float(rec['mean_log_d']):.2f}"
         )
+        if "pred_label_acc" in rec:  # semi-supervised p_ψ: the held-out expert labels
+            line += f", label acc {float(rec['pred_label_acc']):.2f}"
+        return line
 
     init = learner.init(jax.random.PRNGKey(seed))
     if start is not None:

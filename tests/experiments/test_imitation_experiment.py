@@ -38,6 +38,7 @@ TINY = [
         "imitation/imitation_e1_spec",
         "imitation/imitation_e1_oracle",
         "imitation/imitation_e1_labelstart",
+        "imitation/imitation_e1_semisup",
     ],
 )
 def test_shipped_configs_parse(name, shipped_config):
@@ -52,6 +53,7 @@ def test_shipped_configs_parse(name, shipped_config):
         assert lcfg.iterations == cfg.iterations
         assert (lcfg.lambda_i == 0) == ("gail" in run or run in study.SINGLE_SKILL)
         assert lcfg.disc_conditioning == ("label" if name.endswith("oracle") else "none")
+        assert (lcfg.predictor_labels > 0) == name.endswith("semisup")
 
 
 def test_bad_run_and_expert(shipped_config):

@@ -378,6 +378,59 @@ def test_state_predictor_sees_where_intentions_go_not_how_they_act(setup):
         replace(CFG, predictor_input="action").validate()
 
 
+def _skill_demos(n=400, seed=0):
+    """Two skills from the same states, labels alternating: skill 0 acts +0.5, skill 1
+    −0.5."""
+    r = np.random.default_rng(seed)
+    label = np.arange(n, dtype=np.int32) % 2
+    action = np.where(label[:, None] == 0, 0.5, -0.5) * np.ones((n, 2))
+    return Demonstrations(r.normal(size=(n, 4)) * 0.01, action, label)
+
+
+def test_labelled_expert_pairs_give_the_codes_the_skills_meaning(setup):
+    """``predictor_labels``: p_ψ also learns the labelled expert pairs, so code i reads as
+    skill i on expert pairs it never trained on (held-out accuracy 1, and the intention
+    reward log p_ψ(i | s, a) prefers code i for skill i's action); at weight 0 the update
+    is the method's exactly."""
+    env, _, _, state, _, update, batch = setup
+    demos = _skill_demos()
+    cfg = replace(CFG, predictor_labels=0.25)
+    semi, model = gail_learner(env, cfg, demos, T)
+    upd = jax.jit(semi.update)
+    st = semi.init(jax.random.PRNGKey(0))
+    for i in range(10):
+        st, m = upd(st, batch, jax.random.PRNGKey(10 + i))
+    assert float(m["pred_label_acc"]) >= 0.95 and float(m["pred_label_loss"]) < 0.1  # chance: 0.5
+    assert "pred_label_acc" not in update(state, batch, jax.random.PRNGKey(2))[1]
+    s = jnp.zeros((2, 4))
+    a = jnp.array([[0.5, 0.5], [-0.5, -0.5]])  # skill 0's action, skill 1's action
+    log_p = jax.nn.log_softmax(model.predict(st.predictor, s, a), axis=-1)  # [2, K]
+    assert float(log_p[0, 0]) > float(log_p[0, 1]) + 1.0
+    assert float(log_p[1, 1]) > float(log_p[1, 0]) + 1.0
+    # weight 0: the labelled term adds nothing, the state is the method's bit for bit
+    zero, _ = gail_learner(env, replace(cfg, predictor_label_weight=0.0), _demos(), T)
+    new_plain, _ = update(state, batch, jax.random.PRNGKey(2))
+    new_zero, _ = jax.jit(zero.update)(state, batch, jax.random.PRNGKey(2))
+    chex.assert_trees_all_equal(new_zero, new_plain)
+
+
+def test_labelled_expert_pairs_bad_input_and_record(setup):
+    env, *_ = setup
+    assert "skill labels of 0.25" in learner_choice(replace(CFG, predictor_labels=0.25))
+    assert "labels" not in learner_choice(CFG)
+    with pytest.raises(ValueError, match="`predictor_labels` must be a share"):
+        replace(CFG, predictor_labels=1.5).validate()
+    with pytest.raises(ValueError, match="`predictor_labels` > 0 needs a categorical"):
+        replace(CFG, intention="continuous", predictor_labels=0.1).validate()
+    with pytest.raises(ValueError, match="`predictor_label_weight` must be >= 0"):
+        replace(CFG, predictor_label_weight=-1.0).validate()
+    with pytest.raises(ValueError, match="labels no pair"):
+        gail_learner(env, replace(CFG, predictor_labels=1e-4), _skill_demos(), T)
+    bad = _skill_demos()._replace(label=np.full(400, 2, np.int32))
+    with pytest.raises(ValueError, match="under `predictor_labels > 0`"):
+        gail_learner(env, replace(CFG, predictor_labels=0.5), bad, T)
+
+
 def test_behaviour_cloning_start(setup):
     """``bc_steps``: the start fits the expert actions (deterministic action near the
     experts' 0.9 for both codes, where the random start is not) and the normaliser starts from the
