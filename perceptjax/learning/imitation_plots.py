@@ -119,11 +119,15 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
     if any(r in study_runs.LABEL_START for r in runs):
         files.append(plot_label_start(os.path.join(outdir, "label_start.png"), outdir, cfg))
 
-    # E8: predictor loss against log K, held-out D accuracy, instance noise
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    # E8: predictor loss against log K, held-out D accuracy, instance noise (and, for a
+    # semi-supervised predictor, its accuracy on the held-out expert labels)
+    labels = any("pred_label_acc" in results[(seed, r)]["history"] for r in runs)
+    fig, axes = plt.subplots(1, 4 if labels else 3, figsize=(16 if labels else 12, 3.2))
     for i, run in enumerate(runs):
         h = results[(seed, run)]["history"]
         col = _COLORS[i % len(_COLORS)]
+        if "pred_label_acc" in h:
+            axes[3].plot(np.asarray(h["pred_label_acc"]), color=col, label=run, lw=0.9)
         axes[0].plot(np.asarray(h["pred_loss"]), color=col, label=run, lw=0.9)
         lcfg = cfg.run_config(run)
         if lcfg.intention == "categorical":
@@ -134,6 +138,8 @@ def plot_all(outdir: str, cfg, results: dict) -> list[str]:
     axes[1].axhline(0.95, color="k", ls=":", lw=0.8)
     axes[1].set_title("held-out D accuracy", fontsize=9)
     axes[2].set_title("instance noise σ_n", fontsize=9)
+    if labels:
+        axes[3].set_title("p_ψ on held-out expert labels", fontsize=9)
     for ax in axes:
         ax.set_xlabel("iteration", fontsize=8)
         ax.legend(fontsize=6)
