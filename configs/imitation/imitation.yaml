@@ -40,7 +40,8 @@ learner:
   bc_steps: 0                       # behaviour-cloning steps at init, codes from the prior [departure]
   predictor_input: state_action     # state_action (the method: p(i | s, a)) or state: p(i | s) [departure]
   predictor_labels: 0.0             # share of expert pairs whose skill labels p_ψ also learns
-  predictor_label_weight: 1.0       # (0: the method; > 0: semi-supervised) [departure]
+                                    # (0: the method; > 0: semi-supervised) [departure]
+  predictor_label_weight: 1.0       # weight of their cross-entropy (predictor_labels > 0 only)
 expert:
   kind: ppo
   timesteps: 3000000

@@ -151,7 +151,9 @@ class GailConfig:
         Code i then means "acts like skill i", which breaks the symmetry between the
         intentions that the method leaves to chance (0: none, the method; a departure, an
         option for E1). The labelled pairs are the first share of the shuffled training
-        pairs, so they are spread over the demonstrations' episodes.
+        pairs, so they are spread over the demonstrations' episodes; each p_ψ step draws
+        ``min(disc_batch, B T)`` of them with replacement, with the same ``predictor_noise``
+        and ``predictor_input`` as the generator's triples.
       predictor_label_weight: weight of the labelled pairs' cross-entropy (read only when
         ``predictor_labels`` > 0).
       generator: the policy update, ``"ppo"`` (the substitute, default) or ``"trpo"``
@@ -335,8 +337,9 @@ class GailConfig:
 
 class Demonstrations(NamedTuple):
     """Shuffled expert pairs. ``obs`` [N, d_s] (the env's own observation, no code),
-    ``action`` [N, d_a], ``label`` [N] int32: the hidden expert of each pair, never seen by
-    the learner (used only to score segmentation, spec E6)."""
+    ``action`` [N, d_a], ``label`` [N] int32: the hidden expert of each pair, which the
+    method never sees (it scores segmentation, spec E6); only the diagnostics and
+    departures ``disc_conditioning="label"`` and ``predictor_labels`` > 0 read it."""
 
     obs: jax.Array
     action: jax.Array
@@ -685,6 +688,8 @@ def gail_learner(
       cfg: :class:`GailConfig`.
       demos: shuffled expert pairs of the env's own observation (no code) [N, d_s] and the
         action [N, d_a]; a share ``cfg.holdout`` is held out for the D-accuracy diagnostic.
+        Their labels [N] enter only under ``disc_conditioning="label"`` or
+        ``predictor_labels`` > 0.
       horizon: episode length T (fixed, no early termination).
       holdout_seed: seed of the train / held-out split of ``demos``.
 
@@ -701,8 +706,9 @@ def gail_learner(
       ``kl``, ``policy_std`` (and under TRPO ``trpo_step_fraction``, the accepted share
       of the full step, 0 when the line search kept the old policy, and ``trpo_gain``,
       the surrogate's improvement; under ``predictor_labels`` > 0 ``pred_label_loss``,
-      the labelled expert pairs' part, and ``pred_label_acc``, p_ψ's accuracy on the
-      held-out expert pairs' labels).
+      the labelled expert pairs' part (unweighted, the last step's minibatch), and
+      ``pred_label_acc``, p_ψ's accuracy on the held-out expert pairs' labels before the
+      update; with ``holdout`` 0 there are none, and it reads one training pair).
     """
     cfg = cfg.validate()
     if not isinstance(env, IntentionWrapper):
@@ -843,7 +849,10 @@ def gail_learner(
         )
 
     def collect(state, key):
-        # keys disjoint from ``update``'s split of the same iteration key
+        # (with JAX's partitionable threefry, ``split(key, 3)[1] == fold_in(key, 1)``: these
+        # keys are the p_ψ steps' 0 and 1 of ``update`` under the same iteration key, so the
+        # resets and p_ψ's first minibatches share random bits; kept, as stored runs
+        # depend on the streams)
         k_reset, k_act = jax.random.split(jax.random.fold_in(key, 1))
         env_state = jax.vmap(env.reset)(jax.random.split(k_reset, B))
 
