@@ -42,6 +42,8 @@ learner:
   predictor_labels: 0.0             # share of expert pairs whose skill labels p_ψ also learns
                                     # (0: the method; > 0: semi-supervised) [departure]
   predictor_label_weight: 1.0       # weight of their cross-entropy (predictor_labels > 0 only)
+  predictor_generator_weight: 1.0   # weight of the generator triples' (1: the method; 0 with
+                                    # labels: p_ψ a supervised skill classifier) [departure]
 expert:
   kind: ppo
   timesteps: 3000000

@@ -156,6 +156,11 @@ class GailConfig:
         and ``predictor_input`` as the generator's triples.
       predictor_label_weight: weight of the labelled pairs' cross-entropy (read only when
         ``predictor_labels`` > 0).
+      predictor_generator_weight: weight of the generator triples' cross-entropy in p_ψ's
+        loss (1: the method). 0 (with ``predictor_labels`` > 0) trains p_ψ on the labelled
+        expert pairs only: a supervised skill classifier, no longer InfoGAN's posterior of
+        the generator's intention, whose log p_ψ(i | s, a) rewards intention i for pairs
+        that look like skill i's (an E1 ablation, a departure).
       generator: the policy update, ``"ppo"`` (the substitute, default) or ``"trpo"``
         (the dissertation's; spec §5: use ``gamma`` 0.995 and ``gae_lambda`` 0.97 with it).
       max_kl, cg_iterations, cg_damping: TRPO's trust region δ on the mean
@@ -240,6 +245,7 @@ class GailConfig:
     predictor_input: str = key_neutral("state_action")
     predictor_labels: Fraction = key_neutral(0.0)
     predictor_label_weight: NonNegative = key_neutral(1.0)
+    predictor_generator_weight: NonNegative = key_neutral(1.0)
     bc_steps: NonNegInt = key_neutral(0)
 
     def validate(self) -> "GailConfig":
@@ -310,6 +316,19 @@ class GailConfig:
         if not float(self.predictor_label_weight) >= 0.0:
             raise ValueError(
                 f"`predictor_label_weight` must be >= 0; got {self.predictor_label_weight}."
+            )
+        if not float(self.predictor_generator_weight) >= 0.0:
+            raise ValueError(
+                "`predictor_generator_weight` must be >= 0; got "
+                f"{self.predictor_generator_weight}."
+            )
+        if float(self.predictor_generator_weight) == 0.0 and not (
+            float(self.predictor_labels) > 0.0 and float(self.predictor_label_weight) > 0.0
+        ):
+            raise ValueError(
+                "`predictor_generator_weight` 0 leaves p_ψ nothing to learn: it needs "
+                "`predictor_labels` > 0 and `predictor_label_weight` > 0; got "
+                f"{self.predictor_labels} and {self.predictor_label_weight}."
             )
         if self.disc_conditioning not in DISC_CONDITIONINGS:
             raise ValueError(
@@ -483,6 +502,12 @@ def learner_choice(cfg: GailConfig) -> str:
             f"p_ψ also trained on the skill labels of {float(cfg.predictor_labels):.3g} of "
             f"the expert pairs (weight {float(cfg.predictor_label_weight):g}; "
             "semi-supervised) [departure]"
+        )
+    if float(cfg.predictor_generator_weight) != 1.0:
+        parts.append(
+            "p_ψ's generator triples weighted "
+            f"{float(cfg.predictor_generator_weight):g} (0: a supervised skill classifier) "
+            "[departure]"
         )
     return "; ".join(parts)
 
@@ -899,7 +924,8 @@ def gail_learner(
         if not semi:
             return gen_loss, (gen_loss, jnp.zeros(()))
         lab_loss = pred_loss(params, x_lab, c_lab)
-        return gen_loss + float(cfg.predictor_label_weight) * lab_loss, (gen_loss, lab_loss)
+        w_gen, w_lab = float(cfg.predictor_generator_weight), float(cfg.predictor_label_weight)
+        return w_gen * gen_loss + w_lab * lab_loss, (gen_loss, lab_loss)
 
     def pred_accuracy(output, code):
         if cfg.intention == "categorical":

@@ -412,6 +412,22 @@ def test_labelled_expert_pairs_give_the_codes_the_skills_meaning(setup):
     new_plain, _ = update(state, batch, jax.random.PRNGKey(2))
     new_zero, _ = jax.jit(zero.update)(state, batch, jax.random.PRNGKey(2))
     chex.assert_trees_all_equal(new_zero, new_plain)
+    # generator weight 0: p_ψ learns the labelled pairs only, whatever codes the batch has
+    sup, _ = gail_learner(env, replace(cfg, predictor_generator_weight=0.0), demos, T)
+    swapped = batch._replace(
+        code=batch.code[..., ::-1],
+        obs=batch.obs.at[..., 4:].set(batch.obs[..., 4:][..., ::-1]),
+        next_obs=batch.next_obs.at[..., 4:].set(batch.next_obs[..., 4:][..., ::-1]),
+    )
+    upd_sup, st_sup = jax.jit(sup.update), sup.init(jax.random.PRNGKey(0))
+    a_sup, m_sup = upd_sup(st_sup, batch, jax.random.PRNGKey(2))
+    b_sup, _ = upd_sup(st_sup, swapped, jax.random.PRNGKey(2))
+    chex.assert_trees_all_equal(a_sup.predictor, b_sup.predictor)
+    a_semi, _ = upd(st_sup, batch, jax.random.PRNGKey(2))
+    b_semi, _ = upd(st_sup, swapped, jax.random.PRNGKey(2))
+    assert not np.allclose(
+        jax.tree.leaves(a_semi.predictor)[0], jax.tree.leaves(b_semi.predictor)[0]
+    )
 
 
 def test_labelled_expert_pairs_bad_input_and_record(setup):
@@ -424,6 +440,13 @@ def test_labelled_expert_pairs_bad_input_and_record(setup):
         replace(CFG, intention="continuous", predictor_labels=0.1).validate()
     with pytest.raises(ValueError, match="`predictor_label_weight` must be >= 0"):
         replace(CFG, predictor_label_weight=-1.0).validate()
+    with pytest.raises(ValueError, match="`predictor_generator_weight` 0 leaves p_ψ nothing"):
+        replace(CFG, predictor_generator_weight=0.0).validate()
+    with pytest.raises(ValueError, match="`predictor_generator_weight` must be >= 0"):
+        replace(CFG, predictor_generator_weight=-0.5).validate()
+    assert "weighted 0" in learner_choice(
+        replace(CFG, predictor_labels=0.5, predictor_generator_weight=0.0)
+    )
     with pytest.raises(ValueError, match="labels no pair"):
         gail_learner(env, replace(CFG, predictor_labels=1e-4), _skill_demos(), T)
     bad = _skill_demos()._replace(label=np.full(400, 2, np.int32))
