@@ -319,8 +319,7 @@ class GailConfig:
             )
         if not float(self.predictor_generator_weight) >= 0.0:
             raise ValueError(
-                "`predictor_generator_weight` must be >= 0; got "
-                f"{self.predictor_generator_weight}."
+                f"`predictor_generator_weight` must be >= 0; got {self.predictor_generator_weight}."
             )
         if float(self.predictor_generator_weight) == 0.0 and not (
             float(self.predictor_labels) > 0.0 and float(self.predictor_label_weight) > 0.0

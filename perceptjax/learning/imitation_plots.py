@@ -2,6 +2,7 @@
 
 import argparse
 import glob
+import itertools
 import math
 import os
 
@@ -279,12 +280,86 @@ def compare_training_distances(path: str, runs: dict[str, str], smooth: int = 20
     save_figure(fig, path, dpi=110)
 
 
+def target_map(dm: np.ndarray, tail: int = 50) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """The intention → target assignment of a training history and the distances under it.
+
+    Args:
+      dm: ``distance_matrix`` [iterations, K, K], the training batches' mean final
+        distance of intention bin i to target j.
+      tail: the assignment is the permutation with the smallest mean distance of each
+        intention to its target over the last ``tail`` iterations (the labelled runs' and
+        a working method's map is the identity; a latent run may take either).
+
+    Returns:
+      ``(own, other, perm)``: per iteration the mean over intentions of the distance to
+      the assigned target [iterations] and to the other targets [iterations], and the
+      assignment (target of each intention).
+    """
+    dm = np.asarray(dm)
+    if dm.ndim != 3 or dm.shape[1] != dm.shape[2]:
+        raise ValueError(f"`dm` must be [iterations, K, K]; got shape {dm.shape}.")
+    k, rows = dm.shape[1], np.arange(dm.shape[1])
+    end = dm[-max(1, int(tail)) :].mean(0)
+    perm = min(itertools.permutations(range(k)), key=lambda p: end[rows, list(p)].sum())
+    assigned = dm[:, rows, list(perm)]  # [iterations, K]
+    other = (dm.sum((1, 2)) - assigned.sum(-1)) / (k * (k - 1))
+    return assigned.mean(-1), other, perm
+
+
+def compare_target_map(
+    path: str, runs: dict[str, str], unit: str = "", smooth: int = 20
+) -> dict[str, list]:
+    """Per training unit of each reacher run folder in ``runs`` ({label: folder}) whose
+    name contains ``unit``, the training batches' distance to the assigned target (solid)
+    and to the other (dashed) under :func:`target_map`, running mean over ``smooth``
+    iterations, one colour per label, log scale, saved to ``path``. Returns {label: [the
+    last ``smooth`` iterations' (own, other) per unit]}."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ends = {}
+    for c, (label, folder) in enumerate(runs.items()):
+        pattern = os.path.join(folder, "checkpoints", "train_*", "history.npz")
+        files = [f for f in sorted(glob.glob(pattern)) if unit in os.path.dirname(f)]
+        if not files:
+            raise ValueError(f"`runs[{label!r}]`: no training history matching {unit!r}.")
+        ends[label] = []
+        for j, f in enumerate(files):
+            with np.load(f) as h:
+                own, other, _ = target_map(h["distance_matrix"])
+            k = max(1, min(int(smooth), len(own)))
+            box = np.ones(k) / k
+            it = np.arange(len(own) - k + 1) + k - 1
+            col = _cmap(c, len(runs))
+            ax.plot(
+                it, np.convolve(own, box, "valid"), color=col, lw=1, label=label if j == 0 else None
+            )
+            ax.plot(it, np.convolve(other, box, "valid"), color=col, lw=0.8, ls="--")
+            ends[label].append((float(own[-k:].mean()), float(other[-k:].mean())))
+    ax.set_yscale("log")
+    ax.axhline(0.02, color="k", ls=":", lw=1, label="2 cm")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("final distance: assigned (solid) / other target (dashed) [m]", fontsize=7)
+    ax.legend(fontsize=7)
+    save_figure(fig, path, dpi=110)
+    return ends
+
+
 def main(argv=None) -> None:
     """``python -m perceptjax.learning.imitation_plots OUT.png LABEL=RUN_DIR ...``"""
     parser = argparse.ArgumentParser(description=compare_training_distances.__doc__)
     parser.add_argument("out", help="PNG to write")
     parser.add_argument("runs", nargs="+", help="LABEL=RUN_DIR (reacher run folders)")
     parser.add_argument("--smooth", type=int, default=20)
+    parser.add_argument(
+        "--target-map",
+        action="store_true",
+        help="plot the distance to the assigned and to the other target (compare_target_map)",
+    )
+    parser.add_argument("--unit", default="", help="with --target-map: units whose name has it")
     args = parser.parse_args(argv)
     runs = {}
     for item in args.runs:
@@ -292,7 +367,11 @@ def main(argv=None) -> None:
         if not sep or not label or not folder:
             parser.error(f"`runs`: expected LABEL=RUN_DIR; got {item!r}")
         runs[label] = folder
-    compare_training_distances(args.out, runs, args.smooth)
+    if args.target_map:
+        for label, end in compare_target_map(args.out, runs, args.unit, args.smooth).items():
+            print(label, " ".join(f"{o:.3f}/{d:.3f}" for o, d in end))
+    else:
+        compare_training_distances(args.out, runs, args.smooth)
 
 
 if __name__ == "__main__":

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from perceptjax.learning.imitation_plots import (
+    compare_target_map,
     compare_training_distances,
     main,
+    target_map,
     training_distances,
 )
 
@@ -70,3 +72,35 @@ def test_label_start_plot_reads_the_labelled_and_the_method_units(tmp_path):
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="decoy"):
         plot_label_start(str(tmp_path / "x.png"), decoy, cfg)
+
+
+def test_target_map_takes_the_assignment_the_run_ends_with(tmp_path):
+    """``target_map``: a run whose intention 0 ends at target 1 and intention 1 at target
+    0 is read under that swapped assignment (own = the near distances, other = the far
+    ones), one ending on the identity under the identity; ``compare_target_map`` keeps only
+    the units named and reports their ends."""
+    it = np.linspace(0, 1, 60)[:, None]
+    near, far = 0.2 - 0.15 * it[:, 0], np.full(60, 0.2)
+    swapped = np.stack([[far, near], [near, far]], -1).transpose(1, 0, 2)  # [it, i, j]
+    identity = swapped[:, :, ::-1]
+    for dm, perm in ((swapped, (1, 0)), (identity, (0, 1))):
+        own, other, p = target_map(dm, tail=10)
+        assert p == perm
+        np.testing.assert_allclose(own, near)
+        np.testing.assert_allclose(other, far)
+    k3 = np.random.default_rng(0).uniform(0.1, 0.2, (20, 3, 3))
+    k3[:, [0, 1, 2], [2, 0, 1]] = 0.01
+    own, other, p = target_map(k3)
+    assert p == (2, 0, 1) and np.allclose(own, 0.01) and np.all(other > 0.1)
+    with pytest.raises(ValueError, match="`dm` must be"):
+        target_map(np.zeros((5, 2, 3)))
+    a = str(tmp_path / "a")
+    _run(a, "train_e1_info_s0_x", swapped)
+    _run(a, "train_e1_gail_s0_x", identity * 2)
+    ends = compare_target_map(str(tmp_path / "m.png"), {"a": a}, unit="e1_info", smooth=5)
+    assert len(ends["a"]) == 1
+    np.testing.assert_allclose(ends["a"][0], (near[-5:].mean(), 0.2))
+    with pytest.raises(ValueError, match="no training history matching 'e9'"):
+        compare_target_map(str(tmp_path / "m.png"), {"a": a}, unit="e9")
+    main([str(tmp_path / "c.png"), f"a={a}", "--target-map", "--unit", "e1_gail"])
+    assert (tmp_path / "c.png").stat().st_size > 0
