@@ -295,10 +295,14 @@ class GailConfig:
                 "`policy_std_bounds` applies to `policy_distribution='gaussian'` only; got "
                 f"{self.policy_distribution!r}."
             )
-        if not float(self.disc_grad_penalty) >= 0.0:
-            raise ValueError(f"`disc_grad_penalty` must be >= 0; got {self.disc_grad_penalty}.")
-        if not float(self.predictor_noise) >= 0.0:
-            raise ValueError(f"`predictor_noise` must be >= 0; got {self.predictor_noise}.")
+        for name in (
+            "disc_grad_penalty",
+            "predictor_noise",
+            "predictor_label_weight",
+            "predictor_generator_weight",
+        ):  # (NaN fails too)
+            if not float(getattr(self, name)) >= 0.0:
+                raise ValueError(f"`{name}` must be >= 0; got {getattr(self, name)}.")
         if self.predictor_input not in PREDICTOR_INPUTS:
             raise ValueError(
                 f"`predictor_input` must be one of {PREDICTOR_INPUTS}; "
@@ -307,19 +311,6 @@ class GailConfig:
         if not 0.0 <= float(self.predictor_labels) <= 1.0:
             raise ValueError(
                 f"`predictor_labels` must be a share in [0, 1]; got {self.predictor_labels}."
-            )
-        if float(self.predictor_labels) > 0.0 and self.intention != "categorical":
-            raise ValueError(
-                "`predictor_labels` > 0 needs a categorical intention (one code per skill "
-                f"label); got {self.intention!r}."
-            )
-        if not float(self.predictor_label_weight) >= 0.0:
-            raise ValueError(
-                f"`predictor_label_weight` must be >= 0; got {self.predictor_label_weight}."
-            )
-        if not float(self.predictor_generator_weight) >= 0.0:
-            raise ValueError(
-                f"`predictor_generator_weight` must be >= 0; got {self.predictor_generator_weight}."
             )
         if float(self.predictor_generator_weight) == 0.0 and not (
             float(self.predictor_labels) > 0.0 and float(self.predictor_label_weight) > 0.0
@@ -334,11 +325,15 @@ class GailConfig:
                 f"`disc_conditioning` must be one of {DISC_CONDITIONINGS}; "
                 f"got {self.disc_conditioning!r}."
             )
-        if self.disc_conditioning == "label" and self.intention != "categorical":
-            raise ValueError(
-                "`disc_conditioning='label'` needs a categorical intention (one code per skill "
-                f"label); got {self.intention!r}."
-            )
+        for option, on in (
+            ("disc_conditioning='label'", self.disc_conditioning == "label"),
+            ("predictor_labels > 0", float(self.predictor_labels) > 0.0),
+        ):
+            if on and self.intention != "categorical":
+                raise ValueError(
+                    f"`{option}` needs a categorical intention (one code per skill label); "
+                    f"got {self.intention!r}."
+                )
         if int(self.bc_steps) < 0:
             raise ValueError(f"`bc_steps` must be >= 0; got {self.bc_steps}.")
         return self

@@ -436,7 +436,7 @@ def test_labelled_expert_pairs_bad_input_and_record(setup):
     assert "labels" not in learner_choice(CFG)
     with pytest.raises(ValueError, match="`predictor_labels` must be a share"):
         replace(CFG, predictor_labels=1.5).validate()
-    with pytest.raises(ValueError, match="`predictor_labels` > 0 needs a categorical"):
+    with pytest.raises(ValueError, match="`predictor_labels > 0` needs a categorical"):
         replace(CFG, intention="continuous", predictor_labels=0.1).validate()
     with pytest.raises(ValueError, match="`predictor_label_weight` must be >= 0"):
         replace(CFG, predictor_label_weight=-1.0).validate()
