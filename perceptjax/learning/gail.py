@@ -767,11 +767,15 @@ def gail_learner(
     n_hold = int(round(float(cfg.holdout) * n))
     hold_idx, train_idx = jnp.asarray(perm[:n_hold]), jnp.asarray(perm[n_hold:])
     expert = standardized(jnp.concatenate([demos.obs, demos.action], axis=-1))
+    label_code = jax.nn.one_hot(demos.label, d_c)  # the hidden skill labels as codes
+
+    def split(x):  # [n, ...] -> (training rows, held-out rows; one training row if none)
+        train = x[train_idx]
+        return train, (x[hold_idx] if n_hold else train[:1])
+
     # the codes D sees with the expert pairs (label conditioning only: their skill labels)
-    expert_code = jax.nn.one_hot(demos.label, d_c) if labelled else jnp.zeros((n, 0))
-    expert_train, code_train = expert[train_idx], expert_code[train_idx]
-    expert_hold = expert[hold_idx] if n_hold else expert_train[:1]
-    code_hold = expert_code[hold_idx] if n_hold else code_train[:1]
+    expert_code = label_code if labelled else jnp.zeros((n, 0))
+    (expert_train, expert_hold), (code_train, code_hold) = split(expert), split(expert_code)
     n_train = expert_train.shape[0]
     # semi-supervised p_ψ: the first share of the (shuffled) training pairs, with labels
     n_lab = int(round(float(cfg.predictor_labels) * n_train))
@@ -780,11 +784,8 @@ def gail_learner(
             f"`predictor_labels` {cfg.predictor_labels} labels no pair of the {n_train} "
             "training expert pairs; use a larger share (or 0 for none)."
         )
-    expert_lab = expert_train[:n_lab]
-    code_lab = jax.nn.one_hot(demos.label[train_idx][:n_lab], d_c)
-    label_hold = jax.nn.one_hot(
-        demos.label[hold_idx] if n_hold else demos.label[train_idx][:1], d_c
-    )
+    label_train, label_hold = split(label_code)
+    expert_lab, code_lab = expert_train[:n_lab], label_train[:n_lab]
 
     dist = networks.parametric_action_distribution
     policy_apply = networks.policy_network.apply
@@ -1109,13 +1110,17 @@ def gail_learner(
             if semi:  # (none: the earlier key stream)
                 i_l = jax.random.randint(jax.random.fold_in(k, 2), (m,), 0, n_lab)
                 x_lab, c_lab = expert_lab[i_l], code_lab[i_l]
-            if float(cfg.predictor_noise) > 0.0:  # (σ_p = 0 keeps the earlier key stream)
-                k_n = jax.random.fold_in(k, 1)
-                x = x + float(cfg.predictor_noise) * jax.random.normal(k_n, x.shape, x.dtype)
-                if semi:
-                    k_l = jax.random.fold_in(k, 3)
-                    noise = jax.random.normal(k_l, x_lab.shape, x_lab.dtype)
-                    x_lab = x_lab + float(cfg.predictor_noise) * noise
+            sigma = float(cfg.predictor_noise)
+            if sigma > 0.0:  # (σ_p = 0 keeps the earlier key stream)
+                noisy = lambda x, tag: (
+                    x
+                    + sigma
+                    * jax.random.normal(  # noqa: E731
+                        jax.random.fold_in(k, tag), x.shape, x.dtype
+                    )
+                )
+                x = noisy(x, 1)
+                x_lab = noisy(x_lab, 3) if semi else x_lab
             (_, losses), grads = jax.value_and_grad(pred_objective, has_aux=True)(
                 params, x, code[idx], x_lab, c_lab
             )

@@ -227,6 +227,21 @@ def plot_diagnostics(path: str, items, log_k: float) -> None:
     plt.close(fig)
 
 
+def _unit_histories(run_dir: str, unit: str = "") -> list[tuple[str, str]]:
+    """``(unit name, history.npz path)`` of the training units of a run folder whose name
+    contains ``unit``, sorted."""
+    pattern = os.path.join(run_dir, "checkpoints", "train_*", "history.npz")
+    named = [(os.path.basename(os.path.dirname(f)), f) for f in sorted(glob.glob(pattern))]
+    return [(name, f) for name, f in named if unit in name]
+
+
+def _running_mean(y: np.ndarray, smooth: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(iterations, values)`` of the running mean of ``y`` over ``smooth`` iterations
+    (at most ``len(y)``), each value at the last iteration of its window."""
+    k = max(1, min(int(smooth), len(y)))
+    return np.arange(len(y) - k + 1) + k - 1, np.convolve(y, np.ones(k) / k, mode="valid")
+
+
 def training_distances(run_dir: str) -> dict[str, np.ndarray]:
     """Per training unit of a reacher run folder (``checkpoints/train_*/history.npz``),
     the training batches' final distance to the target nearest each episode's fingertip,
@@ -237,9 +252,8 @@ def training_distances(run_dir: str) -> dict[str, np.ndarray]:
     returned, which reads half the targets' separation for an intention that ends on a
     different target in each episode."""
     out = {}
-    for f in sorted(glob.glob(os.path.join(run_dir, "checkpoints", "train_*", "history.npz"))):
+    for name, f in _unit_histories(run_dir):
         with np.load(f) as h:
-            name = os.path.basename(os.path.dirname(f))
             if "nearest_distance" in h:
                 out[name] = np.asarray(h["nearest_distance"])
             elif "distance_matrix" in h:
@@ -262,12 +276,8 @@ def compare_training_distances(path: str, runs: dict[str, str], smooth: int = 20
         if not units:
             raise ValueError(f"`runs[{label!r}]`: no training history under {folder!r}.")
         for j, d in enumerate(units.values()):
-            y = d.mean(-1)
-            k = max(1, min(int(smooth), len(y)))
-            y = np.convolve(y, np.ones(k) / k, mode="valid")
             ax.plot(
-                np.arange(len(y)) + k - 1,
-                y,
+                *_running_mean(d.mean(-1), smooth),
                 color=_cmap(c, len(runs)),
                 lw=1,
                 label=label if j == 0 else None,
@@ -322,23 +332,18 @@ def compare_target_map(
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     ends = {}
     for c, (label, folder) in enumerate(runs.items()):
-        pattern = os.path.join(folder, "checkpoints", "train_*", "history.npz")
-        files = [f for f in sorted(glob.glob(pattern)) if unit in os.path.dirname(f)]
+        files = _unit_histories(folder, unit)
         if not files:
             raise ValueError(f"`runs[{label!r}]`: no training history matching {unit!r}.")
         ends[label] = []
-        for j, f in enumerate(files):
+        for j, (_, f) in enumerate(files):
             with np.load(f) as h:
                 own, other, _ = target_map(h["distance_matrix"])
-            k = max(1, min(int(smooth), len(own)))
-            box = np.ones(k) / k
-            it = np.arange(len(own) - k + 1) + k - 1
+            (it, own_s), (_, other_s) = _running_mean(own, smooth), _running_mean(other, smooth)
             col = _cmap(c, len(runs))
-            ax.plot(
-                it, np.convolve(own, box, "valid"), color=col, lw=1, label=label if j == 0 else None
-            )
-            ax.plot(it, np.convolve(other, box, "valid"), color=col, lw=0.8, ls="--")
-            ends[label].append((float(own[-k:].mean()), float(other[-k:].mean())))
+            ax.plot(it, own_s, color=col, lw=1, label=label if j == 0 else None)
+            ax.plot(it, other_s, color=col, lw=0.8, ls="--")
+            ends[label].append((float(own_s[-1]), float(other_s[-1])))
     ax.set_yscale("log")
     ax.axhline(0.02, color="k", ls=":", lw=1, label="2 cm")
     ax.set_xlabel("iteration")

@@ -357,15 +357,8 @@ def train_key(cfg: ImitationStudyConfig, run: str, seed: int) -> str:
 
 def run_key(cfg: ImitationStudyConfig, run: str, seed: int) -> str:
     """The key of (``run``, ``seed``)'s finished unit (training and evaluation)."""
-    return unit_key(
-        f"run_{run}_s{seed}",
-        cfg.run_config(run),
-        cfg.horizon,
-        cfg.expert,
-        cfg.eval,
-        *cfg.task(run),
-        *cfg.start_settings(run),
-    )
+    lcfg, horizon, expert, *rest = _settings(cfg, run)
+    return unit_key(f"run_{run}_s{seed}", lcfg, horizon, expert, cfg.eval, *rest)
 
 
 def label_start_key(cfg: ImitationStudyConfig, seed: int) -> str:
