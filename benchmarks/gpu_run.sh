@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU measurements of the benchmarks, in one command on a fresh GPU machine.
 #
-#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [walker] [door] [locomotion] [scaling]   (default: filters envs)
+#   bash benchmarks/gpu_run.sh [filters] [envs] [envs-solver] [rl] [regrasping] [imitation] [embedding] [manipulation] [transfer] [walker] [door] [e1-ablations] [locomotion] [scaling]   (default: filters envs)
 #
 # The machine has jax (CUDA), flax, optax, chex, orbax, numba, scikit-learn and joblib but
 # not mujoco, brax, hydra or particles: those come as wheels in .whl/ (x86-64, CPython
@@ -45,11 +45,12 @@ resume_run() {
   local name=$1 limit=$2 script=$3 config=$4
   shift 4
   mkdir -p "$out/$name"
-  for f in "${name}_run.tgz" "benchmarks/results/gpu_${name}/run.tgz"; do
+  for f in "${name}_run.tgz" "outputs/device/${name}_run.tgz" \
+    "benchmarks/results/gpu_${name}/run.tgz"; do
     [ -f "$f" ] && { tar xzf "$f" -C /tmp; echo "resuming from $f"; break; }
   done
-  timeout "$limit" python3 "$script" --config-name "$config" hydra.run.dir="/tmp/${name}_run" \
-    "$@" >> "$out/$name/log.txt" 2>&1
+  ${PIN:-} timeout "$limit" python3 "$script" --config-name "$config" \
+    hydra.run.dir="/tmp/${name}_run" "$@" >> "$out/$name/log.txt" 2>&1
   echo "$name exit $?"; grep -v -i "warp\|INFO" "$out/$name/log.txt" | tail -15
   cp /tmp/"${name}"_run/*.json /tmp/"${name}"_run/*.txt /tmp/"${name}"_run/*.png "$out/$name/" \
     2>/dev/null
@@ -120,6 +121,32 @@ for part in "${parts[@]}"; do
       cp /tmp/transfer_lwall/*.json /tmp/transfer_lwall/*.txt /tmp/transfer_lwall/*.png \
         "$out/transfer_lwall/" 2>/dev/null
       ;;
+    e1-ablations)
+      # ch. 7 E1 precision ablations on the host's CPU cores (the reacher's small batches are
+      # latency-bound on a GPU): one seed per process, each on its own 2 cores, in parallel;
+      # resumable (checkpoints every 25 iterations), run folders to $out/<name>_run.tgz; a
+      # later call resumes them from outputs/device/ (carried). The demonstrations come from
+      # outputs/device/demo_cache (a copy of ~/.cache/perceptjax/imitation, carried), as
+      # training the expert again would take most of a call.
+      big='learner.policy_hidden=[256,256] learner.value_hidden=[256,256]'
+      jobs=()
+      for s in 0 1 2; do
+        jobs+=("e1_oracle_big_s$s|imitation_e1_oracle|$big")
+        jobs+=("e1_oracle_sep_big_s$s|imitation_e1_oracle|$big learner.disc_conditioning=label_separate")
+      done
+      for s in 0 1; do jobs+=("e1_single_big_s$s|imitation_e1_spec|$big runs=[e1_single]"); done
+      i=0
+      for job in "${jobs[@]}"; do
+        IFS='|' read -r name config extra <<< "$job"
+        seed="${name##*_s}"
+        # shellcheck disable=SC2086
+        PIN="taskset -c $((2 * i)),$((2 * i + 1))" JAX_PLATFORMS=cpu resume_run "$name" \
+          "${E1_TIMEOUT:-540}" experiments/imitation.py "$config" "seeds=[$seed]" $extra \
+          demo_cache="$PWD/outputs/device/demo_cache" compilation_cache=false progress=true &
+        i=$((i + 1))
+      done
+      wait
+      ;;
     walker)
       # ch. 7 Walker-2D imitation at configs/imitation/imitation_walker_gpu.yaml: three brax
       # PPO experts, their demonstrations, the intention-cost and GAIL runs (the committed
@@ -151,7 +178,7 @@ for part in "${parts[@]}"; do
       timeout 540 python3 benchmarks/scaling.py --devices 1 2 4 8 --timeout 250 \
         --json "$out/$card.json" 2>&1 | grep -v -i "warp"
       ;;
-    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, walker, door, locomotion, scaling)"; exit 2 ;;
+    *) echo "unknown part $part (filters, envs, envs-solver, rl, regrasping, imitation, embedding, manipulation, transfer, walker, door, e1-ablations, locomotion, scaling)"; exit 2 ;;
   esac
 done
 ls -la "$out"

@@ -35,8 +35,9 @@ learner:
   policy_init_std: 1.0              # spec's: state-independent log σ, σ₀ here; actions clipped)
   policy_std_bounds: []             # gaussian only: [lo, hi] clamps σ (lo = hi fixes it) [departure]
   disc_grad_penalty: 0.0            # γ of an R1 penalty on D's input gradient (0: the method)
-  disc_conditioning: none           # none (the method) or label: D(s, a, i) with the hidden skill
-                                    # labels, oracle conditional GAIL (a diagnostic) [departure]
+  disc_conditioning: none           # none (the method), label: D(s, a, i) with the hidden skill
+                                    # labels, oracle conditional GAIL (a diagnostic), or
+                                    # label_separate: one D per label, no shared weights [departure]
   bc_steps: 0                       # behaviour-cloning steps at init, codes from the prior [departure]
   predictor_input: state_action     # state_action (the method: p(i | s, a)) or state: p(i | s) [departure]
   predictor_labels: 0.0             # share of expert pairs whose skill labels p_ψ also learns

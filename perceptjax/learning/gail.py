@@ -84,7 +84,7 @@ __all__ = [
 REWARD_FORMS = ("log", "positive")
 GENERATORS = ("ppo", "trpo")
 POLICY_DISTRIBUTIONS = ("tanh_normal", "gaussian")
-DISC_CONDITIONINGS = ("none", "label")
+DISC_CONDITIONINGS = ("none", "label", "label_separate")
 PREDICTOR_INPUTS = ("state_action", "state")
 _LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
 
@@ -192,6 +192,10 @@ class GailConfig:
         Intention i is then asked to imitate skill i, and whether the generator can learn
         several target-specific skills from an adversarial reward is separated from
         whether the latent intention finds the skills on its own. Not the method.
+        ``"label_separate"``: the same diagnostic with K discriminators that share no
+        weights, D_w(s, a, i) = f_{w_i}(s, a), each trained only on the pairs of code i
+        (K independent GAILs on D's side; the policy stays one network), to tell the cost
+        of sharing D's weights across skills from the cost of sharing π_θ's.
       bc_steps: Adam steps (rate ``lr_policy``, minibatches of ``disc_batch`` pairs) of
         behaviour cloning at ``init``, each pair given a code drawn from the intention
         prior, since the pairs carry no intention; the observation normaliser starts from
@@ -326,7 +330,7 @@ class GailConfig:
                 f"got {self.disc_conditioning!r}."
             )
         for option, on in (
-            ("disc_conditioning='label'", self.disc_conditioning == "label"),
+            (f"disc_conditioning={self.disc_conditioning!r}", self.labelled_disc),
             ("predictor_labels > 0", float(self.predictor_labels) > 0.0),
         ):
             if on and self.intention != "categorical":
@@ -343,6 +347,11 @@ class GailConfig:
         return int(self.num_intentions) if self.intention == "categorical" else 1
 
     @property
+    def labelled_disc(self) -> bool:
+        """Whether D_w sees the hidden skill labels (``disc_conditioning`` not ``"none"``)."""
+        return self.disc_conditioning != "none"
+
+    @property
     def num_modes(self) -> int:
         """K for the positive form's log K offset (1 for a continuous intention)."""
         return int(self.num_intentions) if self.intention == "categorical" else 1
@@ -352,7 +361,7 @@ class Demonstrations(NamedTuple):
     """Shuffled expert pairs. ``obs`` [N, d_s] (the env's own observation, no code),
     ``action`` [N, d_a], ``label`` [N] int32: the hidden expert of each pair, which the
     method never sees (it scores segmentation, spec E6); only the diagnostics and
-    departures ``disc_conditioning="label"`` and ``predictor_labels`` > 0 read it."""
+    departures of a label ``disc_conditioning`` and ``predictor_labels`` > 0 read it."""
 
     obs: jax.Array
     action: jax.Array
@@ -480,6 +489,11 @@ def learner_choice(cfg: GailConfig) -> str:
             "D_w(s, a, i) conditioned on the hidden skill labels (oracle conditional GAIL, "
             "a diagnostic) [departure]"
         )
+    elif cfg.disc_conditioning == "label_separate":
+        parts.append(
+            "D_w(s, a, i) = f_{w_i}(s, a), one discriminator per hidden skill label, no "
+            "shared weights (oracle conditional GAIL, a diagnostic) [departure]"
+        )
     else:
         parts.append("D_w(s, a), no intention, as the spec has it")
     if int(cfg.bc_steps):
@@ -531,7 +545,7 @@ class GailModel(NamedTuple):
       ``distribution_params`` [..., 2 d_a], under ``"gaussian"`` loc and σ concatenated
       where brax has a tuple; a deterministic call returns no extras);
     - ``disc_logit(params, s [..., d_s], a [..., d_a], code=None) -> f_w [...]`` (``code``
-      [..., d_c] required under ``disc_conditioning="label"``);
+      [..., d_c] required under a label ``disc_conditioning``);
     - ``log_p(params, s, a, code [..., d_c]) -> log p_ψ(i | s, a) [...]`` (``a`` unused
       under ``predictor_input="state"``: p_ψ(i | s));
     - ``predict(params, s, a) -> output`` (logits [..., K] or (mean, raw log σ) [..., 2]);
@@ -613,12 +627,15 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
     def d_apply(params, x, code):
         """f_w on standardised pairs x [..., d_s + d_a], with the codes [..., d_c] under
         label conditioning (ignored otherwise)."""
+        if cfg.disc_conditioning == "label_separate":  # params stacked [K, ...]: f_{w_i}
+            f = jax.vmap(lambda p: disc_net.apply(p, x)[..., 0])(params)  # [K, ...]
+            return jnp.einsum("k...,...k->...", f, code.astype(f.dtype))
         if cfg.disc_conditioning == "label":
             x = jnp.concatenate([x, code.astype(x.dtype)], axis=-1)
         return disc_net.apply(params, x)[..., 0]
 
     def disc_logit(params, s, a, code=None):
-        if cfg.disc_conditioning == "label" and code is None:
+        if cfg.labelled_disc and code is None:
             raise ValueError("`code` is required: D_w is conditioned on the intention.")
         return d_apply(params, standardize(s, a), code)
 
@@ -707,7 +724,7 @@ def gail_learner(
       cfg: :class:`GailConfig`.
       demos: shuffled expert pairs of the env's own observation (no code) [N, d_s] and the
         action [N, d_a]; a share ``cfg.holdout`` is held out for the D-accuracy diagnostic.
-        Their labels [N] enter only under ``disc_conditioning="label"`` or
+        Their labels [N] enter only under a label ``disc_conditioning`` or
         ``predictor_labels`` > 0.
       horizon: episode length T (fixed, no early termination).
       holdout_seed: seed of the train / held-out split of ``demos``.
@@ -741,12 +758,16 @@ def gail_learner(
     if T < 1:
         raise ValueError(f"`horizon` must be >= 1; got {horizon!r}.")
     demos = _check_demos(env, demos)
-    labelled = cfg.disc_conditioning == "label"
+    labelled = cfg.labelled_disc
     semi = float(cfg.predictor_labels) > 0.0  # p_ψ also trains on labelled expert pairs
     if labelled or semi:
         labels = np.asarray(demos.label)
         if labels.min() < 0 or labels.max() >= cfg.code_size:
-            option = "disc_conditioning='label'" if labelled else "predictor_labels > 0"
+            option = (
+                f"disc_conditioning={cfg.disc_conditioning!r}"
+                if labelled
+                else "predictor_labels > 0"
+            )
             raise ValueError(
                 f"`demos.label` must lie in [0, num_intentions) under `{option}`; got "
                 f"labels in [{labels.min()}, {labels.max()}] with num_intentions "
@@ -852,7 +873,11 @@ def gail_learner(
                 params.policy, normalizer, jax.random.fold_in(k_pol, 1)
             )
             params = params.replace(policy=policy)
-        disc = disc_net.init(k_d, jnp.zeros((1, d_s + d_a + (d_c if labelled else 0))))
+        if cfg.disc_conditioning == "label_separate":  # K discriminators, stacked
+            x0 = jnp.zeros((1, d_s + d_a))
+            disc = jax.vmap(lambda k: disc_net.init(k, x0))(jax.random.split(k_d, d_c))
+        else:
+            disc = disc_net.init(k_d, jnp.zeros((1, d_s + d_a + (d_c if labelled else 0))))
         pred_in = d_s if cfg.predictor_input == "state" else d_s + d_a
         pred = pred_net.init(k_p, jnp.zeros((1, pred_in)))
         return GailState(

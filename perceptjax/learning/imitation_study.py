@@ -8,9 +8,9 @@ Runs (each per seed; :data:`RUNS` maps a name to its task and learner settings):
   intentions with the cost, categorical GAIL;
 - ``e3_one``: 1 target, categorical K = 2, a quarter of the expert pairs kept: two
   distinguishable paths to the same target.
-- ``e1_single``: E1's 2-target task with skill 0's demonstrations only (plain GAIL), a
-  reference: the precision one skill reaches on the same env with the same learner
-  (both intentions should end at target 0).
+- ``e1_single`` / ``e1_single_1``: E1's 2-target task with skill 0's (skill 1's)
+  demonstrations only (plain GAIL), a reference: the precision one skill reaches on the
+  same env with the same learner (both intentions should end at target 0 (1)).
 - ``e1_info_labelstart`` / ``e1_gail_labelstart``: a fixed-point test of E1. Each starts
   from the labelled diagnostic (conditional GAIL: D_w(s, a, i) sees the hidden skill
   labels, λ_I = 0; config ``imitation_e1_oracle``) after ``label_start_iterations``
@@ -93,11 +93,12 @@ RUNS = {
     "e2_gail": (4, "categorical", 4, 0.0, 1.0),
     "e3_one": (1, "categorical", 2, 1.0, 0.25),
     "e1_single": (2, "categorical", 2, 0.0, 1.0),
+    "e1_single_1": (2, "categorical", 2, 0.0, 1.0),
     "e1_info_labelstart": (2, "categorical", 2, 1.0, 1.0),
     "e1_gail_labelstart": (2, "categorical", 2, 0.0, 1.0),
 }
 # runs that learn from one skill's demonstrations only (the pairs of that label)
-SINGLE_SKILL = {"e1_single": 0}
+SINGLE_SKILL = {"e1_single": 0, "e1_single_1": 1}
 # runs that start from the labelled diagnostic's state (see the module docstring)
 LABEL_START = ("e1_info_labelstart", "e1_gail_labelstart")
 # out of the spec's gates: the one-skill reference and the fixed-point tests

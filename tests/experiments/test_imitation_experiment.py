@@ -130,7 +130,8 @@ def test_batch_nearest_scores_each_episode_at_its_own_nearest_target():
 
 
 def test_single_skill_run_learns_from_one_label_only(monkeypatch):
-    """``e1_single``: the 2-target run's learner is given the pairs of skill 0 only."""
+    """``e1_single`` (``e1_single_1``): the 2-target run's learner is given the pairs of
+    skill 0 (1) only."""
     seen = {}
 
     def fake_learner(env, cfg, demos, horizon, holdout_seed=0):
@@ -142,7 +143,11 @@ def test_single_skill_run_learns_from_one_label_only(monkeypatch):
     labels = np.arange(10) % 2
     demos = {"obs": np.zeros((10, 14)), "action": np.zeros((10, 2)), "label": labels}
     cfg = ImitationStudyConfig()
-    for run, expect in (("e1_single", ([0], 5)), ("e1_gail", ([0, 1], 10))):
+    for run, expect in (
+        ("e1_single", ([0], 5)),
+        ("e1_single_1", ([1], 5)),
+        ("e1_gail", ([0, 1], 10)),
+    ):
         with pytest.raises(RuntimeError, match="stop"):
             study.run_unit(cfg, 0, run, None, demos)
         assert list(seen["labels"]) == expect[0] and seen["n"] == expect[1]

@@ -274,15 +274,16 @@ def _two_skill_demos(n=400, seed=0):
     return Demonstrations(r.normal(size=(n, 4)) * 0.01, action, label)
 
 
-def test_label_conditioned_discriminator_scores_the_code(setup):
-    """``disc_conditioning="label"`` (oracle conditional GAIL): with expert skill 0 at +0.5
+@pytest.mark.parametrize("conditioning", ["label", "label_separate"])
+def test_label_conditioned_discriminator_scores_the_code(setup, conditioning):
+    """A label ``disc_conditioning`` (oracle conditional GAIL): with expert skill 0 at +0.5
     and skill 1 at −0.5, generator pairs all at +0.5 earn a higher reward in the episodes
     whose code is 0 than in those whose code is 1, and all at −0.5 the reverse (which an
     expert code other than the pair's own label would not give), with instance noise on."""
     env, _, _, _, _, _, batch = setup
     code0 = np.asarray(batch.code[:, 0, 0]) == 1.0
     assert 0 < code0.sum() < B
-    cfg = replace(CFG, lambda_i=0.0, noise_std=0.2, disc_conditioning="label")
+    cfg = replace(CFG, lambda_i=0.0, noise_std=0.2, disc_conditioning=conditioning)
     learner, model = gail_learner(env, cfg, _two_skill_demos(), T)
     update = jax.jit(learner.update)
     for value, favoured in ((0.5, code0), (-0.5, ~code0)):
@@ -292,8 +293,36 @@ def test_label_conditioned_discriminator_scores_the_code(setup):
             state, m = update(state, gen, jax.random.PRNGKey(10 + i))
         r = np.asarray(model.reward(state, gen.obs[..., :4], gen.action, gen.code)).mean(1)
         assert r[favoured].mean() > r[~favoured].mean() + 0.5, (value, r)
-    assert "oracle" in learner_choice(replace(CFG, disc_conditioning="label"))
+    assert "oracle" in learner_choice(replace(CFG, disc_conditioning=conditioning))
     assert "[departure]" not in learner_choice(CFG)
+
+
+def test_separate_discriminators_share_no_weights(setup):
+    """``disc_conditioning="label_separate"``: K stacked discriminators. With every expert
+    pair of skill 0 and every generator episode of code 0, an update moves f_{w_0} and
+    leaves f_{w_1} exactly as it was; its logit is f_{w_i} of the pair's code."""
+    env, _, _, _, _, _, batch = setup
+    code = jnp.zeros_like(batch.code).at[..., 0].set(1.0)
+    gen = batch._replace(code=code, obs=batch.obs.at[..., 4:].set(code))
+    learner, model = gail_learner(
+        env, replace(CFG, lambda_i=0.0, disc_conditioning="label_separate"), _demos(), T
+    )
+    state = learner.init(jax.random.PRNGKey(0))
+    for leaf in jax.tree.leaves(state.disc):
+        assert leaf.shape[0] == 2  # one set of weights per code
+    new, _ = jax.jit(learner.update)(state, gen, jax.random.PRNGKey(1))
+    part = lambda t, i: jax.tree.map(lambda x: x[i], t)  # noqa: E731
+    chex.assert_trees_all_equal(part(new.disc, 1), part(state.disc, 1))
+    assert not np.allclose(
+        jax.tree.leaves(part(new.disc, 0))[0], jax.tree.leaves(part(state.disc, 0))[0]
+    )
+    s, a = gen.obs[:, 0, :4], gen.action[:, 0]
+    one = jnp.zeros((B, 2)).at[:, 1].set(1.0)
+    f = model.disc_logit(new.disc, s, a, one)
+    ref = gail_model(env, replace(CFG, disc_conditioning="none"), _demos()).disc_logit(
+        part(new.disc, 1), s, a
+    )
+    np.testing.assert_allclose(f, ref, rtol=1e-6, atol=1e-6)
 
 
 def test_carry_over_starts_the_method_from_a_labelled_run(setup):
@@ -576,8 +605,9 @@ def test_bad_input():
         gail_learner(env, CFG, _demos(), 0)
     with pytest.raises(ValueError, match="`disc_conditioning`"):
         gail_learner(env, replace(CFG, disc_conditioning="intention"), _demos(), T)
-    with pytest.raises(ValueError, match="`disc_conditioning='label'` needs a categorical"):
-        replace(CFG, intention="continuous", num_intentions=1, disc_conditioning="label").validate()
+    for c in ("label", "label_separate"):
+        with pytest.raises(ValueError, match=f"`disc_conditioning='{c}'` needs a categorical"):
+            replace(CFG, intention="continuous", num_intentions=1, disc_conditioning=c).validate()
     three = _demos()._replace(label=np.full(400, 2, np.int32))  # a label K = 2 has no code for
     with pytest.raises(ValueError, match="`demos.label` must lie in"):
         gail_learner(env, replace(CFG, disc_conditioning="label"), three, T)
