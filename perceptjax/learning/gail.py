@@ -64,6 +64,7 @@ __all__ = [
     "DISC_CONDITIONINGS",
     "PREDICTOR_INPUTS",
     "GENERATORS",
+    "POLICY_CONDITIONINGS",
     "POLICY_DISTRIBUTIONS",
     "REWARD_FORMS",
     "Demonstrations",
@@ -85,6 +86,7 @@ REWARD_FORMS = ("log", "positive")
 GENERATORS = ("ppo", "trpo")
 POLICY_DISTRIBUTIONS = ("tanh_normal", "gaussian")
 DISC_CONDITIONINGS = ("none", "label", "label_separate")
+POLICY_CONDITIONINGS = ("input", "separate")
 PREDICTOR_INPUTS = ("state_action", "state")
 _LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
 
@@ -203,6 +205,11 @@ class GailConfig:
         Under ``"gaussian"`` the loss is the log-likelihood of the expert actions (mean
         and σ); under ``"tanh_normal"`` least squares between the mean action tanh(loc)
         and the expert's, the scale left at its start.
+      policy_conditioning: how π_θ(a | s, i) takes the intention. ``"input"`` (the
+        method): one network, the code appended to its input. ``"separate"``: K policy
+        networks that share no weights (each with its own σ), the episode's code selects
+        one; V stays one network with the code in its input (categorical only; a
+        diagnostic that removes the sharing of π_θ's weights across intentions).
     """
 
     intention: str = "categorical"
@@ -251,6 +258,7 @@ class GailConfig:
     predictor_label_weight: NonNegative = key_neutral(1.0)
     predictor_generator_weight: NonNegative = key_neutral(1.0)
     bc_steps: NonNegInt = key_neutral(0)
+    policy_conditioning: str = key_neutral("input")
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -329,8 +337,14 @@ class GailConfig:
                 f"`disc_conditioning` must be one of {DISC_CONDITIONINGS}; "
                 f"got {self.disc_conditioning!r}."
             )
+        if self.policy_conditioning not in POLICY_CONDITIONINGS:
+            raise ValueError(
+                f"`policy_conditioning` must be one of {POLICY_CONDITIONINGS}; "
+                f"got {self.policy_conditioning!r}."
+            )
         for option, on in (
             (f"disc_conditioning={self.disc_conditioning!r}", self.labelled_disc),
+            ("policy_conditioning='separate'", self.policy_conditioning == "separate"),
             ("predictor_labels > 0", float(self.predictor_labels) > 0.0),
         ):
             if on and self.intention != "categorical":
@@ -472,11 +486,14 @@ def policy_choice(cfg: GailConfig) -> str:
             lo, hi = (float(b) for b in cfg.policy_std_bounds)
             bound = f"σ fixed at {lo:g}" if lo == hi else f"σ clamped to [{lo:g}, {hi:g}]"
             text += f"; {bound} [departure]"
-        return text
-    return (
-        "brax's tanh_normal PPO policy: the MLP outputs the mean and a softplus scale "
-        "(state-dependent; the spec's log σ is state-independent) [departure]"
-    )
+    else:
+        text = (
+            "brax's tanh_normal PPO policy: the MLP outputs the mean and a softplus scale "
+            "(state-dependent; the spec's log σ is state-independent) [departure]"
+        )
+    if cfg.policy_conditioning == "separate":
+        text += "; one such network per intention, no shared weights [departure]"
+    return text
 
 
 def learner_choice(cfg: GailConfig) -> str:
@@ -579,6 +596,21 @@ def _standardizer(demos: Demonstrations, floor: float = 0.0):
     return mean, jnp.maximum(jnp.where(std > 1e-6, std, 1.0), floor)
 
 
+def _separate(base, k: int):
+    """K copies of brax's policy network ``base`` with stacked weights [K, ...]; the one-hot
+    code in the last ``k`` entries of the (raw) observation picks each row's output."""
+
+    def init(key):
+        return jax.vmap(base.init)(jax.random.split(key, k))
+
+    def apply(processor_params, params, obs):
+        out = jax.vmap(lambda p: base.apply(processor_params, p, obs))(params)  # [K, ..., j]
+        code = obs[..., -k:]
+        return jax.tree.map(lambda o: jnp.einsum("k...j,...k->...j", o, code.astype(o.dtype)), out)
+
+    return brax_networks.FeedForwardNetwork(init=init, apply=apply)
+
+
 def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
     d_a = int(env.action_size)
     networks = ppo_networks.make_ppo_networks(
@@ -614,6 +646,10 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
 
         networks = networks.replace(
             policy_network=brax_networks.FeedForwardNetwork(init=base.init, apply=bounded_apply)
+        )
+    if cfg.policy_conditioning == "separate":
+        networks = networks.replace(
+            policy_network=_separate(networks.policy_network, cfg.code_size)
         )
     make_policy = ppo_networks.make_inference_fn(networks)
     mean, std = _standardizer(demos, float(cfg.std_floor))

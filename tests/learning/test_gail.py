@@ -174,6 +174,59 @@ def test_gaussian_policy_state_independent_log_std(setup):
         replace(CFG, policy_std_bounds=(0.1, 1.0)).validate()  # tanh_normal
 
 
+def test_separate_policies_share_no_weights(setup):
+    """``policy_conditioning="separate"``: K stacked policy networks, each with its own σ.
+    Intention i's mean action is network i's, a change to network 1 leaves intention 0's
+    actions as they were, and a TRPO step on a batch of code-0 episodes moves network 0
+    only (within the trust region)."""
+    env, _, _, _, _, _, batch = setup
+    cfg = replace(
+        CFG, policy_distribution="gaussian", generator="trpo", policy_conditioning="separate"
+    )
+    learner, model = gail_learner(env, cfg, _demos(), horizon=T)
+    state = learner.init(jax.random.PRNGKey(0))
+    for leaf in jax.tree.leaves(state.policy.policy):
+        assert leaf.shape[0] == 2
+    part = lambda t, i: jax.tree.map(lambda x: x[i], t)  # noqa: E731
+    single, single_model = gail_learner(
+        env, replace(cfg, policy_conditioning="input"), _demos(), horizon=T
+    )
+    ref = single.init(jax.random.PRNGKey(0))
+    obs = batch.obs[:, 0]
+    code0 = np.asarray(obs[:, -2]) == 1.0
+    assert 0 < code0.sum() < B
+    a, _ = model.policy(state, obs, None, deterministic=True)
+    for i, rows in ((0, code0), (1, ~code0)):
+        s_i = ref._replace(policy=ref.policy.replace(policy=part(state.policy.policy, i)))
+        a_i, _ = single_model.policy(s_i, obs, None, deterministic=True)
+        np.testing.assert_allclose(np.asarray(a)[rows], np.asarray(a_i)[rows], rtol=1e-6)
+    moved = state._replace(
+        policy=state.policy.replace(
+            policy=jax.tree.map(lambda x: x.at[1].add(0.5), state.policy.policy)
+        )
+    )
+    a_m, _ = model.policy(moved, obs, None, deterministic=True)
+    np.testing.assert_array_equal(np.asarray(a_m)[code0], np.asarray(a)[code0])
+    assert not np.allclose(np.asarray(a_m)[~code0], np.asarray(a)[~code0])
+    code = jnp.zeros_like(batch.code).at[..., 0].set(1.0)
+    batch0 = jax.jit(learner.collect)(state, jax.random.PRNGKey(1))
+    batch0 = batch0._replace(code=code, obs=batch0.obs.at[..., 4:].set(code))
+    new, m = jax.jit(learner.update)(state, batch0, jax.random.PRNGKey(2))
+    chex.assert_trees_all_equal(part(new.policy.policy, 1), part(state.policy.policy, 1))
+    assert not np.allclose(
+        jax.tree.leaves(part(new.policy.policy, 0))[0],
+        jax.tree.leaves(part(state.policy.policy, 0))[0],
+    )
+    assert 0.0 < float(m["kl"]) <= 1.5 * cfg.max_kl
+    assert "one such network per intention" in policy_choice(cfg)
+    with pytest.raises(ValueError, match="`policy_conditioning`"):
+        replace(CFG, policy_conditioning="heads").validate()
+    with pytest.raises(ValueError, match="`policy_conditioning='separate'` needs a categorical"):
+        replace(
+            CFG, intention="continuous", num_intentions=1, policy_conditioning="separate"
+        ).validate()
+
+
 def test_gaussian_policy_std_bounds(setup):
     """``policy_std_bounds=(lo, hi)``: a σ outside the range is clamped into it (log σ set
     to log 2 samples with σ = 0.5 in [0.3, 0.5]); with lo = hi the TRPO step leaves σ
