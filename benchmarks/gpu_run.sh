@@ -132,7 +132,7 @@ for part in "${parts[@]}"; do
       jobs=()
       for s in 0 1 2; do
         jobs+=("e1_oracle_big_s$s|imitation_e1_oracle|$big")
-        jobs+=("e1_oracle_fullsep_s$s|imitation_e1_oracle|learner.disc_conditioning=label_separate learner.policy_conditioning=separate")
+        jobs+=("e1_oracle_fullsep256_s$s|imitation_e1_oracle|learner.disc_conditioning=label_separate learner.policy_conditioning=separate learner.num_envs=256")
       done
       for s in 0 1; do jobs+=("e1_single_big_s$s|imitation_e1_spec|$big runs=[e1_single]"); done
       i=0
