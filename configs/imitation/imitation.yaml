@@ -41,6 +41,8 @@ learner:
   bc_steps: 0                       # behaviour-cloning steps at init, codes from the prior [departure]
   policy_conditioning: input        # input (the method: the code in π's input) or separate: one
                                     # policy network per intention, no shared weights [departure]
+  advantage_normalization: batch    # TRPO's advantage standardisation: batch (the method) or
+                                    # intention: within each intention's episodes [departure]
   predictor_input: state_action     # state_action (the method: p(i | s, a)) or state: p(i | s) [departure]
   predictor_labels: 0.0             # share of expert pairs whose skill labels p_ψ also learns
                                     # (0: the method; > 0: semi-supervised) [departure]

@@ -61,6 +61,7 @@ from perceptjax.learning.networks import MLP
 from perceptjax.learning.trpo import gaussian_kl, trpo_step
 
 __all__ = [
+    "ADVANTAGE_NORMALIZATIONS",
     "DISC_CONDITIONINGS",
     "PREDICTOR_INPUTS",
     "GENERATORS",
@@ -78,6 +79,7 @@ __all__ = [
     "generator_update_choice",
     "learner_choice",
     "policy_choice",
+    "standardize_advantages",
     "intention_log_prob",
     "noise_schedule",
 ]
@@ -87,6 +89,7 @@ GENERATORS = ("ppo", "trpo")
 POLICY_DISTRIBUTIONS = ("tanh_normal", "gaussian")
 DISC_CONDITIONINGS = ("none", "label", "label_separate")
 POLICY_CONDITIONINGS = ("input", "separate")
+ADVANTAGE_NORMALIZATIONS = ("batch", "intention")
 PREDICTOR_INPUTS = ("state_action", "state")
 _LOG_STD_RANGE = (-4.0, 1.0)  # the continuous predictor's log σ_ψ (spec §4)
 
@@ -210,6 +213,11 @@ class GailConfig:
         networks that share no weights (each with its own σ), the episode's code selects
         one; V stays one network with the code in its input (categorical only; a
         diagnostic that removes the sharing of π_θ's weights across intentions).
+      advantage_normalization: TRPO's standardisation of the GAE advantages: over the
+        whole batch (``"batch"``, the method) or within each intention's episodes
+        (``"intention"``: every code's advantages get mean 0 and std 1, so an intention
+        whose rewards vary less is not drowned by one whose rewards vary more in the
+        shared step; categorical, TRPO only; a departure).
     """
 
     intention: str = "categorical"
@@ -259,6 +267,7 @@ class GailConfig:
     predictor_generator_weight: NonNegative = key_neutral(1.0)
     bc_steps: NonNegInt = key_neutral(0)
     policy_conditioning: str = key_neutral("input")
+    advantage_normalization: str = key_neutral("batch")
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
@@ -342,8 +351,22 @@ class GailConfig:
                 f"`policy_conditioning` must be one of {POLICY_CONDITIONINGS}; "
                 f"got {self.policy_conditioning!r}."
             )
+        if self.advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
+            raise ValueError(
+                f"`advantage_normalization` must be one of {ADVANTAGE_NORMALIZATIONS}; "
+                f"got {self.advantage_normalization!r}."
+            )
+        if self.advantage_normalization == "intention" and self.generator != "trpo":
+            raise ValueError(
+                "`advantage_normalization='intention'` needs `generator='trpo'` (brax's PPO "
+                f"loss standardises over the minibatch); got {self.generator!r}."
+            )
         for option, on in (
             (f"disc_conditioning={self.disc_conditioning!r}", self.labelled_disc),
+            (
+                "advantage_normalization='intention'",
+                self.advantage_normalization == "intention",
+            ),
             ("policy_conditioning='separate'", self.policy_conditioning == "separate"),
             ("predictor_labels > 0", float(self.predictor_labels) > 0.0),
         ):
@@ -463,14 +486,30 @@ def gail_reward(
     raise ValueError(f"`form` must be one of {REWARD_FORMS}; got {form!r}.")
 
 
+def standardize_advantages(adv: jax.Array, code: jax.Array | None = None) -> jax.Array:
+    """Advantages ``adv`` [B, T] standardised to mean 0 and std 1 over the batch, or, with
+    one-hot ``code`` [B, T, K], within each code's entries (a code with no entries is
+    left out)."""
+    if code is None:
+        return (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
+    w = code.astype(adv.dtype)
+    n = jnp.maximum(jnp.sum(w, axis=(0, 1)), 1.0)  # [K]
+    mu = (jnp.sum(w * adv[..., None], axis=(0, 1)) / n)[None, None]  # [1, 1, K]
+    var = (jnp.sum(w * jnp.square(adv[..., None] - mu), axis=(0, 1)) / n)[None, None]
+    return jnp.sum(w * (adv[..., None] - mu) / (jnp.sqrt(var) + 1e-8), axis=-1)
+
+
 def generator_update_choice(cfg: GailConfig) -> str:
     """The generator update of ``cfg`` in words, as an experiment's results record it
     (spec §5 item 5: TRPO; PPO is a deviation)."""
     if cfg.generator == "trpo":
-        return (
+        text = (
             f"TRPO (max KL {cfg.max_kl:g}, {cfg.cg_iterations} CG iterations, damping "
             f"{cfg.cg_damping:g}; value by Adam on GAE returns) as the spec has it"
         )
+        if cfg.advantage_normalization == "intention":
+            text += "; advantages standardised within each intention [departure]"
+        return text
     return "PPO (brax.training's loss and GAE) in place of TRPO [deviation]"
 
 
@@ -1074,7 +1113,8 @@ def gail_learner(
             discount=float(cfg.gamma),
         )
         returns, adv = returns.T, adv.T  # [B, T]
-        adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
+        by_code = cfg.advantage_normalization == "intention"
+        adv = standardize_advantages(adv, batch.code if by_code else None)
 
         def surrogate_at(logits):
             ratio = jnp.exp(dist.log_prob(logits, raw) - old_log_prob)

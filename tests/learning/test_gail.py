@@ -23,6 +23,7 @@ from perceptjax.learning.gail import (
     learner_choice,
     noise_schedule,
     policy_choice,
+    standardize_advantages,
 )
 
 T, B = 10, 8
@@ -225,6 +226,35 @@ def test_separate_policies_share_no_weights(setup):
         replace(
             CFG, intention="continuous", num_intentions=1, policy_conditioning="separate"
         ).validate()
+
+
+def test_advantages_standardised_within_each_intention(setup):
+    """``advantage_normalization="intention"``: each code's advantages get mean 0 and
+    std 1 (an intention whose advantages are 100x smaller keeps its share of the step);
+    without codes the batch is standardised as one; a TRPO update with it is finite and
+    in its trust region; PPO and a bad value are rejected."""
+    r = np.random.default_rng(0)
+    code = np.zeros((6, 4, 2), np.float32)
+    code[:2, :, 0], code[2:, :, 1] = 1.0, 1.0
+    adv = r.normal(size=(6, 4)) * np.where(code[..., 0] == 1.0, 100.0, 1.0) + 5.0
+    out = np.asarray(standardize_advantages(jnp.asarray(adv), jnp.asarray(code)))
+    for k in range(2):
+        part = out[code[..., k] == 1.0]
+        np.testing.assert_allclose([part.mean(), part.std()], [0.0, 1.0], atol=1e-5)
+    whole = np.asarray(standardize_advantages(jnp.asarray(adv)))
+    np.testing.assert_allclose([whole.mean(), whole.std()], [0.0, 1.0], atol=1e-5)
+    assert whole[code[..., 1] == 1.0].std() < 0.05  # its spread drowned without the codes
+    env, _, _, _, _, _, batch = setup
+    cfg = replace(CFG, generator="trpo", advantage_normalization="intention")
+    learner, _ = gail_learner(env, cfg, _demos(), horizon=T)
+    state = learner.init(jax.random.PRNGKey(0))
+    _, m = jax.jit(learner.update)(state, batch, jax.random.PRNGKey(2))
+    assert np.isfinite(float(m["policy_loss"])) and 0.0 < float(m["kl"]) <= 1.5 * cfg.max_kl
+    assert "within each intention" in generator_update_choice(cfg)
+    with pytest.raises(ValueError, match="needs `generator='trpo'`"):
+        replace(CFG, advantage_normalization="intention").validate()
+    with pytest.raises(ValueError, match="`advantage_normalization`"):
+        replace(CFG, advantage_normalization="episode").validate()
 
 
 def test_gaussian_policy_std_bounds(setup):
