@@ -127,7 +127,10 @@ for part in "${parts[@]}"; do
       # resumable (checkpoints every 25 iterations), run folders to $out/<name>_run.tgz; a
       # later call resumes them from outputs/device/ (carried). The demonstrations come from
       # outputs/device/demo_cache (a copy of ~/.cache/perceptjax/imitation, carried), as
-      # training the expert again would take most of a call.
+      # training the expert again would take most of a call. Measured on an H200 host (16
+      # cores), 8 processes at once: 258 of 1000 iterations each in 510 s, about 2 s an
+      # iteration against 0.35-0.6 s on two local cores, so a run needs 4 calls; the 8 run
+      # folders of that call (checkpoints at iteration 250) were not kept.
       big='learner.policy_hidden=[256,256] learner.value_hidden=[256,256]'
       jobs=()
       for s in 0 1 2; do
