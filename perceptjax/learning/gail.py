@@ -271,10 +271,17 @@ class GailConfig:
 
     def validate(self) -> "GailConfig":
         check_intention(self.intention, self.num_intentions)
-        if self.reward_form not in REWARD_FORMS:
-            raise ValueError(
-                f"`reward_form` must be one of {REWARD_FORMS}; got {self.reward_form!r}."
-            )
+        for name, allowed in (
+            ("reward_form", REWARD_FORMS),
+            ("generator", GENERATORS),
+            ("policy_distribution", POLICY_DISTRIBUTIONS),
+            ("predictor_input", PREDICTOR_INPUTS),
+            ("disc_conditioning", DISC_CONDITIONINGS),
+            ("policy_conditioning", POLICY_CONDITIONINGS),
+            ("advantage_normalization", ADVANTAGE_NORMALIZATIONS),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"`{name}` must be one of {allowed}; got {getattr(self, name)!r}.")
         for name in ("policy_hidden", "value_hidden", "disc_hidden", "predictor_hidden"):
             widths = getattr(self, name)
             if not widths or any(int(w) < 1 for w in widths):
@@ -287,13 +294,6 @@ class GailConfig:
             )
         if not 0.0 <= float(self.holdout) < 1.0:
             raise ValueError(f"`holdout` must be in [0, 1); got {self.holdout}.")
-        if self.generator not in GENERATORS:
-            raise ValueError(f"`generator` must be one of {GENERATORS}; got {self.generator!r}.")
-        if self.policy_distribution not in POLICY_DISTRIBUTIONS:
-            raise ValueError(
-                f"`policy_distribution` must be one of {POLICY_DISTRIBUTIONS}; "
-                f"got {self.policy_distribution!r}."
-            )
         if not float(self.policy_init_std) > 0.0:
             raise ValueError(f"`policy_init_std` must be > 0; got {self.policy_init_std}.")
         bounds = tuple(float(b) for b in self.policy_std_bounds)
@@ -324,11 +324,6 @@ class GailConfig:
         ):  # (NaN fails too)
             if not float(getattr(self, name)) >= 0.0:
                 raise ValueError(f"`{name}` must be >= 0; got {getattr(self, name)}.")
-        if self.predictor_input not in PREDICTOR_INPUTS:
-            raise ValueError(
-                f"`predictor_input` must be one of {PREDICTOR_INPUTS}; "
-                f"got {self.predictor_input!r}."
-            )
         if not 0.0 <= float(self.predictor_labels) <= 1.0:
             raise ValueError(
                 f"`predictor_labels` must be a share in [0, 1]; got {self.predictor_labels}."
@@ -340,21 +335,6 @@ class GailConfig:
                 "`predictor_generator_weight` 0 leaves p_ψ nothing to learn: it needs "
                 "`predictor_labels` > 0 and `predictor_label_weight` > 0; got "
                 f"{self.predictor_labels} and {self.predictor_label_weight}."
-            )
-        if self.disc_conditioning not in DISC_CONDITIONINGS:
-            raise ValueError(
-                f"`disc_conditioning` must be one of {DISC_CONDITIONINGS}; "
-                f"got {self.disc_conditioning!r}."
-            )
-        if self.policy_conditioning not in POLICY_CONDITIONINGS:
-            raise ValueError(
-                f"`policy_conditioning` must be one of {POLICY_CONDITIONINGS}; "
-                f"got {self.policy_conditioning!r}."
-            )
-        if self.advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
-            raise ValueError(
-                f"`advantage_normalization` must be one of {ADVANTAGE_NORMALIZATIONS}; "
-                f"got {self.advantage_normalization!r}."
             )
         if self.advantage_normalization == "intention" and self.generator != "trpo":
             raise ValueError(
