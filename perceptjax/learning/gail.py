@@ -615,6 +615,14 @@ def _standardizer(demos: Demonstrations, floor: float = 0.0):
     return mean, jnp.maximum(jnp.where(std > 1e-6, std, 1.0), floor)
 
 
+def _pick_by_code(stacked: jax.Array, code: jax.Array) -> jax.Array:
+    """Row-wise choice among K stacked outputs: ``stacked`` [K, *batch, *event] and a
+    one-hot ``code`` [*batch, K] give [*batch, *event] (the output of each row's code)."""
+    c = jnp.moveaxis(code.astype(stacked.dtype), -1, 0)  # [K, *batch]
+    c = c.reshape(c.shape + (1,) * (stacked.ndim - c.ndim))
+    return jnp.sum(stacked * c, axis=0)
+
+
 def _separate(base, k: int):
     """K copies of brax's policy network ``base`` with stacked weights [K, ...]; the one-hot
     code in the last ``k`` entries of the (raw) observation picks each row's output."""
@@ -624,8 +632,7 @@ def _separate(base, k: int):
 
     def apply(processor_params, params, obs):
         out = jax.vmap(lambda p: base.apply(processor_params, p, obs))(params)  # [K, ..., j]
-        code = obs[..., -k:]
-        return jax.tree.map(lambda o: jnp.einsum("k...j,...k->...j", o, code.astype(o.dtype)), out)
+        return jax.tree.map(lambda o: _pick_by_code(o, obs[..., -k:]), out)
 
     return brax_networks.FeedForwardNetwork(init=init, apply=apply)
 
@@ -683,8 +690,7 @@ def _build(env: IntentionWrapper, cfg: GailConfig, demos: Demonstrations):
         """f_w on standardised pairs x [..., d_s + d_a], with the codes [..., d_c] under
         label conditioning (ignored otherwise)."""
         if cfg.disc_conditioning == "label_separate":  # params stacked [K, ...]: f_{w_i}
-            f = jax.vmap(lambda p: disc_net.apply(p, x)[..., 0])(params)  # [K, ...]
-            return jnp.einsum("k...,...k->...", f, code.astype(f.dtype))
+            return _pick_by_code(jax.vmap(lambda p: disc_net.apply(p, x)[..., 0])(params), code)
         if cfg.disc_conditioning == "label":
             x = jnp.concatenate([x, code.astype(x.dtype)], axis=-1)
         return disc_net.apply(params, x)[..., 0]
