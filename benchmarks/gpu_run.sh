@@ -161,7 +161,7 @@ for part in "${parts[@]}"; do
     door)
       # ch. 6 door runs (default pilqr_door_mdgps, E4; DOOR_CONFIG=pilqr_door_paper for E2 at
       # the spec's budget). Measured on an H200: pilqr_door_paper's 180 iterations take
-      # 6.3-9.9 s each for PILQR and LQR-FLM and about 2.4 s for PI2, three calls of 540 s.
+      # 6.1-9.9 s each for PILQR and LQR-FLM and about 2.4 s for PI2, three calls of 540 s.
       # Its run folder grows past the 16 MiB a returned file may have (32 MB at iteration
       # 164), so door_run.tgz stops coming back; while the machine stays warm, the next call
       # resumes from the /tmp/door_run left there.
